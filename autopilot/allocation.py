@@ -1,0 +1,128 @@
+"""Control allocation: from [U1, U2, U3, U4] to rotor speeds, with saturation handling
+(model-spec §4, policy 5a-5c).
+
+Thrust and roll/pitch torques come first; when a rotor would leave [w_min^2, w_max^2] the yaw
+torque is scaled down first, then roll and pitch, and only then are speeds clipped: the usual
+mixer desaturation, so that a yaw demand the T configuration cannot meet never costs altitude.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from autopilot.airframe import (
+    B_THRUST,
+    GRAVITY,
+    K_DRAG,
+    OMEGA_MAX,
+    OMEGA_MIN,
+    Airframe,
+    allocation_matrix,
+    mass_properties,
+    total_mass,
+)
+
+#: Above this condition number of the row-normalised matrix, use damped least squares.
+COND_LIMIT = 1.0e3
+#: Damping of the least-squares inverse (model-spec §4, 5a).
+DLS_LAMBDA = 1.0e-2
+
+#: Saturation flags returned by ``allocate`` (bit set).
+SAT_YAW, SAT_ROLL_PITCH, SAT_CLIPPED, SAT_ILL_CONDITIONED = 1, 2, 4, 8
+
+
+@njit(cache=True)
+def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
+    """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
+    conditioned; returns True when the damped inverse was used."""
+    b, kd = af[B_THRUST], af[K_DRAG]
+    scale = np.array([1.0 / b, 5.0 / b, 5.0 / b, 1.0 / kd])
+    Mn = M * scale.reshape(4, 1)
+    if np.linalg.cond(Mn) <= COND_LIMIT:
+        Minv[:, :] = np.linalg.inv(M)
+        return False
+    W = np.diag(np.array([b * b, (0.2 * b) ** 2, (0.2 * b) ** 2, kd * kd]))
+    Minv[:, :] = M.T @ np.linalg.inv(M @ M.T + DLS_LAMBDA**2 * W)
+    return True
+
+
+@njit(cache=True)
+def _max_scale(base: np.ndarray, direction: np.ndarray, lo: float, hi: float) -> float:
+    """Largest s in [0, 1] that keeps base + s*direction inside [lo, hi] (base inside)."""
+    s = 1.0
+    for i in range(4):
+        if direction[i] > 0.0:
+            s = min(s, (hi - base[i]) / direction[i])
+        elif direction[i] < 0.0:
+            s = min(s, (lo - base[i]) / direction[i])
+    return max(s, 0.0)
+
+
+@njit(cache=True)
+def _inside(w2: np.ndarray, lo: float, hi: float) -> bool:
+    for i in range(4):
+        if w2[i] < lo or w2[i] > hi:
+            return False
+    return True
+
+
+@njit(cache=True)
+def allocate(Minv: np.ndarray, U: np.ndarray, af: np.ndarray, omega: np.ndarray) -> int:
+    """Rotor speeds ``omega`` for the demand ``U`` through the (pseudo-)inverse ``Minv``;
+    returns the saturation flags."""
+    lo, hi = af[OMEGA_MIN] ** 2, af[OMEGA_MAX] ** 2
+    thrust = Minv[:, 0] * U[0]
+    roll_pitch = Minv[:, 1] * U[1] + Minv[:, 2] * U[2]
+    yaw = Minv[:, 3] * U[3]
+    flags = 0
+    w2 = thrust + roll_pitch + yaw
+    if not _inside(w2, lo, hi):
+        base = thrust + roll_pitch
+        if _inside(base, lo, hi):
+            flags |= SAT_YAW
+            w2 = base + _max_scale(base, yaw, lo, hi) * yaw
+        else:
+            flags |= SAT_YAW | SAT_ROLL_PITCH
+            if _inside(thrust, lo, hi):
+                w2 = thrust + _max_scale(thrust, roll_pitch, lo, hi) * roll_pitch
+            else:
+                flags |= SAT_CLIPPED
+                w2 = thrust.copy()
+    for i in range(4):
+        omega[i] = math.sqrt(min(max(w2[i], lo), hi))
+    return flags
+
+
+@njit(cache=True)
+def hover_speeds(sigma: np.ndarray, af: np.ndarray, omega_sq: np.ndarray) -> float:
+    """Squared rotor speeds that hover the vehicle at arm angles ``sigma`` (U = [mg, 0, 0, 0]);
+    returns cond(M_n), the conditioning of the row-normalised allocation matrix."""
+    cog, J, r, M = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4))
+    mass_properties(sigma, af, cog, J, r)
+    allocation_matrix(r, af, M)
+    b, kd = af[B_THRUST], af[K_DRAG]
+    scale = np.array([1.0 / b, 5.0 / b, 5.0 / b, 1.0 / kd])
+    cond = np.linalg.cond(M * scale.reshape(4, 1))
+    U = np.array([total_mass(af) * af[GRAVITY], 0.0, 0.0, 0.0])
+    omega_sq[:] = np.linalg.solve(M, U)
+    return cond
+
+
+def hover_feasible(
+    sigma: np.ndarray, airframe: Airframe, margin: float = 0.95
+) -> tuple[bool, str]:
+    """Whether the allocation can hover at ``sigma`` with every rotor spinning, no faster than
+    ``margin`` of w_max and with a well-conditioned matrix; the reason when it cannot."""
+    w2 = np.zeros(4)
+    cond = hover_speeds(np.asarray(sigma, dtype=np.float64), airframe.packed(), w2)
+    if cond > COND_LIMIT:
+        return False, f"allocation ill-conditioned (cond {cond:.3g})"
+    if np.any(w2 <= max(airframe.omega_min, 0.0) ** 2):
+        return False, "a rotor would have to stop or reverse to hover"
+    w_max = float(np.sqrt(w2.max()))
+    if w_max > margin * airframe.omega_max:
+        return False, f"hover needs {w_max:.0f} rad/s, above {margin:.0%} of omega_max"
+    return True, "ok"

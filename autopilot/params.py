@@ -1,0 +1,149 @@
+"""On-board parameters: controller gains and morphing settings, each with a name of at most 16
+characters (the MAVLink PARAM protocol's limit), a unit, a default and a range.
+
+A refused value keeps the old one and says why; a change reaches its users (the controller,
+the morphing manager) through the listeners, so that tuning from a ground station is live.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+#: Channel suffixes of the six controlled degrees of freedom, in the controller's order.
+CHANNELS = ("X", "Y", "Z", "RLL", "PIT", "YAW")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+    integer: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.name) > 16:
+            raise ValueError(f"parameter name {self.name!r} is longer than 16 characters")
+        if not self.lo <= self.default <= self.hi:
+            raise ValueError(f"default of {self.name} is outside [{self.lo}, {self.hi}]")
+
+    def check(self, value: float) -> str | None:
+        """None when ``value`` is acceptable, else the reason it is refused."""
+        if not isinstance(value, int | float) or math.isnan(value) or math.isinf(value):
+            return f"{self.name}: {value!r} is not a finite number"
+        if self.integer and value != int(value):
+            return f"{self.name}: {value} is not an integer"
+        if not self.lo <= value <= self.hi:
+            return f"{self.name}: {value:g} is outside [{self.lo:g}, {self.hi:g}] {self.unit}"
+        return None
+
+
+def _gains() -> list[ParamSpec]:
+    # Table 4 of the paper; kappa_psi = 8000 there (see model-spec §9), 1 here.
+    kappa = dict(X=0.25, Y=0.25, Z=1.0, RLL=0.3, PIT=0.3, YAW=1.0)
+    lam1 = dict(X=3.0, Y=3.0, Z=2.0, RLL=3.0, PIT=3.0, YAW=40.0)
+    lam2 = dict(X=0.2, Y=0.2, Z=0.1, RLL=0.2, PIT=0.2, YAW=0.01)
+    specs = []
+    for ch in CHANNELS:
+        specs.append(
+            ParamSpec(f"CTL_KAP_{ch}", kappa[ch], 0.0, 1.0e4, "1/s",
+                      f"backstepping kappa, {ch} channel (both controllers)")
+        )
+    for ch in CHANNELS:
+        specs.append(
+            ParamSpec(f"ST_LAM1_{ch}", lam1[ch], 0.0, 1.0e3, "",
+                      f"super-twisting lambda1 (square-root term), {ch} channel")
+        )
+    for ch in CHANNELS:
+        specs.append(
+            ParamSpec(f"ST_LAM2_{ch}", lam2[ch], 0.0, 1.0e3, "",
+                      f"super-twisting lambda2 (integral term), {ch} channel")
+        )
+    for ch in CHANNELS:
+        specs.append(
+            ParamSpec(f"BS_C_{ch}", lam1[ch], 0.0, 1.0e3, "1/s",
+                      f"classical backstepping damping c (= ST lambda1), {ch} channel")
+        )
+    return specs
+
+
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("CTL_TYPE", 0, 0, 1, "", "controller: 0 st (paper), 1 classical backstepping",
+              integer=True),
+    *_gains(),
+    ParamSpec("CTL_TILT_MAX", 30.0, 1.0, 60.0, "deg", "limit of the desired roll and pitch"),
+    ParamSpec("CTL_FILT_W", 40.0, 1.0, 400.0, "rad/s",
+              "natural frequency of the desired-angle command filter"),
+    ParamSpec("CTL_FILT_Z", 1.0, 0.3, 3.0, "", "damping ratio of the command filter"),
+    ParamSpec("MORPH_TIME", 0.0, 0.0, 30.0, "s",
+              "default transition time of a fold (0: step set point, as fast as the servos)"),
+    ParamSpec("MORPH_HOV_MRG", 0.95, 0.5, 1.0, "",
+              "largest share of omega_max a configuration may need to hover"),
+    ParamSpec("SRV_KP", 33.06079, 0.0, 1.0e3, "V/rad", "servo PID proportional gain (Table 3)"),
+    ParamSpec("SRV_KI", 10.0, 0.0, 1.0e3, "V/(rad s)", "servo PID integral gain (Table 3)"),
+    ParamSpec("SRV_KD", 0.2, 0.0, 1.0e2, "V s/rad", "servo PID derivative gain (Table 3)"),
+    ParamSpec("SRV_V_MAX", 6.0, 0.1, 24.0, "V", "servo drive voltage limit"),
+)
+
+Listener = Callable[[str, float], None]
+
+
+class ParamTable:
+    """An ordered, fixed table of parameters (index 0..N-1 never changes)."""
+
+    def __init__(self, specs: Iterable[ParamSpec] = PARAM_SPECS) -> None:
+        self.specs: tuple[ParamSpec, ...] = tuple(specs)
+        self._index = {s.name: i for i, s in enumerate(self.specs)}
+        if len(self._index) != len(self.specs):
+            raise ValueError("duplicate parameter names")
+        self._values = [float(s.default) for s in self.specs]
+        self._listeners: list[Listener] = []
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._index
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[self._index[name]]
+
+    def index(self, name: str) -> int:
+        return self._index[name]
+
+    def spec(self, name: str) -> ParamSpec:
+        return self.specs[self._index[name]]
+
+    def items(self) -> list[tuple[str, float]]:
+        return [(s.name, v) for s, v in zip(self.specs, self._values, strict=True)]
+
+    def subscribe(self, listener: Listener) -> None:
+        """Call ``listener(name, value)`` after every accepted change."""
+        self._listeners.append(listener)
+
+    def set(self, name: str, value: float) -> str | None:
+        """Set a parameter; returns None when accepted, else the reason (the old value stays)."""
+        if name not in self._index:
+            return f"unknown parameter {name!r}"
+        reason = self.spec(name).check(value)
+        if reason is not None:
+            return reason
+        self._values[self._index[name]] = float(value)
+        for listener in self._listeners:
+            listener(name, float(value))
+        return None
+
+    def update(self, values: dict[str, float]) -> None:
+        """Set several parameters; raises ValueError naming the first refused one."""
+        for name, value in values.items():
+            reason = self.set(name, value)
+            if reason is not None:
+                raise ValueError(reason)
+
+    def channel(self, prefix: str) -> list[float]:
+        """The six per-channel values of a gain family, e.g. ``channel("ST_LAM1")``."""
+        return [self[f"{prefix}_{ch}"] for ch in CHANNELS]

@@ -1,0 +1,64 @@
+"""The ``morphquad`` command: the user's front door.
+
+Each subcommand lives in its own module, which provides ``add_arguments(parser)`` and
+``run(args) -> int``; only the chosen one is imported, so ``morphquad --help`` is instant.
+``sitl`` and ``sim`` hand over to the ``sitl`` package; the rest are ground tools.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("sitl.offline_cli", "fly a paper scenario offline, unpaced, into a run directory"),
+    "sitl": ("sitl.process", "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
+    "report": ("gcs_scripts.report", "metrics (eq. 84) and paper-style figures of a run directory"),
+    "capture": ("gcs_scripts.capture", "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
+    "fly": ("gcs_scripts.fly", "fly the paper's square or circle over MAVLink and report it"),
+    "bench": ("gcs_scripts.bench", "step cost, real-time factor, pacing lag and bus figures"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="morphquad",
+        description="Software-in-the-loop simulator of a foldable quadrotor (X, Y, YI, H, T, O) "
+        "with the backstepping + super-twisting autopilot, flown over MAVLink.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, text) in SUBCOMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0] in ("-h", "--help"):
+        top.print_help()
+        return 0 if argv else 2
+    name = argv[0]
+    if name not in SUBCOMMANDS:
+        top.error(f"unknown command {name!r} (choose from {', '.join(SUBCOMMANDS)})")
+    module_name, text = SUBCOMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        print(f"morphquad {name}: not available in this build", file=sys.stderr)
+        return 2
+    parser = argparse.ArgumentParser(prog=f"morphquad {name}", description=text)
+    module.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,53 @@
+"""The 1 ms loop of DESIGN.md, one thread, one fixed order per tick:
+
+1. ``poll(t_us)`` of every attachment: take what arrived (MAVLink sockets, non-blocking);
+2. ``autopilot.step(t, sensors)`` -> actuator commands;
+3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside;
+4.-5. ``after_tick(t_us)`` of every attachment: Zenoh samples, MAVLink telemetry, recorders;
+6. pacing is the caller's business (``sitl.pacing``); an offline run does not pace at all.
+
+The offline run and the SITL process build the same loop and differ only in attachments.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from autopilot.vehicle import Autopilot
+from sitl.plant import Plant
+
+TICK_US = 1000  #: the one step of the plant and the autopilot [us]
+
+
+class Attachment(Protocol):
+    """Something that rides on the loop: a MAVLink endpoint, the Zenoh bus, a recorder."""
+
+    def poll(self, t_us: int) -> None: ...
+
+    def after_tick(self, t_us: int) -> None: ...
+
+
+class SimLoop:
+    def __init__(
+        self, plant: Plant, autopilot: Autopilot, attachments: list[Attachment] | None = None
+    ) -> None:
+        self.plant = plant
+        self.autopilot = autopilot
+        self.attachments: list[Attachment] = list(attachments or [])
+        self.t_us = 0  #: simulation time of the state the plant holds
+
+    def tick(self) -> None:
+        """Advance the world by one tick; afterwards ``t_us`` is the time of the new state."""
+        t = self.t_us
+        for a in self.attachments:
+            a.poll(t)
+        cmd = self.autopilot.step(t, self.plant.state)
+        self.plant.step(t, TICK_US, cmd)
+        self.t_us = t + TICK_US
+        for a in self.attachments:
+            a.after_tick(self.t_us)
+
+    def run_until(self, t_end_us: int) -> None:
+        """Unpaced ticks until the simulation clock reaches ``t_end_us``."""
+        while self.t_us < t_end_us:
+            self.tick()
