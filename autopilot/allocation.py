@@ -50,6 +50,25 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def refresh_model(
+    sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, cog: np.ndarray, J: np.ndarray,
+    r: np.ndarray, M: np.ndarray, Minv: np.ndarray,
+) -> bool:
+    """Re-evaluate CoG, inertia, allocation matrix and its inverse when the arm angles moved
+    since ``sigma_model`` (NaN forces it); True when they were re-evaluated."""
+    moved = False
+    for i in range(4):
+        if not abs(sigma[i] - sigma_model[i]) <= 1e-9:  # NaN compares False
+            moved = True
+    if moved:
+        mass_properties(sigma, af, cog, J, r)
+        allocation_matrix(r, af, M)
+        mixer_inverse(M, af, Minv)
+        sigma_model[:] = sigma
+    return moved
+
+
+@njit(cache=True)
 def _max_scale(base: np.ndarray, direction: np.ndarray, lo: float, hi: float) -> float:
     """Largest s in [0, 1] that keeps base + s*direction inside [lo, hi] (base inside)."""
     s = 1.0

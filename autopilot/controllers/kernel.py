@@ -1,0 +1,181 @@
+"""The backstepping structure shared by the paper's controller and its classical baseline:
+eqs. (18)-(21), (60) and (78)-(83) with the errata of model-spec §12 fixed.
+
+For every channel k in (x, y, z, phi, theta, psi), with reference r and its derivatives:
+
+    rho1 = q - r,   upsilon1 = r' - kappa rho1,   upsilon1' = r'' - kappa (q' - r'),
+    rho2 = q' - upsilon1,
+    q'' = f(q, q') + g(q) U  is made equal to  upsilon1' + upsilon2,
+
+so that rho2' = upsilon2 (+ disturbance). The two controllers differ only in upsilon2:
+
+- LAW_SUPER_TWISTING (the paper, eqs. 78-83):
+      upsilon2 = -lambda1 |rho2|^(1/2) sign(rho2) - lambda2 I,   I' = sign(rho2)
+  (the paper's "integral of sign(rho(z)) dz" is a time integral, model-spec §12);
+- LAW_CLASSICAL (baseline, model-spec §9, since ref. [4] is unavailable):
+      upsilon2 = -rho1 - c rho2
+  which, under a constant disturbance d, leaves the steady error rho1 = d / (1 + c kappa).
+
+The desired roll and pitch come from eq. (60), limited to the tilt limit, and pass through a
+second-order command filter that supplies their first and second derivatives (model-spec §9).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from autopilot.airframe import (
+    B_THRUST,
+    GRAVITY,
+    J_ROTOR,
+    K_AF_X,
+    K_AF_Y,
+    K_AF_Z,
+    K_DF_X,
+    K_DF_Y,
+    K_DF_Z,
+    OMEGA_MAX,
+    total_mass,
+)
+
+LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
+
+# Gain matrix rows (each a length-6 vector over the channels x, y, z, phi, theta, psi).
+G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
+# Settings vector.
+S_TILT_MAX, S_FILT_W, S_FILT_Z = 0, 1, 2
+# Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
+F_LEN = 5
+# Diagnostics vector: ux, uy, phi_d, theta_d, psi_d, v2 (6), I (6), phi_d raw, theta_d raw.
+D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
+D_LEN = 19
+
+
+@njit(cache=True, inline="always")
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _channel(
+    k: int,
+    law: int,
+    dt: float,
+    q: float,
+    dq: float,
+    r: float,
+    dr: float,
+    ddr: float,
+    gains: np.ndarray,
+    integral: np.ndarray,
+    diag: np.ndarray,
+) -> float:
+    """upsilon1' + upsilon2 for channel k: the acceleration the channel asks for."""
+    kappa = gains[G_KAPPA, k]
+    rho1 = _wrap(q - r) if k == 5 else q - r
+    ups1 = dr - kappa * rho1
+    dups1 = ddr - kappa * (dq - dr)
+    rho2 = dq - ups1
+    if law == LAW_SUPER_TWISTING:
+        s = _sign(rho2)
+        ups2 = -gains[G_LAM1, k] * math.sqrt(abs(rho2)) * s - gains[G_LAM2, k] * integral[k]
+        integral[k] += s * dt
+    else:
+        ups2 = -rho1 - gains[G_C, k] * rho2
+    diag[D_CORR + k] = ups2
+    diag[D_INT + k] = integral[k]
+    return dups1 + ups2
+
+
+@njit(cache=True)
+def backstepping_step(
+    law: int,
+    dt: float,
+    x: np.ndarray,
+    ref: np.ndarray,
+    J: np.ndarray,
+    af: np.ndarray,
+    omega_r: float,
+    gains: np.ndarray,
+    settings: np.ndarray,
+    filt: np.ndarray,
+    integral: np.ndarray,
+    grounded: bool,
+    u: np.ndarray,
+    diag: np.ndarray,
+) -> None:
+    """One control step: fill ``u`` = [U1, U2, U3, U4] and ``diag`` from the sensor vector ``x``
+    (autopilot.io layout), the reference ``ref`` (autopilot.reference layout), the believed
+    inertia ``J`` at the measured arm angles and the last commanded omega_r.
+
+    ``grounded``: the vehicle stands on the ground and is not asked to leave it; as in any
+    autopilot's land detector, it must not tilt nor wind up its horizontal and attitude
+    integrals against the ground's reaction (only the altitude channel runs)."""
+    if grounded:
+        for k in (0, 1, 3, 4, 5):
+            integral[k] = 0.0
+        filt[4] = 0.0
+    m, g = total_mass(af), af[GRAVITY]
+    phi, theta, psi = x[6], x[7], x[8]
+    p, qb, rb = x[9], x[10], x[11]
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    cth, tth = math.cos(theta), math.tan(theta)
+    # Euler rates from body rates: eta' = W(eta) Omega.
+    dphi = p + sphi * tth * qb + cphi * tth * rb
+    dtheta = cphi * qb - sphi * rb
+    dpsi = (sphi * qb + cphi * rb) / cth
+
+    # Translation (eqs. 18-21, 80-83).
+    ax = _channel(0, law, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
+    ay = _channel(1, law, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
+    az = _channel(2, law, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
+    u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
+    u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
+    ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
+    uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
+
+    # Desired roll and pitch (eq. 60), limited to the tilt limit.
+    psi_d = ref[9]
+    s_lim = math.sin(settings[S_TILT_MAX])
+    spd, cpd = math.sin(psi_d), math.cos(psi_d)
+    phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
+    theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
+
+    # Command filter: phi_f'' = w^2 (phi_d - phi_f) - 2 zeta w phi_f'.
+    w, z = settings[S_FILT_W], settings[S_FILT_Z]
+    if filt[4] == 0.0:
+        filt[0], filt[1], filt[2], filt[3], filt[4] = phi_d, 0.0, theta_d, 0.0, 1.0
+    phi_f, dphi_f, th_f, dth_f = filt[0], filt[1], filt[2], filt[3]
+    ddphi_f = w * w * (phi_d - phi_f) - 2.0 * z * w * dphi_f
+    ddth_f = w * w * (theta_d - th_f) - 2.0 * z * w * dth_f
+    filt[1] = dphi_f + dt * ddphi_f  # semi-implicit Euler: stable for w dt << 1
+    filt[0] = phi_f + dt * filt[1]
+    filt[3] = dth_f + dt * ddth_f
+    filt[2] = th_f + dt * filt[3]
+
+    # Rotation (eqs. 12 with the errata fixed, 78-79): U = J_kk (-f_k0 + upsilon1' + upsilon2).
+    jxx, jyy, jzz, jr = J[0, 0], J[1, 1], J[2, 2], af[J_ROTOR]
+    f_phi = ((jyy - jzz) * dtheta * dpsi - jr * omega_r * dtheta
+             - af[K_AF_X] * dphi * abs(dphi)) / jxx
+    f_theta = ((jzz - jxx) * dphi * dpsi + jr * omega_r * dphi
+               - af[K_AF_Y] * dtheta * abs(dtheta)) / jyy
+    f_psi = ((jxx - jyy) * dphi * dtheta - af[K_AF_Z] * dpsi * abs(dpsi)) / jzz
+    a_phi = _channel(3, law, dt, phi, dphi, phi_f, dphi_f, ddphi_f, gains, integral, diag)
+    a_th = _channel(4, law, dt, theta, dtheta, th_f, dth_f, ddth_f, gains, integral, diag)
+    a_psi = _channel(5, law, dt, psi, dpsi, psi_d, ref[10], ref[11], gains, integral, diag)
+    u[0] = u1
+    u[1] = jxx * (-f_phi + a_phi)
+    u[2] = jyy * (-f_theta + a_th)
+    u[3] = jzz * (-f_psi + a_psi)
+
+    diag[D_UX], diag[D_UY] = ux, uy
+    diag[D_ATT], diag[D_ATT + 1], diag[D_ATT + 2] = phi_f, th_f, psi_d
+    diag[D_RAW], diag[D_RAW + 1] = phi_d, theta_d

@@ -1,0 +1,174 @@
+"""The morphing manager: which configuration the arms are in, transitions between them, and
+the servo PIDs that drive the arms (paper Table 1, eq. 77, Table 3).
+
+A transition moves the four servo set points from where they are to the target configuration
+linearly over the requested time (0: a step, as fast as the servos go, which is what the paper
+feeds its PIDs). A target that the allocation cannot hover, at the end or anywhere on the way,
+is refused before anything moves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from autopilot.airframe import Airframe
+from autopilot.allocation import hover_feasible
+from autopilot.io import SIGMA, SIGMA_RATE
+from autopilot.params import ParamTable
+from autopilot.wire import CONFIG_BY_ID, CONFIG_NONE, CONFIGURATIONS, SIGMA_MAX, SIGMA_MIN
+
+#: The arms count as in place within this angle and below this rate.
+SETTLE_ANGLE, SETTLE_RATE = 0.02, 0.1
+#: A transition that has not settled this long after its ramp ended has failed.
+SETTLE_TIMEOUT_S = 3.0
+#: Points along the path at which hover feasibility is checked.
+PATH_CHECKS = 16
+
+
+@njit(cache=True)
+def servo_pid(
+    dt: float,
+    setpoint: np.ndarray,
+    sensors: np.ndarray,
+    gains: np.ndarray,
+    integral: np.ndarray,
+    volts: np.ndarray,
+) -> None:
+    """U_s = kp e + ki int(e) - kd sigma' per arm (derivative on the measurement, so a set-point
+    step gives no kick), saturated at +-v_max with clamping anti-windup.
+    ``gains`` = [kp, ki, kd, v_max]; ``sensors`` in the autopilot.io layout."""
+    kp, ki, kd, v_max = gains[0], gains[1], gains[2], gains[3]
+    for i in range(4):
+        e = setpoint[i] - sensors[16 + i]
+        v = kp * e + ki * integral[i] - kd * sensors[20 + i]
+        if v > v_max:
+            v = v_max
+        elif v < -v_max:
+            v = -v_max
+        else:
+            integral[i] += e * dt
+        volts[i] = v
+
+
+def config_of(sigma: np.ndarray, tol: float = SETTLE_ANGLE) -> int:
+    """Id of the configuration whose arm angles are all within ``tol`` of ``sigma``, else 0."""
+    for c in CONFIGURATIONS:
+        if np.all(np.abs(np.asarray(c.sigma) - sigma) <= tol):
+            return c.id
+    return CONFIG_NONE
+
+
+class MorphingManager:
+    def __init__(self, airframe: Airframe, params: ParamTable, sigma0: np.ndarray) -> None:
+        self.airframe = airframe
+        self.params = params
+        self.sigma_setpoint = np.array(sigma0, dtype=np.float64)
+        self.servo_v = np.zeros(4)
+        self._integral = np.zeros(4)
+        self._servo_gains = np.zeros(4)
+        self._load_gains()
+        params.subscribe(lambda name, _v: self._load_gains() if name.startswith("SRV_") else None)
+        self._start = self.sigma_setpoint.copy()
+        self._goal = self.sigma_setpoint.copy()
+        self._t0_us = 0
+        self._duration_s = 0.0
+        self.status = "idle"  #: "idle" | "moving" | "done" | "failed"
+        self.progress = 1.0
+        self.target_config = config_of(self.sigma_setpoint)
+        self.current_config = self.target_config
+        self.reason = ""  #: why the last transition failed
+
+    def _load_gains(self) -> None:
+        self._servo_gains[:] = [self.params[n] for n in ("SRV_KP", "SRV_KI", "SRV_KD", "SRV_V_MAX")]
+
+    # -- requests ---------------------------------------------------------------------------
+
+    def request(self, t_us: int, config_id: int, duration_s: float | None = None) -> str | None:
+        """Start a transition to configuration ``config_id``; None when accepted, else why not."""
+        if isinstance(config_id, float):
+            if not math.isfinite(config_id) or config_id != int(config_id):
+                return f"invalid configuration id {config_id!r}"
+            config_id = int(config_id)
+        if config_id not in CONFIG_BY_ID:
+            valid = ", ".join(f"{c.id} {c.name}" for c in CONFIGURATIONS)
+            return f"invalid configuration id {config_id} (valid: {valid})"
+        return self._start_move(t_us, np.array(CONFIG_BY_ID[config_id].sigma), duration_s,
+                                config_id)
+
+    def request_arm(self, t_us: int, arm: int, angle: float) -> str | None:
+        """Move one arm (0..3) to ``angle`` [rad]; None when accepted, else why not."""
+        if not isinstance(arm, int) or not 0 <= arm <= 3:
+            return f"invalid arm {arm!r} (valid: 0..3)"
+        if not math.isfinite(angle) or not SIGMA_MIN <= angle <= SIGMA_MAX:
+            return f"arm angle {angle!r} outside [{SIGMA_MIN}, {SIGMA_MAX:.4f}] rad"
+        goal = self._goal.copy() if self.status == "moving" else self.sigma_setpoint.copy()
+        goal[arm] = angle
+        return self._start_move(t_us, goal, None, config_of(goal, 1e-9))
+
+    def cancel(self, t_us: int) -> bool:
+        """Stop a running transition where the set points are; True if one was running."""
+        if self.status != "moving":
+            return False
+        self._goal = self.sigma_setpoint.copy()
+        self._fail("cancelled")
+        return True
+
+    def _start_move(
+        self, t_us: int, goal: np.ndarray, duration_s: float | None, config_id: int
+    ) -> str | None:
+        if self.status == "moving":
+            return "a transition is already running"
+        if duration_s is None or not math.isfinite(duration_s) or duration_s == 0.0:
+            duration_s = self.params["MORPH_TIME"]
+        if duration_s < 0 or duration_s > self.params.spec("MORPH_TIME").hi:
+            return f"transition time {duration_s:g} s outside [0, 30] s"
+        margin = self.params["MORPH_HOV_MRG"]
+        for k in range(1, PATH_CHECKS + 1):
+            sigma = self.sigma_setpoint + (goal - self.sigma_setpoint) * (k / PATH_CHECKS)
+            ok, why = hover_feasible(sigma, self.airframe, margin)
+            if not ok:
+                where = "the target" if k == PATH_CHECKS else f"{k / PATH_CHECKS:.0%} of the way"
+                return f"cannot hover at {where}: {why}"
+        self._start = self.sigma_setpoint.copy()
+        self._goal = goal
+        self._t0_us = t_us
+        self._duration_s = float(duration_s)
+        self.target_config = config_id
+        self.current_config = CONFIG_NONE
+        self.status = "moving"
+        self.progress = 0.0
+        self.reason = ""
+        return None
+
+    def _fail(self, reason: str) -> None:
+        self.status = "failed"
+        self.reason = reason
+
+    # -- every tick -------------------------------------------------------------------------
+
+    def update(self, t_us: int, dt: float, sensors: np.ndarray) -> np.ndarray:
+        """Advance the set points and the servo PIDs; returns the servo voltages."""
+        if self.status == "moving":
+            sigma, rate = sensors[SIGMA], sensors[SIGMA_RATE]
+            elapsed = (t_us - self._t0_us) * 1e-6
+            ramp = 1.0 if self._duration_s <= 0.0 else min(elapsed / self._duration_s, 1.0)
+            self.sigma_setpoint[:] = self._start + (self._goal - self._start) * ramp
+            settled = bool(
+                ramp >= 1.0
+                and np.all(np.abs(sigma - self._goal) < SETTLE_ANGLE)
+                and np.all(np.abs(rate) < SETTLE_RATE)
+            )
+            travel = float(np.max(np.abs(self._goal - self._start)))
+            moved = float(np.max(np.abs(sigma - self._start)))
+            self.progress = 1.0 if settled else min(moved / travel, 0.99) if travel > 0 else 0.99
+            if settled:
+                self.status = "done"
+                self.current_config = config_of(sigma)
+            elif elapsed > self._duration_s + SETTLE_TIMEOUT_S:
+                self._fail("the arms did not reach the target in time")
+        servo_pid(dt, self.sigma_setpoint, sensors, self._servo_gains, self._integral,
+                  self.servo_v)
+        return self.servo_v

@@ -1,0 +1,205 @@
+"""Every parameter of the simulated world in one typed, documented place, loadable from TOML.
+
+The defaults are Table 2 of the paper and the assumptions of model-spec §3, §6-§8 (the file
+``sitl/default.toml`` shows them all with their sources). A TOML file overrides any subset;
+unknown keys and invalid values are refused with a message naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot.airframe import Airframe
+from autopilot.wire import CONFIG_BY_NAME
+
+DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
+
+
+def _finite(section: str, name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{section}.{name} must be a finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Actuators:
+    motor_tau: float = 0.0  #: rotor first-order lag [s]; 0: algebraic, as the paper
+    servo_gain: float = 1.0  #: servo plant K_s in sigma/U = K_s / (s (tau_s s + 1)) [rad/(V s)]
+    servo_tau: float = 0.0222  #: servo plant time constant tau_s [s]
+    servo_v_max: float = 6.0  #: drive voltage limit of the servo amplifier [V]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _finite("actuators", f.name, getattr(self, f.name))
+        if self.motor_tau < 0:
+            raise ValueError("actuators.motor_tau must not be negative")
+        for name in ("servo_gain", "servo_tau", "servo_v_max"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"actuators.{name} must be > 0")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """One disturbance vector d(t) (three components)."""
+
+    kind: str = "sine"  #: off | constant | sine | random
+    amplitude: tuple[float, float, float] = (0.5, 0.5, 0.5)  #: per axis
+    omega: float = 0.5  #: angular frequency of "sine" [rad/s]
+    components: int = 5  #: number of random sinusoids of "random"
+    omega_max: float = 1.0  #: highest angular frequency of "random" [rad/s]
+
+    def __post_init__(self) -> None:
+        if self.kind not in DISTURBANCE_KINDS:
+            raise ValueError(
+                f"disturbance kind {self.kind!r} unknown "
+                f"(choose from {', '.join(DISTURBANCE_KINDS)})"
+            )
+        if len(self.amplitude) != 3:
+            raise ValueError("disturbance amplitude must have three components")
+        for a in self.amplitude:
+            _finite("disturbance", "amplitude", a)
+        for name in ("omega", "omega_max"):
+            _finite("disturbance", name, getattr(self, name))
+        if not isinstance(self.components, int) or not 1 <= self.components <= 50:
+            raise ValueError("disturbance components must be an integer in [1, 50]")
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """Terms the paper neglects (model-spec §3.6, §5.1); all off reproduces the paper."""
+
+    inertia_rate: bool = False  #: -J'(sigma) Omega
+    arm_momentum: bool = False  #: reaction of the arms' angular momentum about z_b
+    rotor_reaction: bool = False  #: rotor spin-up reaction torque
+    quadratic_friction: bool = False  #: paper-literal K_af Omega^2 instead of Omega |Omega|
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not isinstance(getattr(self, f.name), bool):
+                raise ValueError(f"fidelity.{f.name} must be true or false")
+
+
+@dataclass(frozen=True)
+class Initial:
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: CoG, world ENU [m]
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m/s]
+    yaw: float = 0.0  #: [rad]
+    configuration: str = "X"
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity"):
+            vec = getattr(self, name)
+            if len(vec) != 3:
+                raise ValueError(f"initial.{name} must have three components")
+            for v in vec:
+                _finite("initial", name, v)
+        _finite("initial", "yaw", self.yaw)
+        if self.configuration not in CONFIG_BY_NAME:
+            raise ValueError(
+                f"initial.configuration {self.configuration!r} unknown "
+                f"(choose from {', '.join(CONFIG_BY_NAME)})"
+            )
+        if self.position[2] < 0:
+            raise ValueError("initial.position z must not be below the ground (z >= 0)")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    airframe: Airframe = field(default_factory=Airframe)
+    actuators: Actuators = field(default_factory=Actuators)
+    d1: Disturbance = field(default_factory=Disturbance)  #: translation [m/s^2]
+    d2: Disturbance = field(
+        default_factory=lambda: Disturbance(amplitude=(0.01, 0.01, 0.01))
+    )  #: rotation [rad/s^2]
+    fidelity: Fidelity = field(default_factory=Fidelity)
+    initial: Initial = field(default_factory=Initial)
+    seed: int = 0  #: seed of the random disturbance
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+_SECTIONS = {
+    "airframe": Airframe, "actuators": Actuators, "d1": Disturbance, "d2": Disturbance,
+    "fidelity": Fidelity, "initial": Initial,
+}
+
+
+def _build(cls: type, section: str, values: dict, base: Any) -> Any:
+    known = {f.name for f in fields(cls)}
+    unknown = set(values) - known
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {', '.join(sorted(unknown))} in [{section}] "
+            f"(valid: {', '.join(sorted(known))})"
+        )
+    merged = {**asdict(base), **values}
+    for key, value in merged.items():
+        if isinstance(value, list):
+            merged[key] = tuple(value)
+    try:
+        return cls(**merged)
+    except ValueError as exc:
+        message = str(exc)
+        raise ValueError(
+            message if message.startswith(section) else f"[{section}] {message}"
+        ) from None
+
+
+def config_from_dict(data: dict, base: SimConfig | None = None) -> SimConfig:
+    """A SimConfig from nested dicts (the TOML layout); ValueError naming a bad field."""
+    base = base or SimConfig()
+    unknown = set(data) - set(_SECTIONS) - {"seed"}
+    if unknown:
+        raise ValueError(
+            f"unknown section(s) {', '.join(sorted(unknown))} "
+            f"(valid: {', '.join([*_SECTIONS, 'seed'])})"
+        )
+    parts = {}
+    for section, cls in _SECTIONS.items():
+        parts[section] = _build(cls, section, data.get(section, {}), getattr(base, section))
+    seed = data.get("seed", base.seed)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return SimConfig(**parts, seed=seed)
+
+
+def load_config(path: str | Path | None = None) -> SimConfig:
+    """The embedded defaults, overridden by the TOML file at ``path`` if given."""
+    if path is None:
+        return SimConfig()
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"parameter file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"parameter file {path} is not valid TOML: {exc}") from None
+    try:
+        return config_from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def disturbance_terms(d: Disturbance, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """d(t) = offset + sum_j amp_j sin(w_j t + phase_j) per axis, as arrays (3,) and (3, K)
+    for the plant kernel; "random" draws frequencies and phases from ``rng``."""
+    amp = np.asarray(d.amplitude, dtype=np.float64)
+    offset = np.zeros(3)
+    k = d.components if d.kind == "random" else 1
+    a, w, ph = np.zeros((3, k)), np.zeros((3, k)), np.zeros((3, k))
+    if d.kind == "constant":
+        offset[:] = amp
+    elif d.kind == "sine":
+        a[:, 0], w[:, 0] = amp, d.omega
+    elif d.kind == "random":
+        weights = rng.uniform(0.5, 1.0, size=(3, k))
+        a[:] = amp[:, None] * weights / weights.sum(axis=1, keepdims=True)
+        w[:] = rng.uniform(0.05, d.omega_max, size=(3, k))
+        ph[:] = rng.uniform(0.0, 2.0 * math.pi, size=(3, k))
+    return offset, a, w, ph

@@ -1,0 +1,311 @@
+"""The simulated vehicle: Newton-Euler rigid body with the morphing frame, rotors, servos,
+disturbances and the ground, integrated by fixed-step RK4 (model-spec §5.1, §6, §8).
+
+The state vector has the autopilot's sensor layout (``autopilot.io``): position, velocity,
+ZYX Euler angles, body rates, rotor speeds, arm angles and arm rates. The frame geometry is the
+autopilot's own code (``autopilot.airframe``) evaluated with the plant's true parameters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from autopilot.airframe import (
+    B_THRUST,
+    GRAVITY,
+    J_ROTOR,
+    K_AF_X,
+    K_AF_Y,
+    K_AF_Z,
+    K_DF_X,
+    K_DF_Y,
+    K_DF_Z,
+    K_DRAG,
+    M_ARM,
+    M_MOTOR,
+    OMEGA_MAX,
+    OMEGA_MIN,
+    SPIN,
+    D,
+    mass_properties,
+    total_mass,
+)
+from autopilot.allocation import hover_speeds
+from autopilot.io import STATE_LEN
+from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
+from sitl.config import SimConfig, disturbance_terms
+
+# Plant settings vector.
+P_MOTOR_TAU, P_SERVO_K, P_SERVO_TAU, P_SERVO_V = 0, 1, 2, 3
+P_JDOT, P_ARM_MOMENTUM, P_ROTOR_REACTION, P_QUAD_FRICTION = 4, 5, 6, 7
+P_LEN = 8
+
+#: Touching the ground faster than this, or this tilted, is a crash.
+CRASH_SPEED, CRASH_TILT = 3.0, math.radians(60.0)
+#: Step of the finite difference for J'(sigma) [s].
+_JDOT_H = 1e-4
+
+STATUS_FLYING, STATUS_GROUND, STATUS_CRASHED = 0, 1, 2
+
+
+@njit(cache=True)
+def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = J^-1 b for a symmetric positive definite 3x3 J (Cramer's rule)."""
+    a00, a01, a02, a11, a12, a22 = J[0, 0], J[0, 1], J[0, 2], J[1, 1], J[1, 2], J[2, 2]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    out[0] = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det
+    out[1] = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det
+    out[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+
+
+@njit(cache=True)
+def disturbance_at(
+    t: float, off: np.ndarray, amp: np.ndarray, w: np.ndarray, ph: np.ndarray, out: np.ndarray
+) -> None:
+    """out[0:3] = d1(t), out[3:6] = d2(t)."""
+    for k in range(6):
+        v = off[k]
+        for j in range(amp.shape[1]):
+            if amp[k, j] != 0.0:
+                v += amp[k, j] * math.sin(w[k, j] * t + ph[k, j])
+        out[k] = v
+
+
+@njit(cache=True)
+def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
+    return min(max(cmd[4 + i], -pp[P_SERVO_V]), pp[P_SERVO_V])
+
+
+@njit(cache=True)
+def derivatives(
+    s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, af: np.ndarray, pp: np.ndarray,
+    ds: np.ndarray,
+) -> None:
+    """ds = ds/dt of the state ``s`` under actuator commands ``cmd`` and disturbance ``dist``."""
+    m, g = total_mass(af), af[GRAVITY]
+    cog, J, r = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3))
+    sigma = s[16:20]
+    mass_properties(sigma, af, cog, J, r)
+
+    # Rotors: algebraic unless a lag is set; thrust and torques from the actual speeds.
+    u1 = tx = ty = tz = 0.0
+    omega_r = 0.0
+    spin_up = 0.0
+    for i in range(4):
+        w = s[12 + i]
+        f = af[B_THRUST] * w * w
+        u1 += f
+        tx += f * r[i, 1]
+        ty -= f * r[i, 0]
+        tz -= af[K_DRAG] * SPIN[i] * w * w
+        omega_r += SPIN[i] * w
+        if pp[P_MOTOR_TAU] > 0.0:
+            w_cmd = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
+            ds[12 + i] = (w_cmd - w) / pp[P_MOTOR_TAU]
+            spin_up += SPIN[i] * ds[12 + i]
+        else:
+            ds[12 + i] = 0.0
+
+    # Servos: sigma'' = (K_s V - sigma') / tau_s.
+    arm_acc = 0.0
+    arm_rate = 0.0
+    for i in range(4):
+        ds[16 + i] = s[20 + i]
+        ds[20 + i] = (pp[P_SERVO_K] * _servo_volts(cmd, pp, i) - s[20 + i]) / pp[P_SERVO_TAU]
+        arm_acc += ds[20 + i]
+        arm_rate += s[20 + i]
+
+    # Translation: m v' = R e3 U1 - m g e3 - K_df v + m d1.
+    phi, theta, psi = s[6], s[7], s[8]
+    sf, cf, st, ct, sp, cp = (math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta),
+                              math.sin(psi), math.cos(psi))
+    ds[0], ds[1], ds[2] = s[3], s[4], s[5]
+    ds[3] = (u1 * (cf * st * cp + sf * sp) - af[K_DF_X] * s[3]) / m + dist[0]
+    ds[4] = (u1 * (cf * st * sp - sf * cp) - af[K_DF_Y] * s[4]) / m + dist[1]
+    ds[5] = (u1 * cf * ct - af[K_DF_Z] * s[5]) / m - g + dist[2]
+
+    # Attitude kinematics: eta' = W(eta) Omega.
+    p, q, rr = s[9], s[10], s[11]
+    tt = st / ct
+    ds[6] = p + sf * tt * q + cf * tt * rr
+    ds[7] = cf * q - sf * rr
+    ds[8] = (sf * q + cf * rr) / ct
+
+    # Rotation: J Omega' = -Omega x (J Omega) - Omega x h_r + tau - K_af Omega|Omega| + J d2.
+    Jw0 = J[0, 0] * p + J[0, 1] * q + J[0, 2] * rr
+    Jw1 = J[1, 0] * p + J[1, 1] * q + J[1, 2] * rr
+    Jw2 = J[2, 0] * p + J[2, 1] * q + J[2, 2] * rr
+    hz = af[J_ROTOR] * omega_r
+    if pp[P_ARM_MOMENTUM] > 0.0:
+        j_arm = af[M_ARM] * af[D] ** 2 / 3.0 + af[M_MOTOR] * af[D] ** 2
+        hz += j_arm * arm_rate
+        tz -= j_arm * arm_acc
+    if pp[P_ROTOR_REACTION] > 0.0:
+        tz -= af[J_ROTOR] * spin_up
+    if pp[P_QUAD_FRICTION] > 0.0:
+        fp, fq, fr = p * p, q * q, rr * rr
+    else:
+        fp, fq, fr = p * abs(p), q * abs(q), rr * abs(rr)
+    rhs = np.empty(3)
+    rhs[0] = -(q * Jw2 - rr * Jw1) - q * hz + tx - af[K_AF_X] * fp
+    rhs[1] = -(rr * Jw0 - p * Jw2) + p * hz + ty - af[K_AF_Y] * fq
+    rhs[2] = -(p * Jw1 - q * Jw0) + tz - af[K_AF_Z] * fr
+    for k in range(3):
+        rhs[k] += J[k, 0] * dist[3] + J[k, 1] * dist[4] + J[k, 2] * dist[5]
+    if pp[P_JDOT] > 0.0:
+        # -J'(sigma) Omega, J' by a forward difference along the arm rates.
+        J2 = np.zeros((3, 3))
+        mass_properties(sigma + _JDOT_H * s[20:24], af, cog, J2, r)
+        for k in range(3):
+            rhs[k] -= ((J2[k, 0] - J[k, 0]) * p + (J2[k, 1] - J[k, 1]) * q
+                       + (J2[k, 2] - J[k, 2]) * rr) / _JDOT_H
+    dw = np.empty(3)
+    _solve3(J, rhs, dw)
+    ds[9], ds[10], ds[11] = dw[0], dw[1], dw[2]
+
+
+@njit(cache=True)
+def rk4_step(
+    t: float, dt: float, s: np.ndarray, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray,
+    d_off: np.ndarray, d_amp: np.ndarray, d_w: np.ndarray, d_ph: np.ndarray,
+) -> int:
+    """Advance ``s`` in place by one step of ``dt``; returns STATUS_*."""
+    n = s.shape[0]
+    if pp[P_MOTOR_TAU] <= 0.0:
+        for i in range(4):
+            s[12 + i] = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
+    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    dist, tmp = np.empty(6), np.empty(n)
+    disturbance_at(t, d_off, d_amp, d_w, d_ph, dist)
+    derivatives(s, cmd, dist, af, pp, k1)
+    disturbance_at(t + 0.5 * dt, d_off, d_amp, d_w, d_ph, dist)
+    for k in range(n):
+        tmp[k] = s[k] + 0.5 * dt * k1[k]
+    derivatives(tmp, cmd, dist, af, pp, k2)
+    for k in range(n):
+        tmp[k] = s[k] + 0.5 * dt * k2[k]
+    derivatives(tmp, cmd, dist, af, pp, k3)
+    disturbance_at(t + dt, d_off, d_amp, d_w, d_ph, dist)
+    for k in range(n):
+        tmp[k] = s[k] + dt * k3[k]
+    derivatives(tmp, cmd, dist, af, pp, k4)
+    for k in range(n):
+        s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+
+    for k in range(n):
+        if not math.isfinite(s[k]):
+            return STATUS_CRASHED
+    # Servo hard stops.
+    for i in range(4):
+        if s[16 + i] < SIGMA_MIN:
+            s[16 + i], s[20 + i] = SIGMA_MIN, max(s[20 + i], 0.0)
+        elif s[16 + i] > SIGMA_MAX:
+            s[16 + i], s[20 + i] = SIGMA_MAX, min(s[20 + i], 0.0)
+    # Ground: no passing through; resting when the thrust cannot lift the vehicle.
+    if s[2] > 0.0:
+        return STATUS_FLYING
+    tilt = math.acos(min(1.0, math.cos(s[6]) * math.cos(s[7])))
+    if s[5] < -CRASH_SPEED or tilt > CRASH_TILT:
+        return STATUS_CRASHED
+    s[2] = 0.0
+    if s[5] < 0.0:
+        s[5] = 0.0
+    if k4[5] <= 0.0:  # the thrust cannot lift it: it rests on the ground
+        s[3] = s[4] = s[5] = 0.0
+        s[6] = s[7] = 0.0
+        s[9] = s[10] = s[11] = 0.0
+        return STATUS_GROUND
+    return STATUS_FLYING
+
+
+class Plant:
+    """The true vehicle. ``state`` follows the autopilot.io layout."""
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config = config or SimConfig()
+        self.af = config.airframe.packed()
+        act, fid = config.actuators, config.fidelity
+        self.pp = np.zeros(P_LEN)
+        self.pp[P_MOTOR_TAU] = act.motor_tau
+        self.pp[P_SERVO_K], self.pp[P_SERVO_TAU] = act.servo_gain, act.servo_tau
+        self.pp[P_SERVO_V] = act.servo_v_max
+        self.pp[P_JDOT] = fid.inertia_rate
+        self.pp[P_ARM_MOMENTUM] = fid.arm_momentum
+        self.pp[P_ROTOR_REACTION] = fid.rotor_reaction
+        self.pp[P_QUAD_FRICTION] = fid.quadratic_friction
+        rng = np.random.default_rng(config.seed)
+        t1, t2 = disturbance_terms(config.d1, rng), disturbance_terms(config.d2, rng)
+        k = max(t1[1].shape[1], t2[1].shape[1])
+
+        def stack(i: int) -> np.ndarray:
+            if i == 0:
+                return np.concatenate([t1[0], t2[0]])
+            out = np.zeros((6, k))
+            out[:3, : t1[i].shape[1]], out[3:, : t2[i].shape[1]] = t1[i], t2[i]
+            return out
+
+        self._dist = tuple(stack(i) for i in range(4))
+        self.state = np.zeros(STATE_LEN)
+        self.status = STATUS_FLYING
+        self.crash_reason = ""
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the configured initial state: at rest on the ground, or flying if the
+        initial position is above it (rotors then start at their hover speeds)."""
+        ini = self.config.initial
+        s = self.state
+        s[:] = 0.0
+        s[0:3] = ini.position
+        s[3:6] = ini.velocity
+        s[8] = ini.yaw
+        s[16:20] = CONFIG_BY_NAME[ini.configuration].sigma
+        if ini.position[2] > 0.0:
+            w2 = np.zeros(4)
+            hover_speeds(s[16:20].copy(), self.af, w2)
+            s[12:16] = np.sqrt(np.maximum(w2, 0.0))
+            self.status = STATUS_FLYING
+        else:
+            self.status = STATUS_GROUND
+        self.crash_reason = ""
+
+    @property
+    def on_ground(self) -> bool:
+        return self.status == STATUS_GROUND
+
+    @property
+    def crashed(self) -> bool:
+        return self.status == STATUS_CRASHED
+
+    def step(self, t_us: int, dt_us: int, cmd: np.ndarray) -> int:
+        """Advance by ``dt_us`` from time ``t_us`` under ``cmd``; a crashed plant stays put."""
+        if self.status == STATUS_CRASHED:
+            return self.status
+        status = rk4_step(t_us * 1e-6, dt_us * 1e-6, self.state, cmd, self.af, self.pp,
+                          *self._dist)
+        if status == STATUS_CRASHED:
+            s = self.state
+            if not np.all(np.isfinite(s)):
+                self.crash_reason = "numerical blow-up of the plant state"
+            else:
+                self.crash_reason = (
+                    f"hit the ground at {-s[5]:.1f} m/s, tilt "
+                    f"{math.degrees(math.acos(min(1.0, math.cos(s[6]) * math.cos(s[7])))):.0f} deg"
+                )
+        self.status = status
+        return status
+
+    def disturbance(self, t_us: int) -> np.ndarray:
+        """[d1, d2] at ``t_us`` (for logging and tests)."""
+        out = np.zeros(6)
+        disturbance_at(t_us * 1e-6, *self._dist, out)
+        return out

@@ -1,0 +1,158 @@
+"""The paper's two scenarios as data (model-spec §10; the paper gives no numbers).
+
+The offline run flies them by feeding ``reference`` to the autopilot and the fold schedule to
+its morphing manager; the mission scripts turn the same waypoints, timings and fold points into
+a MAVLink mission. Change them here and both follow.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from sitl.config import Initial
+
+Vec3 = tuple[float, float, float]
+
+
+def quintic(tau: float) -> tuple[float, float, float]:
+    """Minimum-jerk blend s(tau) on [0, 1] with zero rate and acceleration at both ends:
+    (s, ds/dtau, d2s/dtau2)."""
+    tau = min(max(tau, 0.0), 1.0)
+    t2, t3 = tau * tau, tau * tau * tau
+    return (10 * t3 - 15 * t2 * t2 + 6 * t3 * t2,
+            30 * t2 - 60 * t3 + 30 * t2 * t2,
+            60 * tau - 180 * t2 + 120 * t3)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A straight leg to ``end``, flown in ``duration_s`` by a quintic blend, in configuration
+    ``config`` (switched to at the start of the leg)."""
+
+    end: Vec3
+    duration_s: float
+    config: str
+
+
+@dataclass(frozen=True)
+class WaypointScenario:
+    name: str
+    start: Vec3
+    segments: tuple[Segment, ...]
+    description: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return sum(s.duration_s for s in self.segments)
+
+    @property
+    def initial(self) -> Initial:
+        return Initial(position=self.start, configuration=self.segments[0].config)
+
+    @property
+    def fold_schedule(self) -> tuple[tuple[float, str], ...]:
+        """(time, configuration) of every change of configuration."""
+        out, t, current = [], 0.0, self.segments[0].config
+        for seg in self.segments:
+            if seg.config != current:
+                out.append((t, seg.config))
+                current = seg.config
+            t += seg.duration_s
+        return tuple(out)
+
+    @cached_property
+    def _legs(self) -> tuple[tuple[float, float, Vec3, Vec3], ...]:
+        """(start time, duration, begin, end - begin) of every leg."""
+        legs, t0, begin = [], 0.0, self.start
+        for seg in self.segments:
+            delta = tuple(e - b for e, b in zip(seg.end, begin, strict=True))
+            legs.append((t0, seg.duration_s, begin, delta))
+            t0, begin = t0 + seg.duration_s, seg.end
+        return tuple(legs)
+
+    def reference(self, t: float, ref: np.ndarray) -> None:
+        """Fill the autopilot.reference vector at time ``t`` [s] (plain floats: every tick)."""
+        ref[:] = 0.0
+        for t0, T, begin, delta in self._legs:
+            if t < t0 + T:
+                s, ds, dds = quintic((t - t0) / T)
+                for k in range(3):
+                    ref[k] = begin[k] + s * delta[k]
+                    ref[3 + k] = ds / T * delta[k]
+                    ref[6 + k] = dds / (T * T) * delta[k]
+                return
+        ref[0:3] = self.segments[-1].end
+
+
+@dataclass(frozen=True)
+class CircleScenario:
+    name: str
+    radius: float
+    period_s: float
+    altitude: float
+    duration_s: float
+    config: str = "X"
+    description: str = ""
+
+    @property
+    def initial(self) -> Initial:
+        w = 2 * math.pi / self.period_s
+        return Initial(
+            position=(self.radius, 0.0, self.altitude),
+            velocity=(0.0, self.radius * w, 0.0),
+            configuration=self.config,
+        )
+
+    @property
+    def fold_schedule(self) -> tuple[tuple[float, str], ...]:
+        return ()
+
+    def reference(self, t: float, ref: np.ndarray) -> None:
+        w, R = 2 * math.pi / self.period_s, self.radius
+        c, s = math.cos(w * t), math.sin(w * t)
+        ref[:] = 0.0
+        ref[0:3] = (R * c, R * s, self.altitude)
+        ref[3:6] = (-R * w * s, R * w * c, 0.0)
+        ref[6:9] = (-R * w * w * c, -R * w * w * s, 0.0)
+
+
+Scenario = WaypointScenario | CircleScenario
+
+SQUARE = WaypointScenario(
+    name="square",
+    start=(0.0, 0.0, 0.0),
+    segments=(
+        Segment((0.0, 0.0, 2.0), 10.0, "X"),  # ascent
+        Segment((2.0, 0.0, 2.0), 10.0, "Y"),  # side 1
+        Segment((2.0, 2.0, 2.0), 10.0, "YI"),  # side 2
+        Segment((0.0, 2.0, 2.0), 10.0, "H"),  # side 3
+        Segment((0.0, 0.0, 2.0), 10.0, "T"),  # side 4
+        Segment((0.0, 0.0, 0.0), 10.0, "O"),  # descent
+    ),
+    description="scenario 1: 2 m square at 2 m, X->Y->YI->H->T->O at the corners (60 s)",
+)
+
+CIRCLE = CircleScenario(
+    name="circle",
+    radius=1.5,
+    period_s=20.0,
+    altitude=2.0,
+    duration_s=40.0,
+    description="scenario 2: circle R 1.5 m at 2 m, 20 s per lap, two laps, X (40 s)",
+)
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (SQUARE, CIRCLE)}
+
+
+def scenario(name: str) -> Scenario:
+    """The scenario called ``name``; ValueError listing the valid ones."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown scenario {name!r} (choose from {', '.join(SCENARIOS)})"
+        ) from None
