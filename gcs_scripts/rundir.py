@@ -1,0 +1,369 @@
+"""Run directories (docs/run-directory.md): the reader the report uses and the writer that the
+offline run and the capture share.
+
+The reader decodes every stream with the directory's own ``schema.json``, never with the
+in-process ``autopilot.wire.RECORDS``: a capture made by an older or newer writer is read by the
+layout it was written with, and a record version this reader does not know is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import warnings
+from collections.abc import Iterable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autopilot import wire
+
+MANIFEST_NAME = "manifest.json"
+SCHEMA_NAME = "schema.json"
+STREAMS_DIR = "streams"
+#: The topics the report needs; ``open_run`` checks them at once so a bad directory fails early.
+REPORT_TOPICS: tuple[str, ...] = ("state", "reference", "control")
+
+
+class RunDirError(Exception):
+    """A run directory that cannot be read: the message names the path and, if any, the topic."""
+
+
+class TruncatedStreamWarning(UserWarning):
+    """A stream ends in the middle of a record (e.g. a capture cut by a signal); the whole records
+    before the cut were loaded."""
+
+
+def stream_path(run_dir: str | os.PathLike, topic: str) -> Path:
+    """Where the samples of ``topic`` live inside a run directory."""
+    return Path(run_dir) / STREAMS_DIR / f"{topic}.bin"
+
+
+def _read_json(path: Path, what: str) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RunDirError(f"{path.parent}: no {path.name} ({what} missing)") from None
+    except OSError as exc:
+        raise RunDirError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise RunDirError(f"{path}: {what} is not valid JSON ({exc})") from None
+
+
+def _dtypes_from_schema(schema: Any, path: Path) -> dict[str, np.dtype]:
+    """Validate a schema document and build one dtype per topic from it."""
+    if not isinstance(schema, dict) or "version" not in schema or "topics" not in schema:
+        raise RunDirError(f"{path}: not a record schema (needs 'version' and 'topics')")
+    version = schema["version"]
+    if version != wire.RECORD_VERSION:
+        raise RunDirError(
+            f"{path}: record version {version!r} is not known to this reader "
+            f"(it reads version {wire.RECORD_VERSION}); use a morphquad release of that version"
+        )
+    if schema.get("byte_order", "little") != "little":
+        raise RunDirError(f"{path}: byte order {schema['byte_order']!r} is not supported")
+    topics = schema["topics"]
+    if not isinstance(topics, dict):
+        raise RunDirError(f"{path}: 'topics' must map topic names to layouts")
+    dtypes = {}
+    for topic, layout in topics.items():
+        try:
+            dt = wire.dtype_from_schema(layout)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RunDirError(f"{path}: bad layout of topic {topic!r}: {exc}") from None
+        if "t_us" not in (dt.names or ()):
+            raise RunDirError(f"{path}: topic {topic!r} has no 't_us' field")
+        dtypes[topic] = dt
+    return dtypes
+
+
+class Run:
+    """A validated run directory: its manifest, its schema, and its streams loaded on demand."""
+
+    def __init__(self, path: Path, manifest: dict, schema: dict, dtypes: dict[str, np.dtype]):
+        self.path = path
+        self.manifest = manifest
+        self.schema = schema
+        self.dtypes = dtypes
+        self._streams: dict[str, np.ndarray] = {}
+        self._joins: dict[tuple[str, ...], dict[str, np.ndarray]] = {}
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.path)!r})"
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """The topics the schema describes."""
+        return tuple(self.dtypes)
+
+    @property
+    def label(self) -> str:
+        """A short name for legends: the manifest's controller, else the directory name."""
+        return str(self.manifest.get("controller") or self.path.name)
+
+    def stream(self, topic: str) -> np.ndarray:
+        """All whole records of ``topic`` as a numpy structured array (read once, then cached).
+
+        A file that ends mid-record loads the whole records and warns with
+        ``TruncatedStreamWarning``; a missing file or an unknown topic raises ``RunDirError``.
+        """
+        cached = self._streams.get(topic)
+        if cached is not None:
+            return cached
+        if topic not in self.dtypes:
+            raise RunDirError(
+                f"{self.path}: topic {topic!r} is not in {SCHEMA_NAME} "
+                f"(it has {', '.join(self.dtypes) or 'none'})"
+            )
+        dt = self.dtypes[topic]
+        path = stream_path(self.path, topic)
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            raise RunDirError(f"{path}: stream file of topic {topic!r} is missing") from None
+        count, trailing = divmod(size, dt.itemsize)
+        if trailing:
+            warnings.warn(
+                f"{path}: topic {topic!r} ends with {trailing} trailing bytes "
+                f"(a partial {dt.itemsize}-byte record); loaded the {count} whole records",
+                TruncatedStreamWarning,
+                stacklevel=2,
+            )
+        records = np.fromfile(path, dtype=dt, count=count) if count else np.zeros(0, dt)
+        self._streams[topic] = records
+        return records
+
+    def field(self, topic: str, name: str) -> np.ndarray:
+        """One field of a topic, with a clear error if this run's schema lacks it."""
+        records = self.stream(topic)
+        if name not in (records.dtype.names or ()):
+            raise RunDirError(f"{self.path}: topic {topic!r} has no field {name!r} in its schema")
+        return records[name]
+
+    def lost_samples(self, topic: str) -> int:
+        """Samples missing from a stream, from the gaps of its sequence numbers."""
+        seq = self.stream(topic)["seq"].astype(np.int64)
+        if seq.size < 2:
+            return 0
+        gaps = np.diff(seq) - 1
+        return int(gaps[gaps > 0].sum())
+
+    def join(self, topics: Iterable[str] = REPORT_TOPICS) -> dict[str, np.ndarray]:
+        """The samples of several topics that share a ``t_us``, aligned row by row.
+
+        The state after tick k is stamped (k+1) ms and the reference and control computed at
+        tick k are stamped k ms, so equal ``t_us`` pairs a reference/control with the state it
+        was computed from. Returns {topic: records} plus ``"t_us"``; all have the same length,
+        sorted by time. A repeated ``t_us`` within a topic keeps its first sample.
+        """
+        key = tuple(topics)
+        cached = self._joins.get(key)
+        if cached is not None:
+            return cached
+        if not key:
+            raise ValueError("join needs at least one topic")
+        t_common: np.ndarray | None = None
+        firsts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for topic in key:
+            t, first = np.unique(self.field(topic, "t_us"), return_index=True)
+            firsts[topic] = (t, first)
+            t_common = t if t_common is None else np.intersect1d(t_common, t, assume_unique=True)
+        assert t_common is not None
+        joined: dict[str, np.ndarray] = {"t_us": t_common}
+        for topic, (t, first) in firsts.items():
+            rows = first[np.searchsorted(t, t_common)]
+            joined[topic] = self.stream(topic)[rows]
+        self._joins[key] = joined
+        return joined
+
+
+def open_run(path: str | os.PathLike, require: Iterable[str] = REPORT_TOPICS) -> Run:
+    """Validate a run directory and return it; the topics in ``require`` are loaded at once.
+
+    Raises ``RunDirError`` (message naming the path and the topic) for: not a directory, no
+    manifest, no or bad schema, an unknown record version, a missing stream file.
+    """
+    root = Path(path)
+    if not root.exists():
+        raise RunDirError(f"{root}: no such directory")
+    if not root.is_dir():
+        raise RunDirError(f"{root}: not a directory")
+    if not (root / MANIFEST_NAME).is_file():
+        raise RunDirError(f"{root}: not a run directory (no {MANIFEST_NAME})")
+    manifest = _read_json(root / MANIFEST_NAME, "manifest")
+    if not isinstance(manifest, dict):
+        raise RunDirError(f"{root / MANIFEST_NAME}: the manifest must be a JSON object")
+    schema = _read_json(root / SCHEMA_NAME, "record schema")
+    run = Run(root, manifest, schema, _dtypes_from_schema(schema, root / SCHEMA_NAME))
+    for topic in require:
+        run.stream(topic)
+    return run
+
+
+# --- writer ------------------------------------------------------------------------------------
+
+
+def _jsonable(value: Any) -> Any:
+    """json.dumps ``default``: numpy scalars and arrays, paths."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def strict_json(value: Any) -> Any:
+    """Replace non-finite floats by None, so the file is strict JSON (NaN is not JSON)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    return value
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
+    """Write ``data`` as JSON through a temporary file and a rename: a reader sees the old file or
+    the whole new one, never half of it."""
+    path = Path(path)
+    plain = json.loads(json.dumps(data, default=_jsonable))  # numpy -> Python, once
+    text = json.dumps(strict_json(plain), indent=1, allow_nan=False) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+class RunWriter:
+    """Creates a run directory and appends records to its streams.
+
+    ``write`` collects records in memory and hands them to the kernel in large chunks of whole
+    records (never one syscall per record, never half a record); pending data also goes out
+    every ``flush_interval_s`` of wall time, so a process killed by a signal keeps all but the
+    last moments. ``close(manifest)`` flushes and writes ``manifest.json`` atomically; it is
+    the manifest that makes the directory a run directory.
+
+    ``manifest`` given at construction is written at once marked ``"complete": false`` so that
+    even a run killed before ``close`` can be reported.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        manifest: dict | None = None,
+        *,
+        chunk_bytes: int = 1 << 20,
+        flush_interval_s: float = 0.5,
+    ) -> None:
+        self.path = Path(path)
+        if (self.path / MANIFEST_NAME).exists() or any(
+            p.stat().st_size for p in (self.path / STREAMS_DIR).glob("*.bin")
+        ):
+            raise RunDirError(f"{self.path}: already holds a run; choose a new directory")
+        (self.path / STREAMS_DIR).mkdir(parents=True, exist_ok=True)
+        self._created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+        write_json_atomic(self.path / SCHEMA_NAME, wire.schema())
+        self._size = {t: dt.itemsize for t, dt in wire.RECORDS.items()}
+        self._dtype = dict(wire.RECORDS)
+        # Unbuffered files: our own chunks are the buffer, so each write() is whole records.
+        self._files = {t: open(stream_path(self.path, t), "ab", buffering=0) for t in wire.TOPICS}
+        self._pending: dict[str, list[bytes]] = {t: [] for t in wire.TOPICS}
+        self._pending_bytes = 0
+        self.counts: dict[str, int] = dict.fromkeys(wire.TOPICS, 0)
+        self._chunk_bytes = chunk_bytes
+        self._flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.closed = False
+        if manifest is not None:
+            self._write_manifest(manifest, complete=False)
+
+    def write(
+        self, topic: str, records: np.ndarray | np.void | bytes | bytearray | memoryview
+    ) -> None:
+        """Append whole records of ``topic``: a numpy array (or one ``np.void`` record) of its
+        wire dtype, or raw bytes of whole records (e.g. Zenoh payloads)."""
+        if self.closed:
+            raise ValueError(f"{self.path}: writer is closed")
+        size = self._size.get(topic)
+        if size is None:
+            raise ValueError(f"unknown topic {topic!r} (topics: {', '.join(wire.TOPICS)})")
+        if isinstance(records, np.ndarray | np.void):
+            if records.dtype != self._dtype[topic]:
+                raise ValueError(
+                    f"topic {topic!r}: records have dtype {records.dtype}, "
+                    f"expected autopilot.wire.RECORDS[{topic!r}]"
+                )
+            data = records.tobytes()
+        else:
+            data = bytes(records)
+        n, rest = divmod(len(data), size)
+        if rest:
+            raise ValueError(
+                f"topic {topic!r}: {len(data)} bytes is not a whole number of {size}-byte records"
+            )
+        self._pending[topic].append(data)
+        self.counts[topic] += n
+        self._pending_bytes += len(data)
+        if self._pending_bytes >= self._chunk_bytes or (
+            time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand all pending records to the kernel (they survive the process being killed)."""
+        for topic, chunks in self._pending.items():
+            if not chunks:
+                continue
+            data = memoryview(b"".join(chunks))
+            chunks.clear()
+            f = self._files[topic]
+            while data:  # a raw write may be partial
+                data = data[f.write(data) :]
+        self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+
+    def _write_manifest(self, manifest: dict, complete: bool) -> None:
+        doc = dict(manifest)
+        doc.setdefault("record_version", wire.RECORD_VERSION)
+        doc.setdefault("created", self._created)
+        doc["samples"] = {**dict(self.counts), **doc.get("samples", {})}
+        doc["complete"] = complete
+        write_json_atomic(self.path / MANIFEST_NAME, doc)
+
+    def close(self, manifest: dict) -> Path:
+        """Flush, close the streams and write ``manifest.json`` (atomically). The writer fills in
+        ``record_version``, ``created`` and the per-topic ``samples`` counts unless given, and
+        sets ``complete``. Returns the run directory."""
+        if not self.closed:
+            self.flush()
+            for f in self._files.values():
+                f.close()
+            self.closed = True
+        self._write_manifest(manifest, complete=True)
+        return self.path
+
+    def abort(self) -> None:
+        """Flush and close the streams without a final manifest (an interrupted run)."""
+        if not self.closed:
+            self.flush()
+            for f in self._files.values():
+                f.close()
+            self.closed = True
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.abort()
