@@ -1,0 +1,150 @@
+"""``morphquad report``: eq. (84) metrics and paper-style figures of a run directory.
+
+    morphquad report RUN_DIR                 metrics.json + figures/*.png, short summary
+    morphquad report RUN_DIR --json          print the metrics as JSON instead
+    morphquad report RUN_DIR --compare OTHER overlay other runs, print the table beside the paper's
+
+The same code reads an offline run and a captured SITL flight (docs/run-directory.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+from collections.abc import Iterable
+
+from gcs_scripts import tables
+from gcs_scripts.metrics import METRICS_NAME, write_metrics
+from gcs_scripts.rundir import Run, RunDirError, open_run, strict_json
+
+FIGURES_DIR = "figures"
+
+
+def write_report(run_dir: str | os.PathLike, figures: bool = True) -> dict:
+    """Compute the metrics of a run, write ``metrics.json`` and (unless ``figures`` is False)
+    ``figures/*.png`` into it; returns the metrics. Raises ``RunDirError`` for a bad directory."""
+    run = open_run(run_dir)
+    metrics = write_metrics(run)
+    if figures:
+        from gcs_scripts.figures import write_figures  # matplotlib only when drawing
+
+        write_figures(run, run.path / FIGURES_DIR)
+    return metrics
+
+
+def collect_results(
+    run_dirs: Iterable[str | os.PathLike],
+) -> dict[str, dict[str, dict]]:
+    """{scenario: {controller: metrics}} of several runs, from their manifests (``scenario``,
+    ``controller``) and freshly computed metrics; ready for ``tables.format_text``."""
+    results: dict[str, dict[str, dict]] = {}
+    for d in run_dirs:
+        run = open_run(d)
+        scenario = str(run.manifest.get("scenario", run.path.name))
+        controller = str(run.manifest.get("controller", "?"))
+        results.setdefault(scenario, {})[controller] = write_metrics(run)
+    return results
+
+
+def _paper_value(run: Run, key: str) -> float | None:
+    scenario, controller = run.manifest.get("scenario"), run.manifest.get("controller")
+    return tables.PAPER.get(str(scenario), {}).get(str(controller), {}).get(key)
+
+
+def summary(run: Run, metrics: dict, figure_count: int) -> str:
+    """A few lines for a terminal: what ran, eq. (84) beside the paper's value if it has one."""
+    m = run.manifest
+    what = ", ".join(str(m[k]) for k in ("kind", "scenario", "controller") if m.get(k))
+    lines = [f"run        {run.path}" + (f"  ({what})" if what else "")]
+    lines.append(f"samples    {metrics['n_samples']} over {metrics['duration_s']:.3f} s")
+    for key, name, unit in (("mse_position", "MSE_pos", "m²"), ("mse_attitude", "MSE_att", "rad²"),
+                            ("msi", "MSI", "")):
+        paper = _paper_value(run, key)
+        text = f"{name:<10} {metrics[key]:.6g} {unit}".rstrip()
+        lines.append(text + (f"   (paper {paper})" if paper is not None else ""))
+    lines.append(f"pos error  max {metrics['max_position_error']:.4g} m, "
+                 f"RMS {metrics['rms_position_error']:.4g} m")
+    lost = {t: n for t in ("state", "reference", "control") if (n := run.lost_samples(t))}
+    if lost:
+        lines.append("lost       " + ", ".join(f"{t} {n}" for t, n in lost.items()))
+    lines.append(f"wrote      {run.path / METRICS_NAME}"
+                 + (f" and {figure_count} figures in {run.path / FIGURES_DIR}"
+                    if figure_count else ""))
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``morphquad report`` arguments."""
+    parser.add_argument("dir", metavar="DIR", help="run directory (offline run or capture)")
+    parser.add_argument("--no-figures", action="store_true", help="write metrics.json only")
+    parser.add_argument("--json", action="store_true",
+                        help="print the metrics as JSON instead of the summary")
+    parser.add_argument("--compare", metavar="OTHER", action="append", default=[],
+                        help="another run directory to overlay (repeatable): comparison "
+                        "figures in DIR/figures and a table beside the paper's")
+
+
+def _labels(runs: list[Run]) -> dict[str, Run]:
+    """Legend labels: the controller names, made unique with the directory name if needed."""
+    labels: dict[str, Run] = {}
+    for run in runs:
+        label = run.label
+        if label in labels:
+            label = f"{label} ({run.path.name})"
+        labels[label] = run
+    return labels
+
+
+def _report(args: argparse.Namespace) -> int:
+    run = open_run(args.dir)
+    metrics = write_metrics(run)
+    figure_count = 0
+    others = [open_run(d) for d in args.compare]
+    if not args.no_figures:
+        from gcs_scripts.figures import write_comparison_figures, write_figures
+
+        figure_count = len(write_figures(run, run.path / FIGURES_DIR))
+        if others:
+            figure_count += len(write_comparison_figures(_labels([run, *others]),
+                                                         run.path / FIGURES_DIR))
+    if args.json:
+        print(json.dumps(strict_json(metrics), indent=1))
+        return 0
+    print(summary(run, metrics, figure_count))
+    if others:
+        results: dict[str, dict[str, dict]] = {}
+        for r in [run, *others]:
+            scenario = str(r.manifest.get("scenario", r.path.name))
+            results.setdefault(scenario, {})[r.label] = metrics if r is run else write_metrics(r)
+        print()
+        print(tables.format_text({"measured": results}))
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the subcommand: 0 on success, 1 (message on stderr) for a bad run directory."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            status = _report(args)
+        except RunDirError as exc:
+            print(f"morphquad report: error: {exc}", file=sys.stderr)
+            status = 1
+    for w in caught:
+        print(f"morphquad report: warning: {w.message}", file=sys.stderr)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m gcs_scripts.report``), same as ``morphquad report``."""
+    parser = argparse.ArgumentParser(prog="morphquad report", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

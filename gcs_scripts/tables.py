@@ -1,0 +1,142 @@
+"""The paper's Tables 5 and 6 as data, and comparison tables of measured metrics beside them.
+
+Measured results come as *sources*: ``{source: {scenario: {controller: metrics}}}``, e.g.
+``{"offline": {"square": {"st": {...}, "backstepping": {...}}}}``; any number of sources (later
+"SITL flight" beside "offline") and the paper's numbers, as source ``"paper"``, make the rows of
+one table per scenario. Each source gets the classical/st ratio of MSE_position (the paper: 29x
+for the square, 10x for the circle).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+#: metric key -> column heading
+METRICS: dict[str, str] = {
+    "mse_position": "MSE_position",
+    "mse_attitude": "MSE_attitude",
+    "msi": "MSI",
+}
+PROPOSED, CLASSICAL = "st", "backstepping"
+PAPER_SOURCE = "paper"
+RATIO_KEY = "mse_position_ratio"  #: classical / proposed MSE_position, on the classical row
+
+#: The paper's Table 5 (scenario 1, square) and Table 6 (scenario 2, circle).
+PAPER: dict[str, dict[str, dict[str, float]]] = {
+    "square": {
+        PROPOSED: {"mse_position": 0.0014, "mse_attitude": 0.0048, "msi": 115.5037},
+        CLASSICAL: {"mse_position": 0.0409, "mse_attitude": 0.0210, "msi": 115.6780},
+    },
+    "circle": {
+        PROPOSED: {"mse_position": 0.0210, "mse_attitude": 0.0051, "msi": 130.3683},
+        CLASSICAL: {"mse_position": 0.2109, "mse_attitude": 0.0101, "msi": 143.0445},
+    },
+}
+PAPER_TABLE = {"square": "Table 5", "circle": "Table 6"}
+
+Metrics = Mapping[str, float | int | None]
+Results = Mapping[str, Mapping[str, Metrics]]  #: scenario -> controller -> metrics
+Sources = Mapping[str, Results]  #: source -> results
+
+
+def _number(value: object) -> float | None:
+    """A finite float, or None for missing/NaN/inf (a crashed run, a metric not measured)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def mse_ratio(results_of_scenario: Mapping[str, Metrics]) -> float | None:
+    """MSE_position of classical backstepping over that of the proposed controller."""
+    st = _number(results_of_scenario.get(PROPOSED, {}).get("mse_position"))
+    bs = _number(results_of_scenario.get(CLASSICAL, {}).get("mse_position"))
+    if st is None or bs is None or st == 0.0:
+        return None
+    return bs / st
+
+
+def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
+    return [k for k in first if k in keys] + sorted(k for k in keys if k not in first)
+
+
+def comparison_data(sources: Sources, paper: bool = True) -> dict:
+    """The comparison as JSON-able data: one block per scenario, one row per (source,
+    controller), the paper first. Each row has the three metrics and, on the classical row,
+    the classical/st ratio of MSE_position. Missing values are None."""
+    all_sources: dict[str, Results] = {}
+    if paper:
+        all_sources[PAPER_SOURCE] = PAPER
+    all_sources.update(sources)
+    scenario_names = _ordered(
+        list({s for results in all_sources.values() for s in results}), tuple(PAPER)
+    )
+    scenarios = []
+    for scenario in scenario_names:
+        rows = []
+        for source, results in all_sources.items():
+            by_controller = results.get(scenario)
+            if not by_controller:
+                continue
+            ratio = mse_ratio(by_controller)
+            for controller in _ordered(list(by_controller), (PROPOSED, CLASSICAL)):
+                row: dict = {"source": source, "controller": controller}
+                row.update({k: _number(by_controller[controller].get(k)) for k in METRICS})
+                row[RATIO_KEY] = ratio if controller == CLASSICAL else None
+                rows.append(row)
+        scenarios.append({"scenario": scenario, "paper_table": PAPER_TABLE.get(scenario),
+                          "rows": rows})
+    return {"columns": ["source", "controller", *METRICS, RATIO_KEY], "scenarios": scenarios}
+
+
+def _fmt(value: float | None) -> str:
+    if value is None:
+        return "—"
+    if value != 0.0 and abs(value) < 1e-3:
+        return f"{value:.3e}"
+    return f"{value:.4f}"
+
+
+def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(heading, header cells, body cells) per scenario."""
+    header = ["source", "controller", *METRICS.values(), "ratio MSE_pos bs/st"]
+    blocks = []
+    for block in data["scenarios"]:
+        heading = block["scenario"] + (f" (paper {block['paper_table']})"
+                                       if block["paper_table"] else "")
+        body = []
+        for row in block["rows"]:
+            ratio = row[RATIO_KEY]
+            body.append([row["source"], row["controller"], *(_fmt(row[k]) for k in METRICS),
+                         f"{ratio:.1f}x" if ratio is not None else ""])
+        blocks.append((heading, header, body))
+    return blocks
+
+
+def format_text(sources: Sources, paper: bool = True) -> str:
+    """Aligned plain-text tables, one per scenario, for a terminal."""
+    out = []
+    for heading, header, body in _cells(comparison_data(sources, paper)):
+        widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+
+        def line(cells: list[str], widths: list[int] = widths) -> str:
+            text = [c.ljust(w) if i < 2 else c.rjust(w)
+                    for i, (c, w) in enumerate(zip(cells, widths, strict=True))]
+            return "  ".join(text).rstrip()
+
+        out += [heading, line(header), "  ".join("-" * w for w in widths)]
+        out += [line(r) for r in body]
+        out.append("")
+    return "\n".join(out)
+
+
+def format_markdown(sources: Sources, paper: bool = True) -> str:
+    """The same tables in Markdown, for the README."""
+    out = []
+    for heading, header, body in _cells(comparison_data(sources, paper)):
+        out += [f"**{heading}**", "", "| " + " | ".join(header) + " |",
+                "|" + "|".join(["---", "---"] + ["---:"] * (len(header) - 2)) + "|"]
+        out += ["| " + " | ".join(r) + " |" for r in body]
+        out.append("")
+    return "\n".join(out)
