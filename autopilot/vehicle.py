@@ -16,7 +16,16 @@ from autopilot.io import CMD_LEN
 from autopilot.morphing import MorphingManager
 from autopilot.params import ParamTable
 from autopilot.reference import REF_LEN, Guidance, HoldHere
-from autopilot.wire import CONFIG_BY_NAME
+from autopilot.wire import (
+    CONFIG_BY_ID,
+    CONFIG_BY_NAME,
+    EVENT_ARMING,
+    EVENT_FOLD_DONE,
+    EVENT_FOLD_FAILED,
+    EVENT_FOLD_START,
+)
+
+Event = tuple[int, int, float, str]  #: (t_us, wire.EVENT_* kind, value, text)
 
 #: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
 #: reference is below GROUND_REF [m] and not rising) and not moving vertically faster than
@@ -64,6 +73,11 @@ class Autopilot:
         self._cog, self._J = np.zeros(3), np.zeros((3, 3))
         self._r, self._M, self._Minv = np.zeros((4, 3)), np.zeros((4, 4)), np.zeros((4, 4))
         self._t_prev_us: int | None = None
+        #: PX4 (main, sub) mode the flight modes are in; reported on the state bus.
+        self.mode: tuple[int, int] = (0, 0)
+        #: Events since the last drain_events(), oldest first.
+        self.events: list[Event] = []
+        self._morph_status = self.morphing.status
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -75,9 +89,20 @@ class Autopilot:
         if not self._armed:
             self.controller.reset()
             self._armed = True
+            self.emit(EVENT_ARMING, 1.0, "armed")
 
     def disarm(self) -> None:
-        self._armed = False
+        if self._armed:
+            self._armed = False
+            self.emit(EVENT_ARMING, 0.0, "disarmed")
+
+    def emit(self, kind: int, value: float, text: str) -> None:
+        """Record an event (mode change, fold, failsafe...) at the time of the last step."""
+        self.events.append((max(self.last.t_us, 0), kind, value, text))
+
+    def drain_events(self) -> list[Event]:
+        events, self.events = self.events, []
+        return events
 
     @property
     def controller_name(self) -> str:
@@ -102,6 +127,18 @@ class Autopilot:
         if name == "CTL_TYPE" and self._by_type[int(value)] != self.controller.name:
             self.controller = self._make(self._by_type[int(value)])
 
+    def _morphing_event(self) -> None:
+        m = self.morphing
+        self._morph_status = m.status
+        target = CONFIG_BY_ID.get(m.target_config)
+        name = target.name if target else "custom"
+        if m.status == "moving":
+            self.emit(EVENT_FOLD_START, m.target_config, f"fold to {name} started")
+        elif m.status == "done":
+            self.emit(EVENT_FOLD_DONE, m.current_config, f"fold to {name} done")
+        elif m.status == "failed":
+            self.emit(EVENT_FOLD_FAILED, m.target_config, f"fold to {name} failed: {m.reason}")
+
     # -- the 1 kHz step ---------------------------------------------------------------------
 
     def step(self, t_us: int, sensors: np.ndarray) -> np.ndarray:
@@ -113,6 +150,8 @@ class Autopilot:
         ref = rec.ref
         self.guidance.reference(t_us, sensors, ref)
         rec.servo_v[:] = self.morphing.update(t_us, dt, sensors)
+        if self.morphing.status != self._morph_status:
+            self._morphing_event()
         refresh_model(sensors[16:20], self._af, self._sigma_model, self._cog, self._J, self._r,
                       self._M, self._Minv)
         rec.grounded = bool(

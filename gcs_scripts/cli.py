@@ -13,7 +13,7 @@ import sys
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("sitl.offline_cli", "fly a paper scenario offline, unpaced, into a run directory"),
+    "sim": ("gcs_scripts.sim", "fly a paper scenario offline, unpaced, into a run directory"),
     "sitl": ("sitl.process", "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
     "report": ("gcs_scripts.report", "metrics (eq. 84) and paper-style figures of a run directory"),
     "capture": ("gcs_scripts.capture", "record MAVLink (tlog) and the Zenoh streams of a vehicle"),

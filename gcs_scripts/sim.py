@@ -1,0 +1,179 @@
+"""``morphquad sim``: the paper's scenarios flown offline, written as run directories.
+
+    morphquad sim square --controller st --out DIR      one run: streams, metrics, figures
+    morphquad sim compare --out DIR                     all four runs and Tables 5 and 6
+
+The flight itself is the ``sitl`` package's (``sitl.offline``): no sockets, no pacing, the same
+1 ms loop as the SITL. This module writes the run directory and hands it to the report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import datetime
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+from autopilot.controllers import controller_names
+from autopilot.params import ParamTable
+from autopilot.wire import RECORD_VERSION
+from gcs_scripts import tables
+from gcs_scripts.report import write_report
+from gcs_scripts.rundir import RunDirError, RunWriter, open_run
+from sitl.config import SimConfig, load_config
+from sitl.offline import OfflineResult, run_offline
+from sitl.scenarios import SCENARIOS, scenario
+
+COMPARE = "compare"
+
+
+def package_version() -> str:
+    try:
+        return version("morphquad")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _param_assignment(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE")
+    table = ParamTable()
+    if name not in table:
+        raise argparse.ArgumentTypeError(f"unknown parameter {name!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
+    reason = table.spec(name).check(number)
+    if reason:
+        raise argparse.ArgumentTypeError(reason)
+    return name, number
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE],
+                        help="the paper's scenario 1 (square), 2 (circle), or all four runs")
+    parser.add_argument("--controller", choices=controller_names(), default="st",
+                        help="st: backstepping + super-twisting (the paper's); backstepping: "
+                             "the classical baseline (default: %(default)s; ignored by compare)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="run directory to create (default: runs/sim-<what>-<time>)")
+    parser.add_argument("--params", type=Path, default=None, metavar="FILE",
+                        help="TOML file overriding the simulated world (sitl/default.toml "
+                             "lists every field)")
+    parser.add_argument("--set", type=_param_assignment, action="append", default=[],
+                        metavar="NAME=VALUE", help="on-board parameter, e.g. CTL_KAP_YAW=8000")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of random disturbances (default: the parameter file's, 0)")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--jobs", type=int, default=2,
+                        help="runs in parallel for compare (default: %(default)s)")
+
+
+def fly_to_directory(
+    scenario_name: str, controller: str, out: Path, config: SimConfig,
+    params: dict[str, float], figures: bool, progress: bool = False,
+) -> tuple[OfflineResult, dict]:
+    """One offline run written into the new run directory ``out``, then reported."""
+    scen = scenario(scenario_name)
+    manifest = {
+        "kind": "sim", "scenario": scen.name, "controller": controller,
+        "description": scen.description, "seed": config.seed, "speed": 0, "sysid": 1,
+        "version": package_version(), "record_version": RECORD_VERSION,
+        "parameters": {**dict(ParamTable().items()), **params},
+        "sim_config": config.to_dict(),
+    }
+
+    def show(fraction: float) -> None:
+        print(f"\r  {scen.name}/{controller}: {fraction:4.0%} of {scen.duration_s:.0f} s",
+              end="", file=sys.stderr, flush=True)
+
+    with RunWriter(out, manifest) as writer:
+        result = run_offline(scen, controller, config, params, writer.write,
+                             show if progress else None)
+        if progress:
+            print(file=sys.stderr)
+        manifest["result"] = {
+            "ticks": result.ticks, "sim_s": result.sim_s, "wall_s": round(result.wall_s, 3),
+            "real_time_factor": round(result.real_time_factor, 1), "crashed": result.crashed,
+            "crash_reason": result.crash_reason, "refused_folds": result.refused_folds,
+        }
+        writer.close(manifest)
+    metrics = write_report(out, figures=figures)
+    return result, metrics
+
+
+def _job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
+    scenario_name, controller, out, config, params, figures = args
+    result, metrics = fly_to_directory(scenario_name, controller, out, config, params, figures)
+    return scenario_name, controller, result, metrics
+
+
+def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
+    state = f"CRASHED: {result.crash_reason}" if result.crashed else "ok"
+    return (f"{result.scenario}/{result.controller}: {result.sim_s:.0f} s simulated in "
+            f"{result.wall_s:.1f} s ({result.real_time_factor:.0f}x real time), "
+            f"MSE_position {metrics['mse_position']:.3g}, MSE_attitude "
+            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f} [{state}] -> {out}")
+
+
+def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:
+    jobs = [(s, c, out / f"{s}-{c}", config, params, not args.no_figures)
+            for s in SCENARIOS for c in (tables.PROPOSED, tables.CLASSICAL)]
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
+    results: dict[str, dict[str, dict]] = {}
+    crashed = False
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        for scen, ctl, result, metrics in pool.map(_job, jobs):
+            print(_line(result, metrics, out / f"{scen}-{ctl}"), file=sys.stderr)
+            results.setdefault(scen, {})[ctl] = metrics
+            crashed |= result.crashed
+    sources = {"offline": results}
+    text = tables.format_text(sources)
+    (out / "comparison.txt").write_text(text + "\n")
+    (out / "comparison.md").write_text(tables.format_markdown(sources) + "\n")
+    (out / "comparison.json").write_text(json.dumps(tables.comparison_data(sources), indent=1))
+    if not args.no_figures:
+        from gcs_scripts.figures import write_comparison_figures
+
+        for scen in SCENARIOS:
+            runs = {c: open_run(out / f"{scen}-{c}") for c in (tables.PROPOSED, tables.CLASSICAL)}
+            write_comparison_figures(runs, out / f"figures-{scen}")
+    print(text)
+    return 1 if crashed else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = load_config(args.params)
+    except ValueError as exc:
+        print(f"morphquad sim: {exc}", file=sys.stderr)
+        return 2
+    if args.seed is not None:
+        if args.seed < 0:
+            print("morphquad sim: --seed must be >= 0", file=sys.stderr)
+            return 2
+        config = SimConfig(**{**config.__dict__, "seed": args.seed})
+    params = dict(args.set)
+    what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
+    out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
+    started = time.perf_counter()
+    try:
+        if args.scenario == COMPARE:
+            status = _compare(args, out, config, params)
+        else:
+            result, metrics = fly_to_directory(args.scenario, args.controller, out, config,
+                                               params, not args.no_figures, progress=True)
+            print(_line(result, metrics, out))
+            status = 1 if result.crashed else 0
+    except RunDirError as exc:
+        print(f"morphquad sim: {exc}", file=sys.stderr)
+        return 1
+    print(f"done in {time.perf_counter() - started:.1f} s", file=sys.stderr)
+    return status

@@ -1,0 +1,156 @@
+"""The offline run: a paper scenario flown by the 1 ms loop with no sockets and no pacing.
+
+Same plant, same autopilot, same loop and the same records as the SITL; the scenario's
+trajectory is the guidance and its fold schedule goes to the morphing manager. The records go
+to a ``sink(topic, bytes)`` (the ground side writes them into a run directory).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+from autopilot.params import ParamTable
+from autopilot.vehicle import Autopilot
+from autopilot.wire import (
+    CONFIG_BY_NAME,
+    EVENT_CRASH,
+    EVENT_FOLD_FAILED,
+    PX4_AUTO_MISSION,
+    PX4_MAIN_AUTO,
+    TOPICS,
+)
+from sitl.config import SimConfig
+from sitl.loop import TICK_US, SimLoop
+from sitl.plant import Plant
+from sitl.samples import SampleBuilder
+from sitl.scenarios import Scenario
+
+Sink = Callable[[str, bytes], None]
+#: Records are handed to the sink in batches of this many ticks.
+_BATCH_TICKS = 1000
+
+
+class ScenarioGuidance:
+    """The scenario's trajectory as the autopilot's reference."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+
+    def reference(self, t_us: int, sensors, ref) -> None:  # noqa: ANN001 (Guidance protocol)
+        self.scenario.reference(t_us * 1e-6, ref)
+
+
+class FoldSchedule:
+    """Asks the morphing manager for each configuration of the scenario at its time."""
+
+    def __init__(self, scenario: Scenario, autopilot: Autopilot) -> None:
+        self.pending = [(round(t * 1e6), CONFIG_BY_NAME[c].id) for t, c in scenario.fold_schedule]
+        self.autopilot = autopilot
+        self.refused: list[str] = []
+
+    def poll(self, t_us: int) -> None:
+        while self.pending and t_us >= self.pending[0][0]:
+            _, config_id = self.pending.pop(0)
+            reason = self.autopilot.morphing.request(t_us, config_id, 0.0)
+            if reason is not None:
+                self.refused.append(reason)
+                self.autopilot.emit(EVENT_FOLD_FAILED, config_id, f"refused: {reason}")
+
+    def after_tick(self, t_us: int) -> None:
+        pass
+
+
+class Recorder:
+    """Every record of every tick, batched into the sink."""
+
+    def __init__(self, builder: SampleBuilder, sink: Sink) -> None:
+        self.builder, self.sink = builder, sink
+        self._buffers = {t: bytearray() for t in TOPICS}
+        self._ticks = 0
+
+    def poll(self, t_us: int) -> None:
+        pass
+
+    def after_tick(self, t_us: int) -> None:
+        b, buf = self.builder, self._buffers
+        buf["state"] += b.state(t_us)
+        buf["reference"] += b.reference()
+        buf["control"] += b.control()
+        buf["estimate"] += b.estimate()
+        self.record_events()
+        self._ticks += 1
+        if self._ticks % _BATCH_TICKS == 0:
+            self.flush()
+
+    def record_events(self) -> None:
+        b = self.builder
+        for t, kind, value, text in b.autopilot.drain_events():
+            self._buffers["event"] += b.event(t, kind, value, text)
+
+    def flush(self) -> None:
+        for topic, data in self._buffers.items():
+            if data:
+                self.sink(topic, bytes(data))
+                data.clear()
+
+
+@dataclass
+class OfflineResult:
+    scenario: str
+    controller: str
+    ticks: int
+    sim_s: float
+    wall_s: float
+    crashed: bool
+    crash_reason: str
+    refused_folds: list[str] = field(default_factory=list)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def run_offline(
+    scenario: Scenario,
+    controller: str = "st",
+    config: SimConfig | None = None,
+    params: dict[str, float] | None = None,
+    sink: Sink | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> OfflineResult:
+    """Fly ``scenario`` with ``controller``; ``params`` override on-board parameters by name
+    (ValueError naming a refused one); ``progress(fraction)`` is called every simulated second."""
+    config = replace(config or SimConfig(), initial=scenario.initial)
+    plant = Plant(config)
+    table = ParamTable()
+    table.update(params or {})
+    autopilot = Autopilot(params=table, controller=controller, sigma0=plant.state[16:20].copy())
+    autopilot.guidance = ScenarioGuidance(scenario)
+    autopilot.mode = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
+    autopilot.arm()
+    schedule = FoldSchedule(scenario, autopilot)
+    loop = SimLoop(plant, autopilot, [schedule])
+    builder = SampleBuilder(plant, autopilot)
+    recorder = Recorder(builder, sink) if sink is not None else None
+    if recorder is not None:
+        loop.attachments.append(recorder)
+        sink("state", builder.state(0))  # the initial state, so every step has its pair
+    end_us = round(scenario.duration_s * 1e6)
+    t0 = time.perf_counter()
+    while loop.t_us < end_us and not plant.crashed:
+        loop.tick()
+        if progress is not None and loop.t_us % 1_000_000 == 0:
+            progress(loop.t_us / end_us)
+    if plant.crashed:
+        autopilot.emit(EVENT_CRASH, loop.t_us * 1e-6, plant.crash_reason)
+    if recorder is not None:
+        recorder.record_events()
+        recorder.flush()
+    wall = time.perf_counter() - t0
+    return OfflineResult(
+        scenario=scenario.name, controller=autopilot.controller_name, ticks=loop.t_us // TICK_US,
+        sim_s=loop.t_us * 1e-6, wall_s=wall, crashed=plant.crashed,
+        crash_reason=plant.crash_reason, refused_folds=schedule.refused,
+    )
