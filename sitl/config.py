@@ -19,6 +19,8 @@ from autopilot.airframe import Airframe
 from autopilot.wire import CONFIG_BY_NAME
 
 DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
+#: Every field at its default, with units and sources: the template of a --params file.
+DEFAULT_TOML = Path(__file__).with_name("default.toml")
 
 
 def _finite(section: str, name: str, value: Any) -> None:
