@@ -25,7 +25,7 @@ from gcs_scripts import tables
 from gcs_scripts.report import write_report
 from gcs_scripts.rundir import RunDirError, RunWriter, open_run
 from sitl.config import SimConfig, load_config
-from sitl.offline import OfflineResult, run_offline
+from sitl.offline import OfflineResult, compile_kernels, run_offline
 from sitl.scenarios import SCENARIOS, scenario
 
 COMPARE = "compare"
@@ -110,6 +110,7 @@ def fly_to_directory(
 
 def _job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
     scenario_name, controller, out, config, params, figures = args
+    compile_kernels()  # a worker process loads them from the cache before the clock starts
     result, metrics = fly_to_directory(scenario_name, controller, out, config, params, figures)
     return scenario_name, controller, result, metrics
 
@@ -164,6 +165,11 @@ def run(args: argparse.Namespace) -> int:
     what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
     out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
     started = time.perf_counter()
+    print("loading the numerical kernels (compiled on the first run, then cached) ...",
+          file=sys.stderr, flush=True)
+    compile_s = compile_kernels()
+    if compile_s > 2.0:
+        print(f"  compiled in {compile_s:.0f} s", file=sys.stderr)
     try:
         if args.scenario == COMPARE:
             status = _compare(args, out, config, params)

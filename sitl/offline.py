@@ -112,6 +112,23 @@ class OfflineResult:
         return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
+def compile_kernels() -> float:
+    """Compile (or load from numba's cache) every kernel a flight uses, so that a flight's
+    timing measures flying; returns the seconds it took (about 30 s the very first time)."""
+    t0 = time.perf_counter()
+    from autopilot.allocation import hover_feasible
+    from sitl.scenarios import SQUARE
+
+    plant = Plant(SimConfig(initial=SQUARE.initial))
+    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
+    autopilot.arm()
+    loop = SimLoop(plant, autopilot)
+    loop.tick()
+    hover_feasible(plant.state[16:20], autopilot.airframe)
+    SampleBuilder(plant, autopilot).state(0)
+    return time.perf_counter() - t0
+
+
 def run_offline(
     scenario: Scenario,
     controller: str = "st",
