@@ -1,0 +1,193 @@
+"""Control allocation (autopilot.allocation): exact inversion when feasible, the desaturation
+priorities of model-spec §4 (yaw first, then roll/pitch, thrust kept), speed limits, the damped
+inverse for badly conditioned sigma and the hover feasibility check."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.airframe import Airframe, allocation_matrix, mass_properties
+from autopilot.allocation import (
+    COND_LIMIT,
+    DLS_LAMBDA,
+    SAT_CLIPPED,
+    SAT_ILL_CONDITIONED,
+    SAT_ROLL_PITCH,
+    SAT_YAW,
+    allocate,
+    hover_feasible,
+    hover_speeds,
+    mixer_inverse,
+    refresh_model,
+)
+from autopilot.wire import CONFIG_BY_NAME, CONFIGURATIONS
+
+AF = Airframe()
+PACKED = AF.packed()
+MG = AF.mass * AF.g
+W2_MAX = AF.omega_max**2
+
+
+def model(sigma, packed: np.ndarray = PACKED) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(M, its (damped) inverse, whether the damped inverse was used) at ``sigma``."""
+    cog, J, r, M = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4))
+    mass_properties(np.asarray(sigma, dtype=np.float64), packed, cog, J, r)
+    allocation_matrix(r, packed, M)
+    Minv = np.zeros((4, 4))
+    damped = mixer_inverse(M, packed, Minv)
+    return M, Minv, damped
+
+
+def run_allocate(Minv: np.ndarray, U, packed: np.ndarray = PACKED) -> tuple[np.ndarray, int]:
+    omega = np.zeros(4)
+    flags = allocate(Minv, np.asarray(U, dtype=np.float64), packed, omega)
+    return omega, flags
+
+
+def sigma_of(name: str) -> np.ndarray:
+    return np.array(CONFIG_BY_NAME[name].sigma)
+
+
+@pytest.mark.parametrize("config", CONFIGURATIONS, ids=lambda c: c.name)
+def test_feasible_demand_is_reproduced_exactly(config) -> None:
+    M, Minv, damped = model(config.sigma)
+    assert not damped
+    rng = np.random.default_rng(config.id)
+    for _ in range(50):
+        # small torques around hover: well inside every configuration's authority (§4 table)
+        U = np.array([MG * rng.uniform(0.8, 1.2), *rng.uniform(-0.05, 0.05, 2),
+                      rng.uniform(-0.005, 0.005)])
+        omega, flags = run_allocate(Minv, U)
+        assert flags == 0
+        assert M @ omega**2 == pytest.approx(U, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize(("name", "authority"), [("T", 0.033), ("X", 0.117), ("Y", 0.063)])
+def test_infeasible_yaw_is_scaled_to_the_authority(name: str, authority: float) -> None:
+    """Pure yaw demand beyond the authority of model-spec §4's table (printed to 3 decimals):
+    thrust kept, yaw scaled to exactly the largest feasible torque."""
+    M, Minv, _ = model(sigma_of(name))
+    omega, flags = run_allocate(Minv, [MG, 0.0, 0.0, 1.0])
+    assert flags == SAT_YAW
+    got = M @ omega**2
+    assert got[:3] == pytest.approx([MG, 0.0, 0.0], abs=1e-9)
+    assert got[3] == pytest.approx(authority, abs=5e-4)
+    omega, flags = run_allocate(Minv, [MG, 0.0, 0.0, -1.0])
+    assert (M @ omega**2)[3] == pytest.approx(-authority, abs=5e-4)
+
+
+def test_infeasible_yaw_keeps_thrust_roll_and_pitch() -> None:
+    """T with a roll and pitch demand and 0.1 N m of yaw it cannot have."""
+    M, Minv, _ = model(sigma_of("T"))
+    U = np.array([MG, 0.05, -0.03, 0.1])
+    omega, flags = run_allocate(Minv, U)
+    assert flags == SAT_YAW
+    got = M @ omega**2
+    assert got[:3] == pytest.approx(U[:3], rel=1e-9, abs=1e-12)
+    assert 0.0 < got[3] < 0.05  # same sign, scaled down
+    # the scale is the largest possible: some rotor sits at a limit
+    assert np.isclose(omega, AF.omega_max, rtol=1e-9).any() or np.isclose(omega, 0, atol=1e-6).any()
+
+
+def test_infeasible_roll_keeps_the_thrust() -> None:
+    """X has 2.0 N m of roll authority at hover: ask for 5 N m."""
+    M, Minv, _ = model(sigma_of("X"))
+    U = np.array([MG, 5.0, 1.0, 0.05])
+    omega, flags = run_allocate(Minv, U)
+    assert flags & SAT_ROLL_PITCH and flags & SAT_YAW
+    assert not flags & SAT_CLIPPED
+    got = M @ omega**2
+    assert got[0] == pytest.approx(MG, rel=1e-9)
+    assert 0.0 < got[1] < 5.0 and 0.0 < got[2] < 1.0
+    # roll and pitch are scaled together, so the direction of the torque is kept
+    assert got[2] / got[1] == pytest.approx(0.2, rel=1e-9)
+
+
+def test_infeasible_thrust_is_clipped_to_the_speed_limit() -> None:
+    M, Minv, _ = model(sigma_of("X"))
+    omega, flags = run_allocate(Minv, [5 * AF.b * W2_MAX, 0.0, 0.0, 0.0])
+    assert flags & SAT_CLIPPED
+    assert omega == pytest.approx([AF.omega_max] * 4, rel=1e-12)
+
+
+@pytest.mark.parametrize("omega_min", [0.0, 80.0])
+def test_speeds_stay_within_limits_for_any_demand(omega_min: float) -> None:
+    packed = AF.replace(omega_min=omega_min).packed()
+    rng = np.random.default_rng(99)
+    saw = set()
+    for sigma in [*(c.sigma for c in CONFIGURATIONS), *rng.uniform(0, math.pi, (20, 4))]:
+        _, Minv, _ = model(sigma, packed)
+        for _ in range(30):
+            U = np.array([rng.uniform(-5, 40), *rng.uniform(-3, 3, 2), rng.uniform(-0.3, 0.3)])
+            omega, flags = run_allocate(Minv, U, packed)
+            saw.add(flags)
+            assert np.all(np.isfinite(omega))
+            assert np.all(omega >= omega_min) and np.all(omega <= AF.omega_max)
+    assert len(saw) >= 3  # the demands did exercise several saturation branches
+
+
+def _ill_conditioned_sigma() -> np.ndarray:
+    """The first sigma of a 9^4 grid over [0, pi]^4 whose cond(M_n) exceeds COND_LIMIT."""
+    w2 = np.zeros(4)
+    for s in itertools.product(np.linspace(0, math.pi, 9), repeat=4):
+        sigma = np.array(s)
+        if hover_speeds(sigma, PACKED, w2) > COND_LIMIT:
+            return sigma
+    raise AssertionError("no ill-conditioned sigma on the grid")
+
+
+def test_damped_inverse_is_used_for_an_ill_conditioned_sigma() -> None:
+    sigma = _ill_conditioned_sigma()
+    M, Minv, damped = model(sigma)
+    assert damped
+    W = np.diag([AF.b**2, (0.2 * AF.b) ** 2, (0.2 * AF.b) ** 2, AF.k_d**2])
+    expected = M.T @ np.linalg.inv(M @ M.T + DLS_LAMBDA**2 * W)  # model-spec §4, 5a
+    assert Minv == pytest.approx(expected, rel=1e-9)
+    # damping bounds the speeds the exact inverse would blow up
+    assert np.linalg.norm(Minv) < np.linalg.norm(np.linalg.inv(M))
+    # and the autopilot's model refresh uses it too
+    cog, J, r, M2, Minv2 = (np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4)),
+                            np.zeros((4, 4)))
+    sigma_model = np.full(4, np.nan)
+    assert refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2)
+    assert np.array_equal(Minv2, Minv)
+    assert not refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2)  # unchanged
+    ok, why = hover_feasible(sigma, AF, margin=1.0)
+    assert not ok and "ill-conditioned" in why
+    assert SAT_ILL_CONDITIONED  # the flag exists for telemetry
+
+
+def test_six_configurations_can_hover() -> None:
+    for c in CONFIGURATIONS:
+        ok, why = hover_feasible(np.array(c.sigma), AF)
+        assert ok, (c.name, why)
+
+
+def test_hover_feasible_refuses_what_cannot_hover_on_about_27_percent_of_a_grid() -> None:
+    """model-spec §4: about 27 % of a grid over [0, pi]^4 allow no hover with all w^2 >= 0
+    (the 13^4 grid is a subset of the spec's 25^4 one and gives 29.8 %)."""
+    w2 = np.zeros(4)
+    grid = list(itertools.product(np.linspace(0, math.pi, 13), repeat=4))
+    negative = []
+    for s in grid:
+        sigma = np.array(s)
+        hover_speeds(sigma, PACKED, w2)
+        if np.any(w2 < 0):
+            negative.append(sigma)
+    share = len(negative) / len(grid)
+    assert 0.22 <= share <= 0.34
+    for sigma in negative[:: max(1, len(negative) // 200)]:
+        ok, why = hover_feasible(sigma, AF, margin=1.0)
+        assert not ok
+        assert "stop or reverse" in why or "ill-conditioned" in why
+
+
+def test_hover_feasible_honours_the_speed_margin() -> None:
+    """T hovers its front rotors at 369.4 rad/s = 74 % of w_max (model-spec §4)."""
+    assert hover_feasible(sigma_of("T"), AF, margin=0.75)[0]
+    ok, why = hover_feasible(sigma_of("T"), AF, margin=0.7)
+    assert not ok and "omega_max" in why

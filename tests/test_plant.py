@@ -1,0 +1,394 @@
+"""The simulated vehicle (sitl.plant): hover, conservation laws of the free rigid body, free
+fall, the ground, crash detection, the servos driven by the autopilot's PID, the optional motor
+lag and the disturbance profiles.
+
+Every run here is a few thousand RK4 steps of 1 ms; bounds are stated beside each assertion.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.airframe import Airframe, frame_at
+from autopilot.morphing import MorphingManager
+from autopilot.params import ParamTable
+from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
+from sitl.config import Actuators, Disturbance, Fidelity, Initial, SimConfig
+from sitl.plant import STATUS_CRASHED, STATUS_FLYING, STATUS_GROUND, Plant
+
+OFF = Disturbance(kind="off")
+DT_US = 1000
+#: The airframe without translational drag and rotational friction.
+FRICTIONLESS = Airframe().replace(k_df_x=0.0, k_df_y=0.0, k_df_z=0.0,
+                                  k_af_x=0.0, k_af_y=0.0, k_af_z=0.0)
+
+
+def quiet(**kw) -> SimConfig:
+    """A world without disturbances."""
+    return SimConfig(d1=OFF, d2=OFF, **kw)
+
+
+def fly(plant: Plant, cmd: np.ndarray, ticks: int, t0_us: int = 0) -> list[np.ndarray]:
+    """Step the plant ``ticks`` times under a fixed command; the states after each step."""
+    out = []
+    for k in range(ticks):
+        plant.step(t0_us + k * DT_US, DT_US, cmd)
+        out.append(plant.state.copy())
+    return out
+
+
+def rot_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Body-to-world rotation of the paper's eq. (9), R = Rz(psi) Ry(theta) Rx(phi)."""
+    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
+                              math.cos(psi), math.sin(psi))
+    rz = np.array([[cp, -sp, 0], [sp, cp, 0], [0, 0, 1]])
+    ry = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
+    rx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
+    return rz @ ry @ rx
+
+
+# --- hover and free flight -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(CONFIG_BY_NAME))
+def test_hover_at_the_hover_speeds_stays_put(name: str) -> None:
+    """Starting in the air the rotors spin at the hover speeds (sqrt(mg/4b) = 300.7 rad/s in
+    X); holding them, the vehicle drifts less than 1e-8 m and 1e-9 rad in 5 s (rounding only;
+    an error in a rotor's lever arm of 1e-6 m would tip it by far more)."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 1.0), configuration=name)))
+    assert plant.status == STATUS_FLYING
+    if name == "X":
+        hover = math.sqrt(plant.config.airframe.mass * 9.81 / (4 * plant.config.airframe.b))
+        assert plant.state[12:16] == pytest.approx([hover] * 4, rel=1e-12)
+    s0 = plant.state.copy()
+    cmd = np.zeros(8)
+    cmd[:4] = plant.state[12:16]
+    fly(plant, cmd, 5000)
+    assert plant.status == STATUS_FLYING
+    assert np.max(np.abs(plant.state[0:6] - s0[0:6])) < 1e-8
+    assert np.max(np.abs(plant.state[6:12])) < 1e-9
+
+
+def test_free_rigid_body_keeps_energy_and_angular_momentum() -> None:
+    """Rotors off, no drag nor friction, no disturbance, arms at the non-mirror T->O midpoint
+    (J has a product of inertia, so x_b and y_b are not principal axes), spinning about a
+    non-principal axis: over 10 s of 1 ms RK4, the rotational energy 1/2 Omega.J Omega and the
+    world-frame angular momentum R(eta) J Omega stay within 1e-9 relative (RK4's local error at
+    |Omega| dt = 3e-3 is ~1e-14 a step). Gravity cannot be switched off (the airframe refuses
+    g = 0) and exerts no torque about the CoG: the body starts 1000 m up and falls freely."""
+    plant = Plant(quiet(airframe=FRICTIONLESS, initial=Initial(position=(0.0, 0.0, 1000.0))))
+    sigma = 0.5 * (np.array(CONFIG_BY_NAME["T"].sigma) + np.array(CONFIG_BY_NAME["O"].sigma))
+    plant.state[16:20] = sigma
+    plant.state[9:12] = (0.5, -0.3, 3.0)
+    _, J, _ = frame_at(sigma, FRICTIONLESS)
+    assert abs(J[0, 1]) > 1e-4  # really not principal
+    omega0 = plant.state[9:12].copy()
+    e0 = 0.5 * omega0 @ J @ omega0
+    l0 = rot_zyx(*plant.state[6:9]) @ J @ omega0
+    worst_e = worst_l = 0.0
+    tumbled = 0.0
+    for s in fly(plant, np.zeros(8), 10_000):
+        w = s[9:12]
+        worst_e = max(worst_e, abs(0.5 * w @ J @ w - e0) / e0)
+        l_world = rot_zyx(*s[6:9]) @ J @ w
+        worst_l = max(worst_l, np.linalg.norm(l_world - l0) / np.linalg.norm(l0))
+        tumbled = max(tumbled, np.linalg.norm(w - omega0))
+    assert plant.status == STATUS_FLYING
+    assert np.array_equal(plant.state[16:20], sigma)  # the arms did not move
+    assert tumbled > 0.3  # the body rates did change: the test is not trivially true
+    assert worst_e < 1e-9
+    assert worst_l < 1e-9
+
+
+def test_rotational_friction_only_dissipates() -> None:
+    """K_af Omega|Omega| (model-spec §5.1): energy falls monotonically for any sign of rate."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 1000.0))))
+    plant.state[9:12] = (-4.0, 3.0, -5.0)
+    _, J, _ = frame_at(plant.state[16:20], plant.config.airframe)
+    energies = [0.5 * s[9:12] @ J @ s[9:12] for s in fly(plant, np.zeros(8), 2000)]
+    assert np.all(np.diff(energies) < 0)
+
+
+def test_free_fall_matches_g_t_squared_over_two() -> None:
+    """RK4 integrates the constant acceleration exactly: 1e-9 m after 2 s."""
+    plant = Plant(quiet(airframe=FRICTIONLESS, initial=Initial(position=(1.0, -2.0, 100.0))))
+    states = fly(plant, np.zeros(8), 2000)
+    g = FRICTIONLESS.g
+    for k in (0, 499, 1999):
+        t = (k + 1) * 1e-3
+        assert states[k][2] == pytest.approx(100.0 - 0.5 * g * t * t, abs=1e-9)
+        assert states[k][5] == pytest.approx(-g * t, abs=1e-9)
+        assert states[k][0:2] == pytest.approx([1.0, -2.0], abs=1e-12)
+
+
+def test_constant_disturbance_accelerates_the_hovering_vehicle() -> None:
+    """d1 is an acceleration [m/s^2] (model-spec §8): 0.5 on x moves a hovering X 0.25 m in 1 s."""
+    cfg = SimConfig(airframe=FRICTIONLESS, d1=Disturbance(kind="constant", amplitude=(0.5, 0, 0)),
+                    d2=OFF, initial=Initial(position=(0.0, 0.0, 1.0)))
+    plant = Plant(cfg)
+    cmd = np.zeros(8)
+    cmd[:4] = plant.state[12:16]
+    fly(plant, cmd, 1000)
+    assert plant.state[0] == pytest.approx(0.25, abs=1e-9)
+    assert plant.state[3] == pytest.approx(0.5, abs=1e-9)
+    assert plant.state[2] == pytest.approx(1.0, abs=1e-9)
+
+
+# --- the ground and crashes ----------------------------------------------------------------------
+
+
+def test_vehicle_rests_on_the_ground_with_rotors_off() -> None:
+    """The default world (sinusoidal disturbances on) starts at rest on the ground; it stays
+    there: z never below 0. The ground zeroes the velocity after each step, so the horizontal
+    disturbance only creeps it by d dt^2 / 2 a step (up to 0.25 mm/s): bound 1 mm in 3 s."""
+    plant = Plant()
+    assert plant.status == STATUS_GROUND and plant.on_ground
+    for s in fly(plant, np.zeros(8), 3000):
+        assert s[2] == 0.0
+        assert np.all(np.abs(s[0:2]) < 1e-3) and abs(s[8]) < 1e-3  # creep (also of yaw)
+        assert np.array_equal(s[3:8], np.zeros(5)) and np.array_equal(s[9:12], np.zeros(3))
+    assert plant.status == STATUS_GROUND
+
+
+def test_landing_at_moderate_speed_rests_without_passing_through() -> None:
+    """Dropped from 0.1 m at 1 m/s down, rotors off: touches down at ~1.7 m/s and rests."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 0.1), velocity=(0.0, 0.0, -1.0))))
+    states = fly(plant, np.zeros(8), 1000)
+    assert min(s[2] for s in states) >= 0.0
+    assert plant.status == STATUS_GROUND
+    assert not plant.crashed
+    assert plant.state[2] == 0.0 and np.array_equal(plant.state[3:6], [0.0, 0.0, 0.0])
+
+
+def test_landing_under_thrust_rests_and_can_take_off_again() -> None:
+    """A slow descent with slightly less than hover thrust settles on the ground; full
+    thrust then lifts it off again (the ground does not hold the vehicle down)."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 0.2), velocity=(0.0, 0.0, -0.5))))
+    cmd = np.zeros(8)
+    cmd[:4] = 0.97 * plant.state[12:16]
+    states = fly(plant, cmd, 2000)
+    assert min(s[2] for s in states) >= 0.0
+    assert plant.status == STATUS_GROUND and plant.state[2] == 0.0
+    cmd[:4] = 400.0
+    fly(plant, cmd, 500, t0_us=2_000_000)
+    assert plant.status == STATUS_FLYING and plant.state[2] > 0.1
+
+
+@pytest.mark.parametrize(("v_touch", "crash"), [(2.5, False), (3.5, True)])
+def test_impact_speed_threshold(v_touch: float, crash: bool) -> None:
+    """Touching down faster than 3 m/s is a crash, slower is a landing."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 1e-4), velocity=(0, 0, -v_touch))))
+    fly(plant, np.zeros(8), 50)
+    assert plant.crashed is crash
+    assert plant.status == (STATUS_CRASHED if crash else STATUS_GROUND)
+
+
+def test_hard_impact_is_a_crash_with_a_reason_and_the_wreck_stays_put() -> None:
+    """Falling 2 m with the rotors off hits at sqrt(2 g 2) = 6.3 m/s."""
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 2.0))))
+    statuses = [plant.step(k * DT_US, DT_US, np.zeros(8)) for k in range(1000)]
+    assert STATUS_CRASHED in statuses
+    assert plant.crashed
+    assert "hit the ground" in plant.crash_reason
+    speed = float(plant.crash_reason.split(" at ")[1].split(" m/s")[0])
+    assert speed == pytest.approx(math.sqrt(2 * 9.81 * 2.0), abs=0.1)
+    wreck = plant.state.copy()
+    assert plant.step(1_000_000, DT_US, np.full(8, 300.0)) == STATUS_CRASHED
+    assert np.array_equal(plant.state, wreck)
+
+
+def test_touching_down_tilted_is_a_crash() -> None:
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 0.01))))
+    plant.state[6] = math.radians(75.0)
+    fly(plant, np.zeros(8), 200)
+    assert plant.crashed
+    assert "tilt 75 deg" in plant.crash_reason
+
+
+@pytest.mark.parametrize("where", ["all", "rotor", "servo"])
+def test_nan_command_is_a_detected_crash_not_an_exception(where: str) -> None:
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 2.0))))
+    cmd = np.zeros(8)
+    cmd[:4] = plant.state[12:16]
+    if where == "all":
+        cmd[:] = np.nan
+    elif where == "rotor":
+        cmd[1] = np.nan
+    else:
+        cmd[6] = np.nan
+    assert plant.step(0, DT_US, cmd) == STATUS_CRASHED
+    assert plant.crashed
+    assert "numerical" in plant.crash_reason
+    assert plant.step(DT_US, DT_US, np.zeros(8)) == STATUS_CRASHED  # and it stays so
+
+
+def test_infinite_rotor_command_is_clipped_to_omega_max() -> None:
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 2.0))))
+    cmd = np.zeros(8)
+    cmd[:4] = np.inf
+    assert plant.step(0, DT_US, cmd) == STATUS_FLYING
+    assert np.array_equal(plant.state[12:16], [500.0] * 4)
+
+
+# --- actuators ----------------------------------------------------------------------------------
+
+
+def _servo_step(target: str) -> tuple[np.ndarray, MorphingManager, np.ndarray]:
+    """Arms from X to ``target`` as a set-point step, through the autopilot's morphing manager
+    and its servo PID (Table 3) driving the plant's servos; the arm angles after each tick."""
+    plant = Plant()
+    manager = MorphingManager(Airframe(), ParamTable(), plant.state[16:20].copy())
+    assert manager.request(0, CONFIG_BY_NAME[target].id, 0.0) is None
+    cmd = np.zeros(8)
+    history = []
+    for k in range(1500):
+        cmd[4:8] = manager.update(k * DT_US, 1e-3, plant.state)
+        plant.step(k * DT_US, DT_US, cmd)
+        history.append(plant.state[16:24].copy())
+    return np.array(history), manager, np.array(CONFIG_BY_NAME[target].sigma)
+
+
+@pytest.mark.parametrize("target", ["H", "T", "Y"])
+def test_servo_step_of_a_quarter_turn_settles_within_2_percent_in_0_3_s(target: str) -> None:
+    """model-spec §6: the paper's PID on K_s/(s(tau_s s + 1)) with a 6 V limit; each moving arm
+    turns by pi/4 (T drives arms 1 and 4 onto the 0 stop)."""
+    history, manager, goal = _servo_step(target)
+    sigma, rate = history[:, :4], history[:, 4:]
+    start = np.array(CONFIG_BY_NAME["X"].sigma)
+    moving = np.abs(goal - start) > 0
+    assert np.abs(goal - start)[moving] == pytest.approx([math.pi / 4] * moving.sum())
+    outside = np.any(np.abs(sigma[:, moving] - goal[moving]) > 0.02 * math.pi / 4, axis=1)
+    settle_s = (np.nonzero(outside)[0][-1] + 1) * 1e-3
+    assert settle_s < 0.3
+    assert settle_s > 0.1  # the 6 V limit caps the arm rate at 6 rad/s: pi/4 takes >= 0.13 s
+    assert sigma.min() >= SIGMA_MIN and sigma.max() <= SIGMA_MAX
+    assert np.abs(rate).max() <= 6.0 + 1e-9
+    assert np.all(sigma[:, ~moving] == start[~moving])  # the other arms did not move
+    assert manager.status == "done" and manager.current_config == CONFIG_BY_NAME[target].id
+
+
+def test_servo_travel_to_the_far_stop_stays_within_0_and_pi() -> None:
+    history, manager, goal = _servo_step("O")
+    assert history[:, :4].max() <= SIGMA_MAX
+    assert history[-1, :4] == pytest.approx(goal, abs=0.02)
+    assert manager.status == "done"
+
+
+def test_rotors_follow_the_command_at_once_by_default() -> None:
+    plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 50.0))))
+    cmd = np.zeros(8)
+    cmd[:4] = (100.0, 200.0, 300.0, 400.0)
+    plant.step(0, DT_US, cmd)
+    assert np.array_equal(plant.state[12:16], cmd[:4])
+
+
+def test_optional_motor_lag_is_a_first_order_response() -> None:
+    """motor_tau 0.03 s (model-spec §6): from hover 300.7 rad/s to a 400 rad/s command,
+    w(t) = 400 - (400 - w0) exp(-t / tau) within 1e-6 rad/s; a command above w_max tends to
+    w_max."""
+    tau = 0.03
+    plant = Plant(quiet(actuators=Actuators(motor_tau=tau),
+                        initial=Initial(position=(0.0, 0.0, 500.0))))
+    w0 = plant.state[12:16].copy()
+    cmd = np.zeros(8)
+    cmd[:4] = 400.0
+    states = fly(plant, cmd, 150)
+    for k in (9, 29, 59, 89, 149):
+        t = (k + 1) * 1e-3
+        expected = 400.0 - (400.0 - w0) * math.exp(-t / tau)
+        assert states[k][12:16] == pytest.approx(expected, abs=1e-6)
+    cmd[:4] = 900.0
+    states = fly(plant, cmd, 500, t0_us=150_000)
+    assert max(s[12:16].max() for s in states) <= 500.0
+    assert states[-1][12:16] == pytest.approx([500.0] * 4, abs=1e-3)
+
+
+# --- disturbances --------------------------------------------------------------------------------
+
+
+def _profile(cfg: SimConfig, seconds: float = 60.0) -> np.ndarray:
+    plant = Plant(cfg)
+    return np.array([plant.disturbance(t) for t in range(0, int(seconds * 1e6), 50_000)])
+
+
+def test_disturbance_off_is_zero() -> None:
+    assert np.array_equal(_profile(quiet()), np.zeros((1200, 6)))
+
+
+def test_constant_disturbance_is_constant() -> None:
+    cfg = SimConfig(d1=Disturbance(kind="constant", amplitude=(0.5, 0.0, -0.2)),
+                    d2=Disturbance(kind="constant", amplitude=(0.0, 0.01, 0.0)))
+    d = _profile(cfg)
+    assert np.array_equal(d, np.broadcast_to([0.5, 0.0, -0.2, 0.0, 0.01, 0.0], d.shape))
+
+
+def test_default_disturbance_is_the_specs_sinusoid() -> None:
+    """model-spec §8: d1 = 0.5 sin(0.5 t) [1, 1, 1], d2 = 0.01 sin(0.5 t) [1, 1, 1]."""
+    plant = Plant()
+    for t in (0.0, 1.0, 3.3, 17.0):
+        s = math.sin(0.5 * t)
+        assert plant.disturbance(round(t * 1e6)) == pytest.approx([0.5 * s] * 3 + [0.01 * s] * 3,
+                                                                   abs=1e-15)
+
+
+def test_random_disturbance_is_seeded_bounded_and_smooth() -> None:
+    random = Disturbance(kind="random", amplitude=(0.5, 0.5, 0.2), omega_max=1.0)
+    cfg = SimConfig(d1=random, d2=OFF, seed=3)
+    a, b = _profile(cfg), _profile(cfg)
+    assert np.array_equal(a, b)  # same seed, same numbers
+    other = _profile(SimConfig(d1=random, d2=OFF, seed=4))
+    assert not np.allclose(a, other, atol=1e-3)  # another seed, other numbers
+    bound = np.array([0.5, 0.5, 0.2])
+    assert np.all(np.abs(a[:, :3]) <= bound + 1e-12)  # amplitudes share the per-axis bound
+    assert np.all(a[:, 3:] == 0.0)
+    assert np.all(np.std(a[:, :3], axis=0) > 0.1 * bound)  # it does vary
+    # bounded derivative (Assumption 1): |d'| <= amplitude * omega_max
+    rate = np.abs(np.diff(a[:, :3], axis=0)) / 0.05
+    assert np.all(rate <= bound * 1.0 + 1e-9)
+
+
+# --- optional fidelity terms ---------------------------------------------------------------------
+
+
+def _arm_move_in_free_space(goal: float) -> tuple[float, float]:
+    """All four arms from T to ``goal`` in free space (rotors off, no friction) with the arm
+    momentum and J' terms on; returns the worst change of the angular momentum about z,
+    J_zz(sigma) r + J_a sum(sigma'), and the body yaw rate once the arms are still."""
+    af = FRICTIONLESS
+    cfg = quiet(airframe=af, fidelity=Fidelity(arm_momentum=True, inertia_rate=True),
+                initial=Initial(position=(0.0, 0.0, 1000.0), configuration="T"))
+    plant = Plant(cfg)
+    manager = MorphingManager(af, ParamTable(), plant.state[16:20].copy())
+    manager.sigma_setpoint[:] = goal  # a set-point step on all arms, servo PID as in flight
+    j_arm = af.m_arm * af.d**2 / 3 + af.m_motor * af.d**2
+    cmd = np.zeros(8)
+    worst = 0.0
+    for k in range(2000):
+        cmd[4:8] = manager.update(k * DT_US, 1e-3, plant.state)
+        plant.step(k * DT_US, DT_US, cmd)
+        _, J, _ = frame_at(plant.state[16:20], af)
+        worst = max(worst, abs(J[2, 2] * plant.state[11] + j_arm * plant.state[20:24].sum()))
+    assert np.abs(plant.state[20:24]).max() < 1e-2  # the arms have stopped
+    return worst, float(plant.state[11])
+
+
+def test_arm_momentum_turns_the_body_and_conserves_angular_momentum() -> None:
+    """model-spec §3.6: T->O-like move, all arms counter-clockwise by 2.14-3 rad; the body
+    turns the other way while the arms move (~2 rad), and stops when they stop; L_z stays
+    within 1e-4 of 0 (J' by a forward difference) against a peak arm momentum of ~0.08."""
+    worst, rate = _arm_move_in_free_space(3.0)
+    assert worst < 1e-4
+    assert abs(rate) < 1e-2
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "sitl/plant.py rk4_step: the servo hard stops zero the arm rate without handing the arm's "
+    "angular momentum to the body, so with fidelity.arm_momentum the body keeps spinning "
+    "(-6 rad/s after T->O, whose sigma = pi is the stop)"))
+def test_arm_momentum_is_conserved_when_the_arms_reach_the_stop() -> None:
+    worst, rate = _arm_move_in_free_space(math.pi)
+    assert abs(rate) < 1e-2
+    assert worst < 1e-4
