@@ -26,8 +26,8 @@ GRAVITY, OMEGA_MIN, OMEGA_MAX = 17, 18, 19
 SPIN = np.array([1.0, -1.0, 1.0, -1.0])
 #: Zero direction of each arm, beta_i = (i - 2) pi / 2 (model-spec §2).
 ARM_ZERO = np.array([-0.5 * math.pi, 0.0, 0.5 * math.pi, math.pi])
-#: Direction of each servo joint (corner of the central square) from the body centre.
-_CORNER_DIR = np.array([-0.25 * math.pi, 0.25 * math.pi, 0.75 * math.pi, 1.25 * math.pi])
+#: Servo joints at the corners of the central square, in units of its side a.
+_CORNER = np.array([[0.5, -0.5], [0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5]])
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,6 @@ def mass_properties(
     a, d = af[A], af[D]
     ms, ma, mm, hm = af[M_SERVO], af[M_ARM], af[M_MOTOR], af[H_MOTOR]
     m = total_mass(af)
-    half_diag = a / math.sqrt(2.0)
     for k in range(3):
         cog[k] = 0.0
         for j in range(3):
@@ -121,8 +120,7 @@ def mass_properties(
     J[1, 1] = J[0, 0]
     J[2, 2] = box * 2.0 * a * a
     for i in range(4):
-        cx = half_diag * math.cos(_CORNER_DIR[i])
-        cy = half_diag * math.sin(_CORNER_DIR[i])
+        cx, cy = a * _CORNER[i, 0], a * _CORNER[i, 1]
         ang = ARM_ZERO[i] + sigma[i]
         ux, uy = math.cos(ang), math.sin(ang)
         px, py = cx + d * ux, cy + d * uy

@@ -188,15 +188,17 @@ def load_config(path: str | Path | None = None) -> SimConfig:
         raise ValueError(f"{path}: {exc}") from None
 
 
-def disturbance_terms(d: Disturbance, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-    """d(t) = offset + sum_j amp_j sin(w_j t + phase_j) per axis, as arrays (3,) and (3, K)
-    for the plant kernel; "random" draws frequencies and phases from ``rng``."""
+def disturbance_terms(d: Disturbance, rng: np.random.Generator) -> np.ndarray:
+    """d(t) as sinusoids for the plant kernel: an array (3, 3, K) of the amplitude, angular
+    frequency and phase of K terms per axis, d_k(t) = sum_j a_kj sin(w_kj t + phase_kj); a
+    constant is the term w = 0, phase = pi/2. "random" draws frequencies and phases from
+    ``rng``."""
     amp = np.asarray(d.amplitude, dtype=np.float64)
-    offset = np.zeros(3)
     k = d.components if d.kind == "random" else 1
-    a, w, ph = np.zeros((3, k)), np.zeros((3, k)), np.zeros((3, k))
+    terms = np.zeros((3, 3, k))
+    a, w, ph = terms[0], terms[1], terms[2]
     if d.kind == "constant":
-        offset[:] = amp
+        a[:, 0], ph[:, 0] = amp, 0.5 * math.pi
     elif d.kind == "sine":
         a[:, 0], w[:, 0] = amp, d.omega
     elif d.kind == "random":
@@ -204,4 +206,4 @@ def disturbance_terms(d: Disturbance, rng: np.random.Generator) -> tuple[np.ndar
         a[:] = amp[:, None] * weights / weights.sum(axis=1, keepdims=True)
         w[:] = rng.uniform(0.05, d.omega_max, size=(3, k))
         ph[:] = rng.uniform(0.0, 2.0 * math.pi, size=(3, k))
-    return offset, a, w, ph
+    return terms

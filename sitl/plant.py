@@ -68,15 +68,14 @@ def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def disturbance_at(
-    t: float, off: np.ndarray, amp: np.ndarray, w: np.ndarray, ph: np.ndarray, out: np.ndarray
-) -> None:
-    """out[0:3] = d1(t), out[3:6] = d2(t)."""
+def disturbance_at(t: float, terms: np.ndarray, out: np.ndarray) -> None:
+    """out[0:3] = d1(t), out[3:6] = d2(t) from ``terms`` (3, 6, K): the amplitude, angular
+    frequency and phase of K sinusoids per component (a constant is w = 0, phase = pi/2)."""
     for k in range(6):
-        v = off[k]
-        for j in range(amp.shape[1]):
-            if amp[k, j] != 0.0:
-                v += amp[k, j] * math.sin(w[k, j] * t + ph[k, j])
+        v = 0.0
+        for j in range(terms.shape[2]):
+            if terms[0, k, j] != 0.0:
+                v += terms[0, k, j] * math.sin(terms[1, k, j] * t + terms[2, k, j])
         out[k] = v
 
 
@@ -85,14 +84,22 @@ def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
     return min(max(cmd[4 + i], -pp[P_SERVO_V]), pp[P_SERVO_V])
 
 
+# Workspace of derivatives(): CoG, J, rotor positions, a second J, two 3-vectors.
+_W_COG, _W_J, _W_R, _W_J2, _W_V1, _W_V2 = 0, 3, 12, 24, 33, 36
+_W_LEN = 39
+
+
 @njit(cache=True)
 def derivatives(
     s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, af: np.ndarray, pp: np.ndarray,
-    ds: np.ndarray,
+    ws: np.ndarray, ds: np.ndarray,
 ) -> None:
-    """ds = ds/dt of the state ``s`` under actuator commands ``cmd`` and disturbance ``dist``."""
+    """ds = ds/dt of the state ``s`` under actuator commands ``cmd`` and disturbance ``dist``
+    (``ws``: scratch space of _W_LEN floats, so that nothing is allocated per call)."""
     m, g = total_mass(af), af[GRAVITY]
-    cog, J, r = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3))
+    cog = ws[_W_COG:_W_J]
+    J = ws[_W_J:_W_R].reshape((3, 3))
+    r = ws[_W_R:_W_J2].reshape((4, 3))
     sigma = s[16:20]
     mass_properties(sigma, af, cog, J, r)
 
@@ -155,7 +162,7 @@ def derivatives(
         fp, fq, fr = p * p, q * q, rr * rr
     else:
         fp, fq, fr = p * abs(p), q * abs(q), rr * abs(rr)
-    rhs = np.empty(3)
+    rhs = ws[_W_V1:_W_V2]
     rhs[0] = -(q * Jw2 - rr * Jw1) - q * hz + tx - af[K_AF_X] * fp
     rhs[1] = -(rr * Jw0 - p * Jw2) + p * hz + ty - af[K_AF_Y] * fq
     rhs[2] = -(p * Jw1 - q * Jw0) + tz - af[K_AF_Z] * fr
@@ -163,41 +170,51 @@ def derivatives(
         rhs[k] += J[k, 0] * dist[3] + J[k, 1] * dist[4] + J[k, 2] * dist[5]
     if pp[P_JDOT] > 0.0:
         # -J'(sigma) Omega, J' by a forward difference along the arm rates.
-        J2 = np.zeros((3, 3))
+        J2 = ws[_W_J2:_W_V1].reshape((3, 3))
         mass_properties(sigma + _JDOT_H * s[20:24], af, cog, J2, r)
         for k in range(3):
             rhs[k] -= ((J2[k, 0] - J[k, 0]) * p + (J2[k, 1] - J[k, 1]) * q
                        + (J2[k, 2] - J[k, 2]) * rr) / _JDOT_H
-    dw = np.empty(3)
+    dw = ws[_W_V2:_W_LEN]
     _solve3(J, rhs, dw)
     ds[9], ds[10], ds[11] = dw[0], dw[1], dw[2]
+
+
+#: Workspace of rk4_step(): derivatives' scratch, the four slopes, the stage state, d(t).
+RK4_WS_LEN = _W_LEN + 5 * STATE_LEN + 6
 
 
 @njit(cache=True)
 def rk4_step(
     t: float, dt: float, s: np.ndarray, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray,
-    d_off: np.ndarray, d_amp: np.ndarray, d_w: np.ndarray, d_ph: np.ndarray,
+    terms: np.ndarray, ws: np.ndarray,
 ) -> int:
-    """Advance ``s`` in place by one step of ``dt``; returns STATUS_*."""
+    """Advance ``s`` in place by one step of ``dt``; returns STATUS_*. ``terms``: the
+    disturbance (see disturbance_at); ``ws``: scratch space of RK4_WS_LEN floats."""
     n = s.shape[0]
     if pp[P_MOTOR_TAU] <= 0.0:
         for i in range(4):
             s[12 + i] = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
-    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    dist, tmp = np.empty(6), np.empty(n)
-    disturbance_at(t, d_off, d_amp, d_w, d_ph, dist)
-    derivatives(s, cmd, dist, af, pp, k1)
-    disturbance_at(t + 0.5 * dt, d_off, d_amp, d_w, d_ph, dist)
+    scratch = ws[0:_W_LEN]
+    k1 = ws[_W_LEN:_W_LEN + n]
+    k2 = ws[_W_LEN + n:_W_LEN + 2 * n]
+    k3 = ws[_W_LEN + 2 * n:_W_LEN + 3 * n]
+    k4 = ws[_W_LEN + 3 * n:_W_LEN + 4 * n]
+    tmp = ws[_W_LEN + 4 * n:_W_LEN + 5 * n]
+    dist = ws[_W_LEN + 5 * n:_W_LEN + 5 * n + 6]
+    disturbance_at(t, terms, dist)
+    derivatives(s, cmd, dist, af, pp, scratch, k1)
+    disturbance_at(t + 0.5 * dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k1[k]
-    derivatives(tmp, cmd, dist, af, pp, k2)
+    derivatives(tmp, cmd, dist, af, pp, scratch, k2)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k2[k]
-    derivatives(tmp, cmd, dist, af, pp, k3)
-    disturbance_at(t + dt, d_off, d_amp, d_w, d_ph, dist)
+    derivatives(tmp, cmd, dist, af, pp, scratch, k3)
+    disturbance_at(t + dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + dt * k3[k]
-    derivatives(tmp, cmd, dist, af, pp, k4)
+    derivatives(tmp, cmd, dist, af, pp, scratch, k4)
     for k in range(n):
         s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
 
@@ -243,17 +260,11 @@ class Plant:
         self.pp[P_ROTOR_REACTION] = fid.rotor_reaction
         self.pp[P_QUAD_FRICTION] = fid.quadratic_friction
         rng = np.random.default_rng(config.seed)
-        t1, t2 = disturbance_terms(config.d1, rng), disturbance_terms(config.d2, rng)
-        k = max(t1[1].shape[1], t2[1].shape[1])
-
-        def stack(i: int) -> np.ndarray:
-            if i == 0:
-                return np.concatenate([t1[0], t2[0]])
-            out = np.zeros((6, k))
-            out[:3, : t1[i].shape[1]], out[3:, : t2[i].shape[1]] = t1[i], t2[i]
-            return out
-
-        self._dist = tuple(stack(i) for i in range(4))
+        d1, d2 = disturbance_terms(config.d1, rng), disturbance_terms(config.d2, rng)
+        self._terms = np.zeros((3, 6, max(d1.shape[2], d2.shape[2])))
+        self._terms[:, 0:3, : d1.shape[2]] = d1
+        self._terms[:, 3:6, : d2.shape[2]] = d2
+        self._ws = np.zeros(RK4_WS_LEN)
         self.state = np.zeros(STATE_LEN)
         self.status = STATUS_FLYING
         self.crash_reason = ""
@@ -291,7 +302,7 @@ class Plant:
         if self.status == STATUS_CRASHED:
             return self.status
         status = rk4_step(t_us * 1e-6, dt_us * 1e-6, self.state, cmd, self.af, self.pp,
-                          *self._dist)
+                          self._terms, self._ws)
         if status == STATUS_CRASHED:
             s = self.state
             if not np.all(np.isfinite(s)):
@@ -307,5 +318,5 @@ class Plant:
     def disturbance(self, t_us: int) -> np.ndarray:
         """[d1, d2] at ``t_us`` (for logging and tests)."""
         out = np.zeros(6)
-        disturbance_at(t_us * 1e-6, *self._dist, out)
+        disturbance_at(t_us * 1e-6, self._terms, out)
         return out
