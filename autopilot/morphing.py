@@ -28,19 +28,20 @@ SETTLE_TIMEOUT_S = 3.0
 PATH_CHECKS = 16
 
 
+# The servo block: set points, PID gains [kp, ki, kd, v_max], integrals, drive voltages.
+SV_SETPOINT, SV_GAINS, SV_INT, SV_VOLTS, SV_LEN = 0, 4, 8, 12, 16
+
+
 @njit(cache=True)
-def servo_pid(
-    dt: float,
-    setpoint: np.ndarray,
-    sensors: np.ndarray,
-    gains: np.ndarray,
-    integral: np.ndarray,
-    volts: np.ndarray,
-) -> None:
+def servo_pid(dt: float, sensors: np.ndarray, servo: np.ndarray) -> None:
     """U_s = kp e + ki int(e) - kd sigma' per arm (derivative on the measurement, so a set-point
-    step gives no kick), saturated at +-v_max with clamping anti-windup.
-    ``gains`` = [kp, ki, kd, v_max]; ``sensors`` in the autopilot.io layout."""
-    kp, ki, kd, v_max = gains[0], gains[1], gains[2], gains[3]
+    step gives no kick), saturated at +-v_max with clamping anti-windup; ``servo`` is the
+    SV_* block, ``sensors`` in the autopilot.io layout."""
+    setpoint = servo[SV_SETPOINT:SV_GAINS]
+    integral = servo[SV_INT:SV_VOLTS]
+    volts = servo[SV_VOLTS:SV_LEN]
+    kp, ki, kd = servo[SV_GAINS], servo[SV_GAINS + 1], servo[SV_GAINS + 2]
+    v_max = servo[SV_GAINS + 3]
     for i in range(4):
         e = setpoint[i] - sensors[16 + i]
         v = kp * e + ki * integral[i] - kd * sensors[20 + i]
@@ -65,10 +66,12 @@ class MorphingManager:
     def __init__(self, airframe: Airframe, params: ParamTable, sigma0: np.ndarray) -> None:
         self.airframe = airframe
         self.params = params
-        self.sigma_setpoint = np.array(sigma0, dtype=np.float64)
-        self.servo_v = np.zeros(4)
-        self._integral = np.zeros(4)
-        self._servo_gains = np.zeros(4)
+        #: The servo PIDs' block (SV_*): the autopilot's compiled step runs them every tick.
+        self.servo = np.zeros(SV_LEN)
+        self.sigma_setpoint = self.servo[SV_SETPOINT:SV_GAINS]
+        self.sigma_setpoint[:] = sigma0
+        self.servo_v = self.servo[SV_VOLTS:SV_LEN]
+        self._servo_gains = self.servo[SV_GAINS:SV_INT]
         self._load_gains()
         params.subscribe(lambda name, _v: self._load_gains() if name.startswith("SRV_") else None)
         self._start = self.sigma_setpoint.copy()
@@ -149,8 +152,9 @@ class MorphingManager:
 
     # -- every tick -------------------------------------------------------------------------
 
-    def update(self, t_us: int, dt: float, sensors: np.ndarray) -> np.ndarray:
-        """Advance the set points and the servo PIDs; returns the servo voltages."""
+    def update(self, t_us: int, sensors: np.ndarray) -> None:
+        """Advance the set points of a running transition and its status (the servo PIDs run
+        in the autopilot's compiled step: ``servo_pid``)."""
         if self.status == "moving":
             sigma, rate = sensors[SIGMA], sensors[SIGMA_RATE]
             elapsed = (t_us - self._t0_us) * 1e-6
@@ -169,6 +173,3 @@ class MorphingManager:
                 self.current_config = config_of(sigma)
             elif elapsed > self._duration_s + SETTLE_TIMEOUT_S:
                 self._fail("the arms did not reach the target in time")
-        servo_pid(dt, self.sigma_setpoint, sensors, self._servo_gains, self._integral,
-                  self.servo_v)
-        return self.servo_v

@@ -1,19 +1,24 @@
 """The on-board autopilot: one ``step`` per millisecond from sensors to actuator commands.
 
-Per tick: the guidance gives the reference; the morphing manager moves the arm set points and
-runs the servo PIDs; the controller computes [U1..U4] with the inertia believed at the
-measured arm angles; the allocation turns them into rotor speeds.
+Per tick: the guidance gives the reference; the morphing manager moves the arm set points;
+then one compiled call runs the servo PIDs, re-evaluates the believed inertia and allocation at
+the measured arm angles, detects ground contact, runs the controller and the mixer. A
+controller written in Python (not a law of the compiled kernel) is called between the two
+halves of that call instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from autopilot.airframe import Airframe
 from autopilot.allocation import allocate, refresh_model
 from autopilot.controllers import Controller, controller_names, make_controller
+from autopilot.controllers.kernel import backstepping_step
+from autopilot.controllers.structured import KernelController
 from autopilot.io import CMD_LEN
-from autopilot.morphing import MorphingManager
+from autopilot.morphing import MorphingManager, servo_pid
 from autopilot.params import ParamTable
 from autopilot.reference import REF_LEN, Guidance, HoldHere
 from autopilot.wire import (
@@ -32,18 +37,64 @@ Event = tuple[int, int, float, str]  #: (t_us, wire.EVENT_* kind, value, text)
 #: GROUND_VZ [m/s].
 GROUND_Z, GROUND_REF, GROUND_VZ = 0.02, 0.05, 0.3
 
+# The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1.
+MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_LEN = 0, 4, 7, 16, 28, 44, 60
+# The output block: U, rotor speed commands, saturation flags, grounded.
+OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_LEN = 0, 4, 8, 9, 10
+#: ``law`` of a controller that is not part of the compiled kernel.
+LAW_PYTHON = -1
+
+
+@njit(cache=True)
+def onboard_step(
+    law: int, dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray,
+    ctl: np.ndarray, servo: np.ndarray, model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
+) -> None:
+    """Servo PIDs, model refresh, land detector and, for a kernel ``law``, controller and
+    mixer: everything numeric of one tick in one compiled call (one call costs about a
+    microsecond of argument unboxing; five of them cost more than the arithmetic)."""
+    servo_pid(dt, x, servo)
+    J = model[MD_J:MD_R].reshape((3, 3))
+    Minv = model[MD_MINV:MD_LEN].reshape((4, 4))
+    refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
+                  model[MD_R:MD_M].reshape((4, 3)), model[MD_M:MD_MINV].reshape((4, 4)), Minv)
+    grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
+                and abs(x[5]) < GROUND_VZ)
+    out[OUT_GROUNDED] = 1.0 if grounded else 0.0
+    u, w = out[OUT_U:OUT_OMEGA], out[OUT_OMEGA:OUT_SAT]
+    if not armed:
+        u[:] = 0.0
+        w[:] = 0.0
+        out[OUT_SAT] = 0.0
+    elif law >= 0:
+        omega_r = w[0] - w[1] + w[2] - w[3]
+        backstepping_step(law, dt, x, ref, J, af, omega_r, grounded, ctl, u)
+        out[OUT_SAT] = allocate(Minv, u, af, w)
+    for i in range(4):
+        cmd[i] = w[i]
+        cmd[4 + i] = servo[12 + i]
+
 
 class StepRecord:
-    """What the last step computed, for telemetry and the state bus."""
+    """What the last step computed, for telemetry and the state bus (views, not copies)."""
 
-    def __init__(self) -> None:
+    def __init__(self, out: np.ndarray, servo_v: np.ndarray) -> None:
         self.t_us = -1
         self.ref = np.zeros(REF_LEN)
-        self.u = np.zeros(4)
-        self.omega_cmd = np.zeros(4)
-        self.servo_v = np.zeros(4)
-        self.saturation = 0
-        self.grounded = True
+        self.out = out
+        self.u = out[OUT_U:OUT_OMEGA]
+        self.omega_cmd = out[OUT_OMEGA:OUT_SAT]
+        self.servo_v = servo_v
+
+    @property
+    def saturation(self) -> int:
+        """Allocation saturation flags (autopilot.allocation SAT_*)."""
+        return int(self.out[OUT_SAT])
+
+    @property
+    def grounded(self) -> bool:
+        """The land detector's verdict: standing on the ground, not asked to climb."""
+        return bool(self.out[OUT_GROUNDED])
 
 
 class Autopilot:
@@ -67,11 +118,13 @@ class Autopilot:
             controller or self._by_type[int(self.params["CTL_TYPE"])]
         )
         self.params.subscribe(self._on_param)
-        self.last = StepRecord()
+        self._model = np.zeros(MD_LEN)
+        self._model[MD_SIGMA:MD_COG] = np.nan  # forces the first evaluation
+        self._J = self._model[MD_J:MD_R].reshape(3, 3)
+        self._Minv = self._model[MD_MINV:MD_LEN].reshape(4, 4)
+        self._out = np.zeros(OUT_LEN)
+        self.last = StepRecord(self._out, self.morphing.servo_v)
         self._cmd = np.zeros(CMD_LEN)
-        self._sigma_model = np.full(4, np.nan)
-        self._cog, self._J = np.zeros(3), np.zeros((3, 3))
-        self._r, self._M, self._Minv = np.zeros((4, 3)), np.zeros((4, 4)), np.zeros((4, 4))
         self._t_prev_us: int | None = None
         #: PX4 (main, sub) mode the flight modes are in; reported on the state bus.
         self.mode: tuple[int, int] = (0, 0)
@@ -145,28 +198,22 @@ class Autopilot:
         """Actuator commands (autopilot.io CMD layout) for the sensor vector at ``t_us``."""
         dt = 1e-3 if self._t_prev_us is None else (t_us - self._t_prev_us) * 1e-6
         self._t_prev_us = t_us
-        rec, cmd = self.last, self._cmd
+        rec, ctl = self.last, self.controller
         rec.t_us = t_us
-        ref = rec.ref
-        self.guidance.reference(t_us, sensors, ref)
-        rec.servo_v[:] = self.morphing.update(t_us, dt, sensors)
-        if self.morphing.status != self._morph_status:
+        self.guidance.reference(t_us, sensors, rec.ref)
+        morphing = self.morphing
+        if morphing.status == "moving":
+            morphing.update(t_us, sensors)
+        if morphing.status != self._morph_status:
             self._morphing_event()
-        refresh_model(sensors[16:20], self._af, self._sigma_model, self._cog, self._J, self._r,
-                      self._M, self._Minv)
-        rec.grounded = bool(
-            sensors[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
-            and abs(sensors[5]) < GROUND_VZ
-        )
-        w = rec.omega_cmd
-        if self._armed:
-            omega_r = float(w[0] - w[1] + w[2] - w[3])
-            self.controller.compute(dt, sensors, ref, self._J, omega_r, rec.grounded, rec.u)
-            rec.saturation = allocate(self._Minv, rec.u, self._af, w)
-        else:
-            rec.u[:] = 0.0
-            w[:] = 0.0
-            rec.saturation = 0
-        cmd[0:4] = w
-        cmd[4:8] = rec.servo_v
-        return cmd
+        fused = isinstance(ctl, KernelController)
+        onboard_step(ctl.law if fused else LAW_PYTHON, dt, self._armed, sensors, rec.ref,
+                     self._af, ctl.block if fused else self._out, morphing.servo, self._model,
+                     self._out, self._cmd)
+        if self._armed and not fused:
+            w = rec.omega_cmd
+            ctl.compute(dt, sensors, rec.ref, self._J, float(w[0] - w[1] + w[2] - w[3]),
+                        rec.grounded, rec.u)
+            self._out[OUT_SAT] = allocate(self._Minv, rec.u, self._af, w)
+            self._cmd[0:4] = w
+        return self._cmd

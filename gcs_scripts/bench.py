@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import statistics
 import time
 from collections.abc import Callable
@@ -18,6 +19,8 @@ from collections.abc import Callable
 import numpy as np
 
 Row = tuple[str, str, str]  #: (figure, value, note)
+#: Figures that --json reports as numbers, filled by the sections as they measure.
+Figures = dict[str, float]
 
 SECTIONS = {
     "offline": None,  # here
@@ -38,7 +41,9 @@ def _per_call_us(fn: Callable[[], object], calls: int, repeats: int) -> tuple[fl
     return statistics.median(samples), min(samples)
 
 
-def offline_benchmarks(quick: bool = False) -> list[Row]:
+def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> list[Row]:
+    """Plant, autopilot and loop costs per 1 ms tick, and the scenarios' real-time factors."""
+    figures = {} if figures is None else figures
     from autopilot.vehicle import Autopilot
     from sitl.config import SimConfig
     from sitl.loop import SimLoop
@@ -61,7 +66,10 @@ def offline_benchmarks(quick: bool = False) -> list[Row]:
         plant.step(0, 1000, cmd)
 
     med, low = _per_call_us(plant_step, calls, repeats)
-    rows.append(("plant.step (RK4, 1 ms)", f"{med:.2f} us", f"min {low:.2f}"))
+    copy_us, _ = _per_call_us(lambda: plant.state.__setitem__(slice(None), s0), calls, repeats)
+    figures["us_per_tick_plant"] = med - copy_us
+    rows.append(("plant.step (RK4, 1 ms)", f"{med - copy_us:.2f} us",
+                 f"min {low - copy_us:.2f}, state reset between calls subtracted"))
     clock = [0]
 
     def autopilot_step() -> None:
@@ -69,12 +77,16 @@ def offline_benchmarks(quick: bool = False) -> list[Row]:
         autopilot.step(clock[0], s0)
 
     med, low = _per_call_us(autopilot_step, calls, repeats)
+    figures["us_per_tick_autopilot"] = med
     rows.append(("autopilot.step (guidance+morphing+controller+mixer)", f"{med:.2f} us",
                  f"min {low:.2f}"))
     plant.reset()
     loop = SimLoop(plant, autopilot)
     med, low = _per_call_us(loop.tick, calls, repeats)
-    rows.append(("loop tick, no recording", f"{med:.2f} us", f"{1e3 / med:.0f}x real time"))
+    figures["us_per_tick"] = med
+    figures["realtime_factor"] = 1e3 / med
+    rows.append(("loop tick (plant + autopilot), no recording", f"{med:.2f} us",
+                 f"{1e3 / med:.0f}x real time"))
     sink_bytes = [0]
     recorder = Recorder(SampleBuilder(plant, autopilot),
                         lambda _t, data: sink_bytes.__setitem__(0, sink_bytes[0] + len(data)))
@@ -95,6 +107,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", default=",".join(SECTIONS),
                         help="comma-separated sections to run (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats, shorter runs")
+    parser.add_argument("--json", action="store_true",
+                        help="print the figures as one JSON object instead of tables")
 
 
 def _print(section: str, rows: list[Row]) -> None:
@@ -112,16 +126,21 @@ def run(args: argparse.Namespace) -> int:
               f"(choose from {', '.join(SECTIONS)})")
         return 2
     np.seterr(all="ignore")
+    figures: Figures = {}
     for section in wanted:
         if SECTIONS[section] is None:
-            rows = offline_benchmarks(args.quick)
+            rows = offline_benchmarks(args.quick, figures)
         else:
             module_name, function = SECTIONS[section]
             try:
                 module = importlib.import_module(module_name)
             except ModuleNotFoundError:
-                print(f"\n== {section} ==\nnot available in this build")
+                if not args.json:
+                    print(f"\n== {section} ==\nnot available in this build")
                 continue
-            rows = getattr(module, function)(quick=args.quick)
-        _print(section, rows)
+            rows = getattr(module, function)(quick=args.quick, figures=figures)
+        if not args.json:
+            _print(section, rows)
+    if args.json:
+        print(json.dumps({k: round(v, 3) for k, v in figures.items()}, indent=1))
     return 0

@@ -12,12 +12,14 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from sitl.config import Initial
 
 Vec3 = tuple[float, float, float]
 
 
+@njit(cache=True)
 def quintic(tau: float) -> tuple[float, float, float]:
     """Minimum-jerk blend s(tau) on [0, 1] with zero rate and acceleration at both ends:
     (s, ds/dtau, d2s/dtau2)."""
@@ -26,6 +28,35 @@ def quintic(tau: float) -> tuple[float, float, float]:
     return (10 * t3 - 15 * t2 * t2 + 6 * t3 * t2,
             30 * t2 - 60 * t3 + 30 * t2 * t2,
             60 * tau - 180 * t2 + 120 * t3)
+
+
+@njit(cache=True)
+def legs_reference(t: float, legs: np.ndarray, ref: np.ndarray) -> None:
+    """Fill ``ref`` at time ``t`` from a table of straight legs, one row each: start time,
+    duration, begin (3), end - begin (3); quintic blends; after the last leg, hold its end."""
+    ref[:] = 0.0
+    n = legs.shape[0]
+    for i in range(n):
+        t0, T = legs[i, 0], legs[i, 1]
+        if t < t0 + T or i == n - 1:
+            s, ds, dds = quintic((t - t0) / T)
+            if t >= t0 + T:
+                ds = dds = 0.0
+            for k in range(3):
+                ref[k] = legs[i, 2 + k] + s * legs[i, 5 + k]
+                ref[3 + k] = ds / T * legs[i, 5 + k]
+                ref[6 + k] = dds / (T * T) * legs[i, 5 + k]
+            return
+
+
+@njit(cache=True)
+def circle_reference(t: float, radius: float, w: float, altitude: float,
+                     ref: np.ndarray) -> None:
+    c, s = math.cos(w * t), math.sin(w * t)
+    ref[:] = 0.0
+    ref[0], ref[1], ref[2] = radius * c, radius * s, altitude
+    ref[3], ref[4] = -radius * w * s, radius * w * c
+    ref[6], ref[7] = -radius * w * w * c, -radius * w * w * s
 
 
 @dataclass(frozen=True)
@@ -65,27 +96,18 @@ class WaypointScenario:
         return tuple(out)
 
     @cached_property
-    def _legs(self) -> tuple[tuple[float, float, Vec3, Vec3], ...]:
-        """(start time, duration, begin, end - begin) of every leg."""
-        legs, t0, begin = [], 0.0, self.start
+    def legs(self) -> np.ndarray:
+        """The legs as legs_reference's table."""
+        rows, t0, begin = [], 0.0, self.start
         for seg in self.segments:
-            delta = tuple(e - b for e, b in zip(seg.end, begin, strict=True))
-            legs.append((t0, seg.duration_s, begin, delta))
+            delta = [e - b for e, b in zip(seg.end, begin, strict=True)]
+            rows.append([t0, seg.duration_s, *begin, *delta])
             t0, begin = t0 + seg.duration_s, seg.end
-        return tuple(legs)
+        return np.array(rows, dtype=np.float64)
 
     def reference(self, t: float, ref: np.ndarray) -> None:
-        """Fill the autopilot.reference vector at time ``t`` [s] (plain floats: every tick)."""
-        ref[:] = 0.0
-        for t0, T, begin, delta in self._legs:
-            if t < t0 + T:
-                s, ds, dds = quintic((t - t0) / T)
-                for k in range(3):
-                    ref[k] = begin[k] + s * delta[k]
-                    ref[3 + k] = ds / T * delta[k]
-                    ref[6 + k] = dds / (T * T) * delta[k]
-                return
-        ref[0:3] = self.segments[-1].end
+        """Fill the autopilot.reference vector at time ``t`` [s]."""
+        legs_reference(t, self.legs, ref)
 
 
 @dataclass(frozen=True)
@@ -112,12 +134,8 @@ class CircleScenario:
         return ()
 
     def reference(self, t: float, ref: np.ndarray) -> None:
-        w, R = 2 * math.pi / self.period_s, self.radius
-        c, s = math.cos(w * t), math.sin(w * t)
-        ref[:] = 0.0
-        ref[0:3] = (R * c, R * s, self.altitude)
-        ref[3:6] = (-R * w * s, R * w * c, 0.0)
-        ref[6:9] = (-R * w * w * c, -R * w * w * s, 0.0)
+        """Fill the autopilot.reference vector at time ``t`` [s]."""
+        circle_reference(t, self.radius, 2 * math.pi / self.period_s, self.altitude, ref)
 
 
 Scenario = WaypointScenario | CircleScenario

@@ -52,6 +52,9 @@ F_LEN = 5
 # Diagnostics vector: ux, uy, phi_d, theta_d, psi_d, v2 (6), I (6), phi_d raw, theta_d raw.
 D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
 D_LEN = 19
+# The controller's block: everything it keeps, one array so that one argument carries it.
+C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 27, 32, 38
+C_LEN = C_DIAG + D_LEN
 
 
 @njit(cache=True, inline="always")
@@ -104,13 +107,9 @@ def backstepping_step(
     J: np.ndarray,
     af: np.ndarray,
     omega_r: float,
-    gains: np.ndarray,
-    settings: np.ndarray,
-    filt: np.ndarray,
-    integral: np.ndarray,
     grounded: bool,
+    ctl: np.ndarray,
     u: np.ndarray,
-    diag: np.ndarray,
 ) -> None:
     """One control step: fill ``u`` = [U1, U2, U3, U4] and ``diag`` from the sensor vector ``x``
     (autopilot.io layout), the reference ``ref`` (autopilot.reference layout), the believed
@@ -118,7 +117,15 @@ def backstepping_step(
 
     ``grounded``: the vehicle stands on the ground and is not asked to leave it; as in any
     autopilot's land detector, it must not tilt nor wind up its horizontal and attitude
-    integrals against the ground's reaction (only the altitude channel runs)."""
+    integrals against the ground's reaction (only the altitude channel runs).
+
+    ``ctl`` is the controller's block (C_* layout): gains, settings, filter, integrals and the
+    diagnostics this step writes."""
+    gains = ctl[C_GAINS:C_SET].reshape((4, 6))
+    settings = ctl[C_SET:C_FILT]
+    filt = ctl[C_FILT:C_INT]
+    integral = ctl[C_INT:C_DIAG]
+    diag = ctl[C_DIAG:C_LEN]
     if grounded:
         for k in (0, 1, 3, 4, 5):
             integral[k] = 0.0

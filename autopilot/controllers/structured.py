@@ -6,7 +6,12 @@ import numpy as np
 
 from autopilot.controllers.base import Controller, register, tilt_limit_rad
 from autopilot.controllers.kernel import (
-    F_LEN,
+    C_DIAG,
+    C_FILT,
+    C_GAINS,
+    C_INT,
+    C_LEN,
+    C_SET,
     G_C,
     G_KAPPA,
     G_LAM1,
@@ -22,16 +27,20 @@ from autopilot.params import ParamTable
 
 
 class KernelController(Controller):
-    """Gains and settings are read from the parameter table and follow its changes live."""
+    """A controller that is a law of the compiled backstepping kernel. The autopilot runs it
+    fused with the servo PIDs and the mixer in one compiled call (``law``, ``block``); gains
+    and settings are read from the parameter table and follow its changes live."""
 
     law: int = LAW_SUPER_TWISTING
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         super().__init__(params, airframe_packed)
-        self.gains = np.zeros((4, 6))
-        self.settings = np.zeros(3)
-        self.filt = np.zeros(F_LEN)
-        self.integral = np.zeros(6)
+        self.block = np.zeros(C_LEN)
+        self.gains = self.block[C_GAINS:C_SET].reshape(4, 6)
+        self.settings = self.block[C_SET:C_FILT]
+        self.filt = self.block[C_FILT:C_INT]
+        self.integral = self.block[C_INT:C_DIAG]
+        self.diag = self.block[C_DIAG:]
         self._load_params()
         params.subscribe(lambda _name, _value: self._load_params())
 
@@ -50,10 +59,7 @@ class KernelController(Controller):
         self.integral[:] = 0.0
 
     def compute(self, dt, x, ref, J, omega_r, grounded, u) -> None:  # see Controller
-        backstepping_step(
-            self.law, dt, x, ref, J, self.af, omega_r, self.gains, self.settings,
-            self.filt, self.integral, grounded, u, self.diag,
-        )
+        backstepping_step(self.law, dt, x, ref, J, self.af, omega_r, grounded, self.block, u)
 
 
 @register("st")
