@@ -68,6 +68,12 @@ def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def arm_inertia(af: np.ndarray) -> float:
+    """Inertia of one arm (rod + motor) about its servo axis [kg m^2] (model-spec §3.6)."""
+    return af[M_ARM] * af[D] ** 2 / 3.0 + af[M_MOTOR] * af[D] ** 2
+
+
+@njit(cache=True)
 def disturbance_at(t: float, terms: np.ndarray, out: np.ndarray) -> None:
     """out[0:3] = d1(t), out[3:6] = d2(t) from ``terms`` (3, 6, K): the amplitude, angular
     frequency and phase of K sinusoids per component (a constant is w = 0, phase = pi/2)."""
@@ -153,7 +159,7 @@ def derivatives(
     Jw2 = J[2, 0] * p + J[2, 1] * q + J[2, 2] * rr
     hz = af[J_ROTOR] * omega_r
     if pp[P_ARM_MOMENTUM] > 0.0:
-        j_arm = af[M_ARM] * af[D] ** 2 / 3.0 + af[M_MOTOR] * af[D] ** 2
+        j_arm = arm_inertia(af)
         hz += j_arm * arm_rate
         tz -= j_arm * arm_acc
     if pp[P_ROTOR_REACTION] > 0.0:
@@ -221,12 +227,27 @@ def rk4_step(
     for k in range(n):
         if not math.isfinite(s[k]):
             return STATUS_CRASHED
-    # Servo hard stops.
+    # Servo hard stops: an arm that reaches one stops dead.
+    stopped = 0.0
     for i in range(4):
         if s[16 + i] < SIGMA_MIN:
-            s[16 + i], s[20 + i] = SIGMA_MIN, max(s[20 + i], 0.0)
+            s[16 + i] = SIGMA_MIN
+            stopped += min(s[20 + i], 0.0)
+            s[20 + i] = max(s[20 + i], 0.0)
         elif s[16 + i] > SIGMA_MAX:
-            s[16 + i], s[20 + i] = SIGMA_MAX, min(s[20 + i], 0.0)
+            s[16 + i] = SIGMA_MAX
+            stopped += max(s[20 + i], 0.0)
+            s[20 + i] = min(s[20 + i], 0.0)
+    if stopped != 0.0 and pp[P_ARM_MOMENTUM] > 0.0:
+        # The stop's impulse hands the arms' angular momentum about z_b to the body.
+        J = scratch[_W_J:_W_R].reshape((3, 3))
+        mass_properties(s[16:20], af, scratch[_W_COG:_W_J], J, scratch[_W_R:_W_J2].reshape((4, 3)))
+        impulse = scratch[_W_V1:_W_V2]
+        impulse[0], impulse[1] = 0.0, 0.0
+        impulse[2] = arm_inertia(af) * stopped
+        dw = scratch[_W_V2:_W_LEN]
+        _solve3(J, impulse, dw)
+        s[9], s[10], s[11] = s[9] + dw[0], s[10] + dw[1], s[11] + dw[2]
     # Ground: no passing through; resting when the thrust cannot lift the vehicle.
     if s[2] > 0.0:
         return STATUS_FLYING

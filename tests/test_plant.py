@@ -14,7 +14,7 @@ import pytest
 
 from autopilot.airframe import Airframe, frame_at
 from autopilot.morphing import MorphingManager
-from autopilot.params import ParamTable
+from autopilot.vehicle import Autopilot
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.config import Actuators, Disturbance, Fidelity, Initial, SimConfig
 from sitl.plant import STATUS_CRASHED, STATUS_FLYING, STATUS_GROUND, Plant
@@ -237,16 +237,16 @@ def test_infinite_rotor_command_is_clipped_to_omega_max() -> None:
 
 
 def _servo_step(target: str) -> tuple[np.ndarray, MorphingManager, np.ndarray]:
-    """Arms from X to ``target`` as a set-point step, through the autopilot's morphing manager
-    and its servo PID (Table 3) driving the plant's servos; the arm angles after each tick."""
+    """Arms from X to ``target`` as a set-point step, through the autopilot (disarmed: rotors
+    off), its morphing manager and servo PIDs (Table 3) driving the plant's servos; the arm
+    angles and rates after each tick."""
     plant = Plant()
-    manager = MorphingManager(Airframe(), ParamTable(), plant.state[16:20].copy())
+    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
+    manager = autopilot.morphing
     assert manager.request(0, CONFIG_BY_NAME[target].id, 0.0) is None
-    cmd = np.zeros(8)
     history = []
     for k in range(1500):
-        cmd[4:8] = manager.update(k * DT_US, 1e-3, plant.state)
-        plant.step(k * DT_US, DT_US, cmd)
+        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US, plant.state))
         history.append(plant.state[16:24].copy())
     return np.array(history), manager, np.array(CONFIG_BY_NAME[target].sigma)
 
@@ -361,17 +361,17 @@ def _arm_move_in_free_space(goal: float) -> tuple[float, float]:
     cfg = quiet(airframe=af, fidelity=Fidelity(arm_momentum=True, inertia_rate=True),
                 initial=Initial(position=(0.0, 0.0, 1000.0), configuration="T"))
     plant = Plant(cfg)
-    manager = MorphingManager(af, ParamTable(), plant.state[16:20].copy())
-    manager.sigma_setpoint[:] = goal  # a set-point step on all arms, servo PID as in flight
+    autopilot = Autopilot(airframe=af, sigma0=plant.state[16:20].copy())  # disarmed
+    # a set-point step on all arms at once (no configuration has them all at ``goal``)
+    autopilot.morphing.sigma_setpoint[:] = goal
     j_arm = af.m_arm * af.d**2 / 3 + af.m_motor * af.d**2
-    cmd = np.zeros(8)
     worst = 0.0
     for k in range(2000):
-        cmd[4:8] = manager.update(k * DT_US, 1e-3, plant.state)
-        plant.step(k * DT_US, DT_US, cmd)
+        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US, plant.state))
         _, J, _ = frame_at(plant.state[16:20], af)
         worst = max(worst, abs(J[2, 2] * plant.state[11] + j_arm * plant.state[20:24].sum()))
-    assert np.abs(plant.state[20:24]).max() < 1e-2  # the arms have stopped
+    assert np.abs(plant.state[16:20] - goal).max() < 0.02  # the arms got there
+    assert np.abs(plant.state[20:24]).max() < 1e-2  # and have stopped
     return worst, float(plant.state[11])
 
 
@@ -384,11 +384,9 @@ def test_arm_momentum_turns_the_body_and_conserves_angular_momentum() -> None:
     assert abs(rate) < 1e-2
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "sitl/plant.py rk4_step: the servo hard stops zero the arm rate without handing the arm's "
-    "angular momentum to the body, so with fidelity.arm_momentum the body keeps spinning "
-    "(-6 rad/s after T->O, whose sigma = pi is the stop)"))
 def test_arm_momentum_is_conserved_when_the_arms_reach_the_stop() -> None:
+    """T->O ends at sigma = pi, the servo stop: the stop's impulse must hand the arms'
+    momentum to the body, or the body keeps spinning (it did, at -6 rad/s)."""
     worst, rate = _arm_move_in_free_space(math.pi)
     assert abs(rate) < 1e-2
     assert worst < 1e-4
