@@ -1,0 +1,55 @@
+"""Shared pytest fixtures. Each block says whose tests use it; add yours in a block of its own."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+# --- offline flights of the paper's scenarios (test_offline.py, test_controllers.py) --------------
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One offline run of a paper scenario written as a run directory, and its eq. (84)."""
+
+    scenario: str
+    controller: str
+    path: Path  #: the run directory
+    result: object  #: sitl.offline.OfflineResult
+    metrics: dict  #: gcs_scripts.metrics.compute_metrics of the directory
+
+
+def fly_offline(scenario_name: str, controller: str, out: Path, **kwargs) -> Flight:
+    """Fly ``scenario_name`` with ``controller`` through ``run_offline`` into a RunWriter
+    directory ``out`` and compute its metrics with the report's own code."""
+    from gcs_scripts.metrics import compute_metrics
+    from gcs_scripts.rundir import RunWriter, open_run
+    from sitl.offline import run_offline
+    from sitl.scenarios import scenario
+
+    scen = kwargs.pop("scenario", None) or scenario(scenario_name)
+    manifest = {"kind": "sim", "scenario": scenario_name, "controller": controller}
+    with RunWriter(out, manifest) as writer:
+        result = run_offline(scen, controller, sink=writer.write, **kwargs)
+        writer.close(manifest)
+    return Flight(scenario_name, controller, out, result, compute_metrics(open_run(out)))
+
+
+@pytest.fixture(scope="session")
+def offline_flyer():
+    """``fly_offline`` for tests that need a flight of their own (another seed, a copy)."""
+    return fly_offline
+
+
+@pytest.fixture(scope="session")
+def offline_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Flight]:
+    """The four paper runs (square/circle x st/backstepping), flown once per test session
+    (about 2 s each): {(scenario, controller): Flight}."""
+    root = tmp_path_factory.mktemp("offline")
+    return {
+        (s, c): fly_offline(s, c, root / f"{s}-{c}")
+        for s in ("square", "circle")
+        for c in ("st", "backstepping")
+    }
