@@ -1,0 +1,512 @@
+"""``morphquad capture``: record a vehicle's Zenoh streams and its MAVLink link into a run
+directory (docs/run-directory.md) that ``morphquad report`` reads.
+
+- Zenoh: subscribes to ``morphquad/<sysid>/**``, fetches the record schema (query, retried
+  until the vehicle answers or ``--schema-timeout``), writes every payload as it came to
+  ``streams/<topic>.bin`` through ``RunWriter`` in batches, and checks each topic's sequence
+  numbers: lost samples are counted, listed in ``manifest.json`` and printed.
+- MAVLink (``--mavlink ADDRESS``, a pymavlink connection string): every packet received and
+  sent on it goes to ``telemetry.tlog``.
+- Stops on ``--duration``, SIGINT or SIGTERM; everything received until then is kept, and a
+  capture killed outright keeps all but its last half second (the writers flush regularly).
+
+``Capture`` is the same thing as a Python API for mission scripts::
+
+    with Capture("runs/square", sysid=1, mavlink_connection=conn, manifest={...}) as cap:
+        ...  # fly
+    print(cap.manifest["lost_samples"])
+"""
+
+from __future__ import annotations
+
+import argparse
+import array
+import collections
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+import zenoh
+
+from autopilot import wire
+from gcs_scripts.rundir import RunWriter
+from gcs_scripts.stream_tally import SequenceTally
+from gcs_scripts.tlog import MavlinkRecorder, TlogTap, TlogWriter
+from gcs_scripts.zenoh_config import (
+    ClientOptions,
+    add_zenoh_arguments,
+    open_session,
+    options_from_args,
+)
+from sitl.bus import BusError
+
+TLOG_NAME = "telemetry.tlog"
+#: How often the writer thread takes what arrived and appends it to the streams.
+DRAIN_INTERVAL_S = 0.1
+
+
+class CaptureError(Exception):
+    """The capture cannot start or run; the message says what to check."""
+
+
+def _version() -> str:
+    try:
+        return metadata.version("morphquad")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def fetch_schema(
+    session: zenoh.Session,
+    sysid: int,
+    timeout_s: float = 10.0,
+    stop: threading.Event | None = None,
+    put_box: list | None = None,
+) -> dict:
+    """The record schema of vehicle ``sysid``: asked for on ``morphquad/<sysid>/schema`` again
+    and again until it answers (or a schema put arrives in ``put_box``) or ``timeout_s``."""
+    key = wire.zenoh_key(sysid, wire.SCHEMA_TOPIC)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if put_box:
+            return json.loads(put_box[0])
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise CaptureError(
+                f"no record schema on {key} within {timeout_s:g} s: is the vehicle running with "
+                "its Zenoh bus (not --no-zenoh), and does --zenoh-connect name its endpoint?"
+            )
+        if stop is not None and stop.is_set():
+            raise CaptureError("interrupted while waiting for the vehicle's schema")
+        t_try = time.monotonic()
+        for reply in session.get(key, timeout=min(1.0, max(remaining, 0.05))):
+            if reply.ok is not None:
+                try:
+                    return json.loads(reply.ok.payload.to_bytes())
+                except ValueError as exc:
+                    raise CaptureError(f"the schema on {key} is not JSON: {exc}") from None
+        # No queryable reachable yet: get() returns at once, so do not spin.
+        time.sleep(max(0.0, 0.1 - (time.monotonic() - t_try)))
+
+
+def _check_schema(schema: Any, sysid: int) -> dict[str, np.dtype]:
+    """The dtypes of the vehicle's schema, if it is the layout this capture writes."""
+    if not isinstance(schema, dict) or "topics" not in schema:
+        raise CaptureError(f"vehicle {sysid} sent something that is not a record schema")
+    ours = wire.schema()
+    if schema != ours:
+        raise CaptureError(
+            f"vehicle {sysid} publishes record version {schema.get('version')!r} with a layout "
+            f"that differs from this morphquad's (version {ours['version']}); capture with "
+            "the morphquad release the vehicle runs"
+        )
+    return {t: wire.dtype_from_schema(layout) for t, layout in schema["topics"].items()}
+
+
+class Capture:
+    """Records the Zenoh streams (and optionally a MAVLink link) of one vehicle.
+
+    ``mavlink`` is a connection string that the capture opens and reads itself;
+    ``mavlink_connection`` an existing pymavlink connection that its owner keeps reading (a
+    mission script), whose packets in and out are tapped into the tlog.
+    ``manifest`` adds to the run's manifest (scenario, controller, parameters, speed...).
+    """
+
+    def __init__(
+        self,
+        out: str | Path,
+        *,
+        sysid: int = 1,
+        zenoh_options: ClientOptions | None = None,
+        mavlink: str | None = None,
+        mavlink_connection: Any = None,
+        mavlink_heartbeat: bool = False,
+        schema_timeout_s: float = 10.0,
+        manifest: Mapping[str, Any] | None = None,
+        progress: TextIO | None = None,
+        progress_interval_s: float = 1.0,
+        track_arrivals: Iterable[str] = (),
+    ) -> None:
+        if mavlink and mavlink_connection is not None:
+            raise ValueError("give either mavlink (an address) or mavlink_connection, not both")
+        self.out = Path(out)
+        self.sysid = sysid
+        self.zenoh_options = zenoh_options or ClientOptions.for_sysid(sysid)
+        self.mavlink = mavlink
+        self.mavlink_connection = mavlink_connection
+        self.mavlink_heartbeat = mavlink_heartbeat
+        self.schema_timeout_s = schema_timeout_s
+        self.extra_manifest = dict(manifest or {})
+        self.progress = progress
+        self.progress_interval_s = progress_interval_s
+        self._progress_tty = bool(progress is not None and progress.isatty())
+        self._progress_count = 0
+        self._progress_dirty = False
+        self.track_arrivals = frozenset(track_arrivals)
+        #: The final manifest, once stopped.
+        self.manifest: dict[str, Any] | None = None
+        #: For the topics in ``track_arrivals``: per payload, the sequence number of its last
+        #: record and its arrival time (``time.monotonic_ns()`` in Zenoh's callback), for
+        #: latency measurements (``gcs_scripts.bench_bus``).
+        self.arrivals: dict[str, tuple[array.array, array.array]] = {
+            t: (array.array("q"), array.array("q")) for t in self.track_arrivals
+        }
+        self.tallies: dict[str, SequenceTally] = {}
+        self.unknown: collections.Counter[str] = collections.Counter()
+        self.malformed: collections.Counter[str] = collections.Counter()
+
+        self._prefix = wire.zenoh_key(sysid, "")
+        self._schema_key = wire.zenoh_key(sysid, wire.SCHEMA_TOPIC)
+        self._inbox: collections.deque = collections.deque()
+        self._schema_box: list[bytes] = []
+        self._stop = threading.Event()
+        self._session_closed = threading.Event()
+        self._session: zenoh.Session | None = None
+        self._writer: RunWriter | None = None
+        self._dtypes: dict[str, np.dtype] = {}
+        self._thread: threading.Thread | None = None
+        self._recorder: MavlinkRecorder | None = None
+        self._tap: TlogTap | None = None
+        self._tlog: TlogWriter | None = None
+        self._started_wall = ""
+        self._t0 = 0.0
+        self._stopped = False
+        self._writer_error: BaseException | None = None
+
+    # --- the Zenoh side (callbacks run on Zenoh's threads: keep them tiny) ----------------------
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if key == self._schema_key:
+            self._schema_box.append(sample.payload.to_bytes())
+            return
+        self._inbox.append((key, sample.payload.to_bytes()))
+
+    def _on_sample_timed(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        key = str(sample.key_expr)
+        if key == self._schema_key:
+            self._schema_box.append(sample.payload.to_bytes())
+            return
+        self._inbox.append((key, sample.payload.to_bytes(), now))
+
+    # --- lifetime -------------------------------------------------------------------------------
+
+    def start(self) -> Capture:
+        """Join the bus, get the schema, create the run directory, start recording.
+        Raises ``CaptureError`` (and leaves nothing open) if the vehicle does not answer."""
+        try:
+            self._start()
+        except BaseException:
+            self._shutdown()
+            raise
+        return self
+
+    def _start(self) -> None:
+        try:
+            self._session = open_session(self.zenoh_options, timeout_s=self.schema_timeout_s)
+        except BusError as exc:
+            raise CaptureError(str(exc)) from None
+        callback = self._on_sample_timed if self.track_arrivals else self._on_sample
+        # Subscribe before asking for the schema, so nothing published meanwhile is missed.
+        self._session.declare_subscriber(f"{self._prefix}**", callback)
+        schema = fetch_schema(
+            self._session, self.sysid, self.schema_timeout_s, self._stop, self._schema_box
+        )
+        self._dtypes = _check_schema(schema, self.sysid)
+        self.tallies = {t: SequenceTally() for t in self._dtypes}
+        self._started_wall = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+        self._t0 = time.monotonic()
+        self._writer = RunWriter(self.out, manifest=self._manifest("running"))
+        if self.mavlink:
+            try:
+                self._recorder = MavlinkRecorder(
+                    self.mavlink, self.out / TLOG_NAME, heartbeat=self.mavlink_heartbeat
+                ).start()
+            except OSError as exc:
+                raise CaptureError(str(exc)) from None
+        elif self.mavlink_connection is not None:
+            self._tlog = TlogWriter(self.out / TLOG_NAME)
+            self._tap = TlogTap(self.mavlink_connection, self._tlog)
+        self._thread = threading.Thread(target=self._write_loop, name="capture-writer")
+        self._thread.start()
+
+    def request_stop(self) -> None:
+        """Ask the capture to end (safe from a signal handler); ``stop()`` finishes it."""
+        self._stop.set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait until a stop is requested or ``timeout_s`` passes; True if stop was requested."""
+        return self._stop.wait(timeout_s)
+
+    def stop(self, reason: str = "stopped") -> dict[str, Any]:
+        """End the capture: leave the bus, write what arrived, the manifest; returns it."""
+        if self._stopped:
+            return self.manifest or {}
+        self._stop.set()
+        self._shutdown()
+        self._stopped = True
+        if self._writer is None:
+            return {}
+        self.manifest = self._manifest(reason)
+        self._writer.close(self.manifest)
+        self.manifest = json.loads((self.out / "manifest.json").read_text())
+        self._print_summary()
+        if self._writer_error is not None:
+            raise CaptureError(f"writing {self.out} failed: {self._writer_error}")
+        return self.manifest
+
+    def _shutdown(self) -> None:
+        """Close the session first (no more samples), then drain what came, then MAVLink."""
+        self._stop.set()
+        session, self._session = self._session, None
+        if session is not None:
+            session.close()  # returns once no callback runs any more
+        self._session_closed.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._recorder is not None:
+            self._recorder.stop()
+        if self._tap is not None:
+            self._tap.detach()
+        if self._tlog is not None:
+            self._tlog.close()
+        if self._writer is not None and not self._writer.closed and self._writer_error:
+            self._writer.abort()
+
+    def __enter__(self) -> Capture:
+        return self.start()
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.stop("stopped" if exc_type is None else "error")
+
+    # --- the writer thread ----------------------------------------------------------------------
+
+    def _write_loop(self) -> None:
+        next_progress = time.monotonic() + self.progress_interval_s
+        try:
+            while not self._stop.wait(DRAIN_INTERVAL_S):
+                self._drain()
+                if self.progress is not None and time.monotonic() >= next_progress:
+                    next_progress += self.progress_interval_s
+                    self._print_progress()
+            # Samples may land until the session is closed: wait for that, then take the rest.
+            self._session_closed.wait()
+            self._drain()
+        except BaseException as exc:  # keep the thread's failure for stop() to report
+            self._writer_error = exc
+
+    def _drain(self) -> None:
+        inbox = self._inbox
+        batches: dict[str, list[bytes]] = collections.defaultdict(list)
+        timed: dict[str, list[int]] = collections.defaultdict(list)
+        prefix, n_prefix = self._prefix, len(self._prefix)
+        while True:
+            try:
+                item = inbox.popleft()
+            except IndexError:
+                break
+            key = item[0]
+            topic = key[n_prefix:] if key.startswith(prefix) else key
+            if topic not in self._dtypes:
+                self.unknown[topic] += 1
+                continue
+            batches[topic].append(item[1])
+            if len(item) > 2:
+                timed[topic].append(item[2])
+        for topic, payloads in batches.items():
+            self._record(topic, payloads, timed.get(topic))
+
+    def _record(self, topic: str, payloads: list[bytes], arrivals: list[int] | None) -> None:
+        dt = self._dtypes[topic]
+        size = dt.itemsize
+        if any(len(p) % size or not p for p in payloads):
+            keep = [i for i, p in enumerate(payloads) if p and len(p) % size == 0]
+            self.malformed[topic] += len(payloads) - len(keep)
+            if arrivals:
+                arrivals = [arrivals[i] for i in keep]
+            payloads = [payloads[i] for i in keep]
+            if not payloads:
+                return
+        data = b"".join(payloads)
+        records = np.frombuffer(data, dtype=dt)
+        self.tallies[topic].feed(records["seq"], records["t_us"])
+        assert self._writer is not None
+        self._writer.write(topic, data)
+        if arrivals and topic in self.arrivals:
+            last = np.cumsum([len(p) // size for p in payloads]) - 1
+            seqs, times = self.arrivals[topic]
+            seqs.extend(records["seq"][last].astype(np.int64).tolist())
+            times.extend(arrivals)
+
+    # --- reporting ------------------------------------------------------------------------------
+
+    @property
+    def lost_samples(self) -> dict[str, int]:
+        return {t: tally.lost for t, tally in self.tallies.items()}
+
+    @property
+    def samples(self) -> dict[str, int]:
+        return {t: tally.samples for t, tally in self.tallies.items()}
+
+    def _mavlink_counts(self) -> dict[str, int] | None:
+        if self._recorder is not None:
+            return {"received": self._recorder.received, "sent": self._recorder.sent}
+        if self._tap is not None:
+            return {"received": self._tap.received, "sent": self._tap.sent}
+        return None
+
+    def _manifest(self, status: str) -> dict[str, Any]:
+        doc: dict[str, Any] = {
+            "kind": "capture",
+            "sysid": self.sysid,
+            "version": _version(),
+            "record_version": wire.RECORD_VERSION,
+            "capture": {
+                "status": status,
+                "started": self._started_wall,
+                "wall_s": round(time.monotonic() - self._t0, 3) if self._t0 else 0.0,
+                "zenoh": self.zenoh_options.describe(),
+                "mavlink": self.mavlink
+                or ("(connection of the caller)" if self.mavlink_connection is not None else None),
+                "mavlink_packets": self._mavlink_counts(),
+                "streams": {t: tally.as_dict() for t, tally in self.tallies.items()},
+                "unknown_topics": dict(self.unknown),
+                "malformed_payloads": dict(self.malformed),
+            },
+            "lost_samples": self.lost_samples,
+            "lost_total": sum(self.lost_samples.values()),
+        }
+        for key, value in self.extra_manifest.items():
+            doc.setdefault(key, value)
+        return doc
+
+    def _print_progress(self) -> None:
+        assert self.progress is not None
+        elapsed = time.monotonic() - self._t0
+        state = self.tallies.get("state")
+        n = state.samples if state else 0
+        lost = sum(self.lost_samples.values())
+        line = f"capture {elapsed:7.1f} s  state {n} ({n / max(elapsed, 1e-9):.0f}/s)  lost {lost}"
+        mav = self._mavlink_counts()
+        if mav is not None:
+            line += f"  mavlink in {mav['received']} out {mav['sent']}"
+        # On a terminal one line updated in place; in a log file one line per 10 updates.
+        if self._progress_tty:
+            self.progress.write("\r" + line)
+            self._progress_dirty = True
+        elif self._progress_count % 10 == 0:
+            self.progress.write(line + "\n")
+        self._progress_count += 1
+        self.progress.flush()
+
+    def _print_summary(self) -> None:
+        if self.progress is None or self.manifest is None:
+            return
+        counts = ", ".join(f"{t} {n}" for t, n in self.samples.items() if n)
+        lost = self.manifest["lost_total"]
+        out = self.progress
+        if self._progress_dirty:
+            out.write("\n")
+        out.write(f"capture: {self.out}: {counts or 'no samples'}\n")
+        if lost:
+            parts = ", ".join(f"{t} {n}" for t, n in self.lost_samples.items() if n)
+            out.write(f"capture: LOST {lost} samples ({parts})\n")
+        else:
+            out.write("capture: no samples lost\n")
+        mav = self._mavlink_counts()
+        if mav is not None:
+            out.write(f"capture: {TLOG_NAME}: {mav['received']} packets in, {mav['sent']} out\n")
+        out.flush()
+
+
+# --- the subcommand ---------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR", help="run directory to create")
+    parser.add_argument("--sysid", type=int, default=1, help="vehicle system id (default 1)")
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: on Ctrl-C)"
+    )
+    parser.add_argument(
+        "--mavlink",
+        metavar="ADDRESS",
+        help="also record this MAVLink link into telemetry.tlog: a pymavlink connection "
+        "string, e.g. udpin:127.0.0.1:14550 (the vehicle's GCS stream)",
+    )
+    parser.add_argument(
+        "--mavlink-heartbeat",
+        action="store_true",
+        help="send a GCS heartbeat once a second on --mavlink (for udpout:/tcp: links, where "
+        "the vehicle learns our address from what we send)",
+    )
+    parser.add_argument(
+        "--schema-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="how long to wait for the vehicle to answer (default 10)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    add_zenoh_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sysid < 1 or args.sysid > 254:
+        print(f"morphquad capture: --sysid must be 1..254, got {args.sysid}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print("morphquad capture: --duration must be > 0", file=sys.stderr)
+        return 2
+    try:
+        options = options_from_args(args, args.sysid)
+    except BusError as exc:
+        print(f"morphquad capture: {exc}", file=sys.stderr)
+        return 2
+    cap = Capture(
+        args.out,
+        sysid=args.sysid,
+        zenoh_options=options,
+        mavlink=args.mavlink,
+        mavlink_heartbeat=args.mavlink_heartbeat,
+        schema_timeout_s=args.schema_timeout,
+        progress=None if args.quiet else sys.stderr,
+    )
+    reason = ["duration" if args.duration else "stopped"]
+
+    def on_signal(signum: int, _frame: object) -> None:
+        reason[0] = signal.Signals(signum).name
+        cap.request_stop()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            cap.start()
+        except CaptureError as exc:
+            print(f"morphquad capture: {exc}", file=sys.stderr)
+            return 130 if reason[0] in ("SIGINT", "SIGTERM") else 1
+        except OSError as exc:  # e.g. the run directory cannot be created
+            print(f"morphquad capture: {exc}", file=sys.stderr)
+            return 1
+        if cap.progress is not None:
+            print(f"capture: recording vehicle {args.sysid} into {args.out}", file=sys.stderr)
+        cap.wait(args.duration)
+        try:
+            cap.stop(reason[0])
+        except CaptureError as exc:
+            print(f"morphquad capture: {exc}", file=sys.stderr)
+            return 1
+        return 0
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)

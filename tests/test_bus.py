@@ -1,0 +1,250 @@
+"""The vehicle side of the Zenoh state bus, with real sessions on loopback (one port per test,
+every session closed)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from _bus_helpers import SyntheticSamples, client_of, free_tcp_port, vehicle_bus, wait_for
+
+from autopilot import wire
+from gcs_scripts.capture import Capture, fetch_schema
+from gcs_scripts.rundir import open_run
+from gcs_scripts.zenoh_config import open_session
+from sitl.bus import (
+    BusError,
+    BusOptions,
+    StateBus,
+    VehicleSamples,
+    add_bus_arguments,
+    bus_from_args,
+    bus_options_from_args,
+    session_config,
+)
+
+
+def _parse(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_bus_arguments(parser)
+    return parser.parse_args(list(argv))
+
+
+# --- options -----------------------------------------------------------------------------------
+
+
+def test_default_session_is_a_loopback_peer_without_scouting() -> None:
+    options = bus_options_from_args(_parse(), instance=2)
+    assert options == BusOptions(mode="peer", listen=("tcp/127.0.0.1:7449",), connect=())
+    config = options.config()
+    assert json.loads(config.get_json("mode")) == "peer"
+    assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7449"]
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(config.get_json("scouting/gossip/enabled")) is False
+
+
+def test_options_join_a_router_or_switch_the_bus_off() -> None:
+    args = _parse("--zenoh-mode", "client", "--zenoh-connect", "tcp/10.0.0.5:7447")
+    assert bus_options_from_args(args, 0) == BusOptions("client", (), ("tcp/10.0.0.5:7447",))
+    args = _parse("--zenoh-listen", "tcp/0.0.0.0:8000", "--zenoh-connect", "tcp/10.0.0.5:7447")
+    assert bus_options_from_args(args, 0) == BusOptions(
+        "peer", ("tcp/0.0.0.0:8000",), ("tcp/10.0.0.5:7447",)
+    )
+    assert bus_from_args(_parse("--no-zenoh"), sysid=1, instance=0) is None
+    bus = bus_from_args(_parse(), sysid=3, instance=2)
+    assert isinstance(bus, StateBus) and not bus.is_open  # opening is the caller's `with`
+
+
+def test_inconsistent_options_are_refused_with_a_reason() -> None:
+    with pytest.raises(BusError, match="needs --zenoh-connect"):
+        bus_options_from_args(_parse("--zenoh-mode", "client"), 0)
+    with pytest.raises(BusError, match="does not apply"):
+        bus_options_from_args(
+            _parse("--zenoh-mode", "client", "--zenoh-connect", "tcp/a:1", "--zenoh-listen", "x"),
+            0,
+        )
+    with pytest.raises(BusError, match="unknown"):
+        session_config("bogus")
+
+
+def test_a_port_in_use_is_a_clear_error_and_leaves_nothing_open() -> None:
+    port = free_tcp_port()
+    with vehicle_bus(port):
+        second = vehicle_bus(port)
+        with pytest.raises(BusError, match=r"Address already in use.*--zenoh-listen"):
+            second.open()
+        assert not second.is_open
+
+
+def test_a_bad_endpoint_is_a_clear_error() -> None:
+    bus = StateBus(BusOptions(listen=("tcp/127.0.0.1",)), 1)
+    with pytest.raises(BusError, match="invalid socket address"):
+        bus.open()
+
+
+# --- schema and records --------------------------------------------------------------------------
+
+
+def test_the_schema_served_on_the_bus_decodes_every_topic() -> None:
+    """A tool that knows only Zenoh and the schema decodes a sample of every topic."""
+    port = free_tcp_port()
+    source = SyntheticSamples()
+    with vehicle_bus(port) as bus, open_session(client_of(port)) as tool:
+        sub = tool.declare_subscriber("morphquad/1/*", zenoh.handlers.FifoChannel(1000))
+        schema = fetch_schema(tool, sysid=1, timeout_s=20)
+        assert schema == wire.schema()
+        wait_for(lambda: bus.subscribed, what="the subscription to reach the vehicle")
+        sent = {}
+        for k in range(1000):  # ticks 1..1000 hold every topic at least once
+            for topic, payload in source.records((k + 1) * 1000).items():
+                sent.setdefault(topic, payload)
+                bus.publish({topic: payload})
+        bus.flush()
+        got: dict[str, bytes] = {}
+        deadline = time.monotonic() + 20
+        while len(got) < len(wire.TOPICS) and time.monotonic() < deadline:
+            sample = sub.handler.try_recv()
+            if sample is None:
+                time.sleep(0.01)
+                continue
+            topic = str(sample.key_expr).rsplit("/", 1)[-1]
+            got.setdefault(topic, sample.payload.to_bytes())
+    assert set(got) == set(wire.TOPICS)
+    for topic, layout in schema["topics"].items():
+        dt = wire.dtype_from_schema(layout)
+        first = np.frombuffer(got[topic], dtype=dt)[0]
+        expected = np.frombuffer(sent[topic], dtype=wire.RECORDS[topic])[0]
+        assert first["seq"] == 0
+        assert first["t_us"] == expected["t_us"]
+        for name in dt.names:
+            np.testing.assert_array_equal(first[name], expected[name])
+    state = np.frombuffer(got["state"], wire.dtype_from_schema(schema["topics"]["state"]))
+    np.testing.assert_allclose(state["pos"][0], SyntheticSamples.expected_pos(1000))
+    event = np.frombuffer(got["event"], wire.dtype_from_schema(schema["topics"]["event"]))
+    assert event["text"][0] == b"synthetic" and event["kind"][0] == wire.EVENT_MODE
+
+
+def test_the_schema_is_put_once_at_start_for_tools_already_listening() -> None:
+    """A tool that listens before the vehicle starts gets the schema without asking."""
+    port = free_tcp_port()
+    tool_options = client_of(port).__class__(listen=(f"tcp/127.0.0.1:{port}",))
+    with open_session(tool_options) as tool:
+        sub = tool.declare_subscriber("morphquad/7/schema", zenoh.handlers.FifoChannel(10))
+        with StateBus(BusOptions(connect=(f"tcp/127.0.0.1:{port}",)), sysid=7):
+            sample = None
+            deadline = time.monotonic() + 10
+            while sample is None and time.monotonic() < deadline:
+                sample = sub.handler.try_recv()
+                time.sleep(0.01)
+    assert sample is not None, "the schema put did not arrive"
+    assert json.loads(sample.payload.to_bytes()) == wire.schema()
+
+
+def test_fast_ticks_are_coalesced_into_whole_records_in_order() -> None:
+    """Unpaced, several ticks go out per message, always whole records, never reordered."""
+    port = free_tcp_port()
+    source = SyntheticSamples()
+    payloads: list[bytes] = []
+    with vehicle_bus(port) as bus, open_session(client_of(port)) as tool:
+        sub = tool.declare_subscriber("morphquad/1/state", zenoh.handlers.FifoChannel(100000))
+        wait_for(lambda: bus.subscribed, what="the subscription")
+        for k in range(5000):
+            bus.publish(source.records((k + 1) * 1000))
+        bus.flush()
+        size = wire.RECORDS["state"].itemsize
+        deadline = time.monotonic() + 20
+        while sum(len(p) for p in payloads) < 5000 * size and time.monotonic() < deadline:
+            sample = sub.handler.try_recv()
+            if sample is None:
+                time.sleep(0.005)
+            else:
+                payloads.append(sample.payload.to_bytes())
+        stats = bus.stats
+    assert all(len(p) % size == 0 for p in payloads)
+    records = np.frombuffer(b"".join(payloads), wire.RECORDS["state"])
+    np.testing.assert_array_equal(records["seq"], np.arange(5000))
+    np.testing.assert_array_equal(records["t_us"], np.arange(1, 5001) * 1000)
+    assert len(payloads) < 5000  # coalesced: fewer messages than ticks
+    assert stats.records["state"] == 5000 and stats.put_failures == 0
+
+
+def test_a_failed_put_is_counted_not_raised() -> None:
+    bus = vehicle_bus(free_tcp_port()).open()
+    try:
+        bus._session.close()  # the transport dies under the loop's feet
+        rec = np.zeros(1, wire.RECORDS["state"]).tobytes()
+        bus.publish({"state": rec})
+        bus.flush()
+        assert bus.stats.put_failures == 1
+        assert bus.stats.last_error
+    finally:
+        bus.close()
+    assert not bus.is_open
+    bus.close()  # idempotent
+    bus.publish({"state": rec})  # a closed bus ignores samples rather than failing the loop
+
+
+# --- the SITL loop with the bus ------------------------------------------------------------------
+
+
+def _vehicle():
+    from autopilot.vehicle import Autopilot
+    from sitl.config import SimConfig
+    from sitl.loop import SimLoop
+    from sitl.offline import ScenarioGuidance
+    from sitl.plant import Plant
+    from sitl.samples import SampleBuilder
+    from sitl.scenarios import SQUARE
+
+    plant = Plant(SimConfig(initial=SQUARE.initial))
+    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
+    autopilot.guidance = ScenarioGuidance(SQUARE)
+    autopilot.arm()
+    return SimLoop(plant, autopilot), SampleBuilder(plant, autopilot)
+
+
+def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> None:
+    """The loop unpaced with the bus attached: the capture holds every sample, and its bytes are
+    those the offline recorder writes for the same ticks."""
+    from sitl.offline import Recorder
+
+    ticks = 3000
+    # reference bytes: the same vehicle, recorded offline
+    loop, builder = _vehicle()
+    offline = {t: bytearray() for t in wire.TOPICS}
+    recorder = Recorder(builder, lambda topic, data: offline[topic].extend(data))
+    offline["state"] += builder.state(0)
+    loop.attachments.append(recorder)
+    loop.run_until(ticks * 1000)
+    recorder.flush()
+
+    port = free_tcp_port()
+    loop, builder = _vehicle()
+    with vehicle_bus(port) as bus:
+        cap = Capture(tmp_path / "run", zenoh_options=client_of(port), schema_timeout_s=20)
+        with cap:
+            wait_for(lambda: bus.subscribed, what="the capture's subscription")
+            bus.attach(VehicleSamples(builder), t_us=loop.t_us)
+            loop.attachments.append(bus)
+            loop.run_until(ticks * 1000)
+            bus.flush()
+            wait_for(
+                lambda: (
+                    cap.samples.get("state", 0) >= ticks + 1
+                    and cap.samples.get("estimate", 0) >= ticks
+                ),
+                what="all state samples at the capture",
+            )
+    manifest = cap.manifest
+    assert manifest["lost_total"] == 0
+    assert manifest["samples"]["state"] == ticks + 1
+    run = open_run(tmp_path / "run")
+    for topic in ("state", "reference", "control", "estimate"):
+        captured = (tmp_path / "run" / "streams" / f"{topic}.bin").read_bytes()
+        assert captured == bytes(offline[topic]), topic
+    np.testing.assert_array_equal(run.stream("state")["t_us"], np.arange(ticks + 1) * 1000)
+    assert run.lost_samples("state") == 0
