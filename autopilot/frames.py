@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 #: ENU world vector -> NED world vector (swap x/y, negate z). Its own inverse.
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -132,6 +133,11 @@ def yaw_rate_ned_to_enu(rate: float) -> float:
     return float((NED_TO_ENU @ np.array([0.0, 0.0, rate]))[2])
 
 
+def yaw_rate_enu_to_ned(rate: float) -> float:
+    """A rate about the world vertical: ENU (about up) -> NED (about down)."""
+    return float((ENU_TO_NED @ np.array([0.0, 0.0, rate]))[2])
+
+
 # --- vectors -------------------------------------------------------------------------------
 
 
@@ -207,3 +213,83 @@ class TangentPlane:
         north = k * (self._cos_lat0 * sin_lat - self._sin_lat0 * cos_lat * cos_d_lon)
         east = k * cos_lat * math.sin(lon - self._lon0r)
         return east * EARTH_RADIUS_M, north * EARTH_RADIUS_M, alt_m - self.alt0
+
+
+# --- the telemetry snapshot (compiled: it runs at the telemetry rates) ----------------------
+
+#: Layout of ``wire_snapshot``'s output.
+W_POS, W_VEL, W_EULER, W_QUAT, W_RATES = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 13), \
+    slice(13, 16)
+W_ROT = slice(16, 25)  #: the FRD-to-NED rotation matrix, row by row
+W_LEN = 25
+
+
+@njit(cache=True)
+def _mat3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@njit(cache=True)
+def wire_snapshot(state: np.ndarray, enu_to_ned: np.ndarray, frd_to_flu: np.ndarray,
+                  out: np.ndarray) -> None:
+    """Everything the telemetry needs of a state vector (autopilot.io layout), in wire frames:
+    NED position and velocity, NED/FRD Euler angles and quaternion (w, x, y, z), FRD body
+    rates, and the FRD-to-NED rotation matrix. The same matrices as the functions above
+    (``T R F``), compiled, because this runs at the telemetry rates (hundreds per simulated
+    second)."""
+    roll, pitch, yaw = state[6], state[7], state[8]
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = cy * cp, sr * sp * cy - sy * cr, cr * sp * cy + sy * sr
+    r[1, 0], r[1, 1], r[1, 2] = sy * cp, sr * sp * sy + cy * cr, cr * sp * sy - sr * cy
+    r[2, 0], r[2, 1], r[2, 2] = -sp, sr * cp, cr * cp
+    tmp, rn = np.empty((3, 3)), np.empty((3, 3))
+    _mat3(enu_to_ned, r, tmp)
+    _mat3(tmp, frd_to_flu, rn)
+    for i in range(3):
+        out[i] = enu_to_ned[i, 0] * state[0] + enu_to_ned[i, 1] * state[1] + \
+            enu_to_ned[i, 2] * state[2]
+        out[3 + i] = enu_to_ned[i, 0] * state[3] + enu_to_ned[i, 1] * state[4] + \
+            enu_to_ned[i, 2] * state[5]
+        # FLU -> FRD is the transpose of FRD -> FLU
+        out[13 + i] = frd_to_flu[0, i] * state[9] + frd_to_flu[1, i] * state[10] + \
+            frd_to_flu[2, i] * state[11]
+    for i in range(3):
+        for j in range(3):
+            out[16 + 3 * i + j] = rn[i, j]
+    out[7] = math.asin(max(-1.0, min(1.0, -rn[2, 0])))
+    out[6] = math.atan2(rn[2, 1], rn[2, 2])
+    out[8] = math.atan2(rn[1, 0], rn[0, 0])
+    trace = rn[0, 0] + rn[1, 1] + rn[2, 2]
+    if trace > 0.0:
+        k = 2.0 * math.sqrt(1.0 + trace)
+        w, x, y, z = 0.25 * k, (rn[2, 1] - rn[1, 2]) / k, (rn[0, 2] - rn[2, 0]) / k, \
+            (rn[1, 0] - rn[0, 1]) / k
+    elif rn[0, 0] > rn[1, 1] and rn[0, 0] > rn[2, 2]:
+        k = 2.0 * math.sqrt(1.0 + rn[0, 0] - rn[1, 1] - rn[2, 2])
+        w, x, y, z = (rn[2, 1] - rn[1, 2]) / k, 0.25 * k, (rn[0, 1] + rn[1, 0]) / k, \
+            (rn[0, 2] + rn[2, 0]) / k
+    elif rn[1, 1] > rn[2, 2]:
+        k = 2.0 * math.sqrt(1.0 + rn[1, 1] - rn[0, 0] - rn[2, 2])
+        w, x, y, z = (rn[0, 2] - rn[2, 0]) / k, (rn[0, 1] + rn[1, 0]) / k, 0.25 * k, \
+            (rn[1, 2] + rn[2, 1]) / k
+    else:
+        k = 2.0 * math.sqrt(1.0 + rn[2, 2] - rn[0, 0] - rn[1, 1])
+        w, x, y, z = (rn[1, 0] - rn[0, 1]) / k, (rn[0, 2] + rn[2, 0]) / k, \
+            (rn[1, 2] + rn[2, 1]) / k, 0.25 * k
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        n = -n
+    out[9], out[10], out[11], out[12] = w / n, x / n, y / n, z / n
+
+
+def snapshot(state: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`wire_snapshot` of ``state`` (allocates ``out`` if not given)."""
+    if out is None:
+        out = np.zeros(W_LEN)
+    wire_snapshot(np.asarray(state, dtype=np.float64), ENU_TO_NED, FRD_TO_FLU, out)
+    return out

@@ -91,6 +91,7 @@ def test_vectors() -> None:
         assert frames.ned_to_enu(frames.enu_to_ned(v)) == pytest.approx(v)
         assert frames.frd_to_flu(frames.flu_to_frd(v)) == pytest.approx(v)
     assert frames.yaw_rate_ned_to_enu(0.5) == pytest.approx(-0.5)
+    assert frames.yaw_rate_enu_to_ned(frames.yaw_rate_ned_to_enu(0.3)) == pytest.approx(0.3)
 
 
 def test_yaw_helpers_round_trip() -> None:
@@ -130,3 +131,19 @@ def test_tangent_plane_rejects_bad_reference() -> None:
     for bad in ((91.0, 0.0, 0.0), (0.0, 181.0, 0.0), (0.0, 0.0, float("nan"))):
         with pytest.raises(ValueError):
             frames.TangentPlane(*bad)
+
+
+def test_wire_snapshot_matches_the_reference_functions() -> None:
+    for _ in range(300):
+        state = np.zeros(24)
+        state[0:6] = RNG.normal(size=6) * 10
+        state[6:9] = _random_euler(1)[0]
+        state[9:12] = RNG.normal(size=3)
+        w = frames.snapshot(state)
+        assert w[frames.W_POS] == pytest.approx(frames.enu_to_ned(state[0:3]))
+        assert w[frames.W_VEL] == pytest.approx(frames.enu_to_ned(state[3:6]))
+        assert w[frames.W_EULER] == pytest.approx(frames.euler_enu_to_ned(*state[6:9]))
+        assert w[frames.W_QUAT] == pytest.approx(frames.quat_ned_frd(*state[6:9]))
+        assert w[frames.W_RATES] == pytest.approx(frames.flu_to_frd(state[9:12]))
+        r_ned = frames.rot_enu_flu_to_ned_frd(frames.rot_zyx(*state[6:9]))
+        assert w[frames.W_ROT].reshape(3, 3) == pytest.approx(r_ned)

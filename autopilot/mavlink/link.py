@@ -1,0 +1,296 @@
+"""One MAVLink channel of the vehicle: its encoder (own sequence numbers, MAVLink 2 frames
+from our system id and component 1), the transport it writes frames to, the parsing of what
+arrives, the routing test, and the counters of what was dropped.
+
+A datagram is parsed on its own: frames are found by their start marker and length, each is
+checked (length, incompatibility flags, CRC with CRC_EXTRA) by pymavlink's decoder, and
+anything that fails is dropped and counted. Garbage in one datagram can never swallow the
+next, which a byte-stream parser carrying state across datagrams would allow.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from operator import attrgetter
+
+from autopilot.mavlink.dialect import EXTRA_MESSAGES, decode_extra, mavlink
+
+try:  # the C CRC pymavlink uses when available
+    from pymavlink.dialects.v20.development import mcrf4xx as _crc16
+except ImportError:  # pragma: no cover - pymavlink without fastcrc
+    _crc16 = None
+
+MARKER_V1, MARKER_V2 = 0xFE, 0xFD
+_HEADER_V1, _HEADER_V2, _CRC_LEN, _SIG_LEN = 6, 10, 2, 13
+_IFLAG_SIGNED = 0x01
+#: Largest datagram read at once (MAVLink frames are at most 280 bytes; batches fit in this).
+MAX_DATAGRAM = 65536
+
+GCS_PROFILE, API_PROFILE = "gcs", "api"
+#: Outgoing frames are batched into datagrams of at most this many bytes (several MAVLink
+#: frames per datagram is what routers do; every client parses them as a byte stream).
+MAX_BATCH = 1400
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+class _Packer:
+    """Fast MAVLink 2 payload packing of one generated pymavlink message class: its fields in
+    wire order through the class's own struct (pymavlink's generic pack spends most of its
+    time in Python loops; this is the same bytes, checked by a test)."""
+
+    __slots__ = ("get", "arrays", "struct", "msg_id", "crc_extra")
+
+    def __init__(self, cls: type) -> None:
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        # char arrays: the generated class keeps the wire bytes as _<name>_raw (the public
+        # attribute is the decoded string)
+        names = [f"_{n}_raw" if types[n] == "char" else n for n in cls.ordered_fieldnames]
+        self.get = attrgetter(*names) if len(names) > 1 else (lambda m, n=names[0]: (
+            getattr(m, n),))
+        # positions (in wire order) of numeric arrays, which the struct wants flattened
+        self.arrays = tuple(i for i, n in enumerate(cls.lengths) if n > 1)
+        self.struct = cls.unpacker
+        self.msg_id = cls.id
+        self.crc_extra = bytes((cls.crc_extra,))
+
+    def payload(self, msg: object) -> bytes:
+        values = self.get(msg)
+        if self.arrays:
+            flat: list = []
+            for i, v in enumerate(values):
+                if i in self.arrays:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            values = flat
+        return self.struct.pack(*values).rstrip(b"\0") or b"\0"
+
+
+_PACKERS: dict[type, _Packer | None] = {}
+
+
+def _packer_of(cls: type) -> _Packer | None:
+    try:
+        return _PACKERS[cls]
+    except KeyError:
+        ok = (_crc16 is not None and getattr(cls, "ordered_fieldnames", None)
+              and mavlink.mavlink_map.get(getattr(cls, "id", -1)) is cls)
+        p = _PACKERS[cls] = _Packer(cls) if ok else None
+        return p
+
+
+class _Writer:
+    """The file-like object pymavlink writes packed frames to (messages it packs itself)."""
+
+    def __init__(self, link: Link) -> None:
+        self._link = link
+
+    def write(self, data: bytes) -> None:
+        self._link._queue(bytes(data))
+
+
+@dataclass
+class ExtraDecoded:
+    """A message of ``dialect.EXTRA_MESSAGES`` (pymavlink does not generate it)."""
+
+    msg_id: int
+    name: str
+    fields: dict
+    src_system: int
+    src_component: int
+
+    def get_type(self) -> str:
+        return self.name
+
+    def get_srcSystem(self) -> int:  # noqa: N802 - pymavlink's spelling
+        return self.src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self.src_component
+
+    def __getattr__(self, name: str):
+        try:
+            return self.__dict__["fields"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+@dataclass
+class LinkStats:
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_messages: int = 0  #: decoded, valid frames
+    rx_dropped: int = 0  #: bad frames: wrong CRC or length, truncated, bad flags, garbage
+    rx_unknown: int = 0  #: valid frames of message ids this dialect does not know
+    rx_ignored: int = 0  #: valid messages not addressed to us or not handled
+    by_reason: dict[str, int] = field(default_factory=dict)
+
+
+class Link:
+    """A MAVLink channel: encoder, transport and parser."""
+
+    def __init__(
+        self, name: str, profile: str, sysid: int, write: Callable[[bytes], None],
+        compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+    ) -> None:
+        self.name = name
+        self.profile = profile
+        self.sysid, self.compid = sysid, compid
+        self.write = write
+        self.mav = mavlink.MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.stats = LinkStats()
+        self.tx_bytes = 0
+        self.tx_messages = 0
+        self.tx_datagrams = 0
+        self.seq = 0
+        self._out: list[bytes] = []
+        self._out_len = 0
+        #: called when the first frame of a batch is queued (the owner schedules a flush)
+        self.on_pending: Callable[[], None] = lambda: None
+
+    # -- sending ----------------------------------------------------------------------------
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue one message; ``flush`` writes the batch."""
+        self.tx_messages += 1
+        p = _packer_of(type(msg))
+        if p is None:
+            self.mav.seq = self.seq  # pymavlink packs it (messages it has no class for)
+            self.mav.send(msg)
+        else:
+            payload = p.payload(msg)
+            msg_id = p.msg_id
+            body = _HEADER.pack(MARKER_V2, len(payload), 0, 0, self.seq, self.sysid,
+                                self.compid, msg_id & 0xFFFF, msg_id >> 16) + payload
+            self._queue(body + _CRC.pack(_crc16(body[1:] + p.crc_extra, 0xFFFF)))
+        self.seq = (self.seq + 1) & 0xFF
+
+    def _queue(self, frame: bytes) -> None:
+        if self._out_len + len(frame) > MAX_BATCH:
+            self.flush()
+        self._out.append(frame)
+        self._out_len += len(frame)
+        if len(self._out) == 1:
+            self.on_pending()
+
+    def flush(self) -> None:
+        """Write the queued frames as one datagram."""
+        if not self._out:
+            return
+        data = b"".join(self._out)
+        self._out.clear()
+        self._out_len = 0
+        self.tx_bytes += len(data)
+        self.tx_datagrams += 1
+        self.write(data)
+
+    # -- parsing ----------------------------------------------------------------------------
+
+    def parse(self, data: bytes) -> list:
+        """The valid messages in one datagram; bad frames are dropped and counted."""
+        st = self.stats
+        st.rx_datagrams += 1
+        st.rx_bytes += len(data)
+        out = []
+        n, i = len(data), 0
+        failing = False  # count a run of consecutive failures once
+        while i < n:
+            b = data[i]
+            if b != MARKER_V2 and b != MARKER_V1:
+                j = _next_marker(data, i + 1)
+                if not failing:
+                    self._drop("garbage")
+                    failing = True
+                i = j
+                continue
+            frame_len = _frame_length(data, i)
+            if frame_len <= 0 or i + frame_len > n:
+                if not failing:
+                    self._drop("truncated" if frame_len > 0 else "bad header")
+                    failing = True
+                i = _next_marker(data, i + 1)
+                continue
+            frame = data[i : i + frame_len]
+            msg = self._decode(frame)
+            if msg is None:
+                if not failing:
+                    failing = True
+                i = _next_marker(data, i + 1)
+                continue
+            failing = False
+            i += frame_len
+            if msg is _UNKNOWN:
+                continue
+            st.rx_messages += 1
+            out.append(msg)
+        return out
+
+    def _decode(self, frame: bytes):
+        try:
+            msg = self.mav.decode(bytearray(frame))
+        except mavlink.MAVError as exc:
+            text = str(getattr(exc, "message", exc))
+            self._drop("crc" if "CRC" in text else "invalid")
+            return None
+        except Exception:  # noqa: BLE001 - hostile bytes must never reach the loop
+            self._drop("invalid")
+            return None
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            decoded = decode_extra(frame)
+            if decoded is not None:
+                definition, fields = decoded
+                return ExtraDecoded(definition.msg_id, definition.name, fields,
+                                    frame[5], frame[6])
+            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == MARKER_V2 \
+                else frame[5]
+            if msg_id in EXTRA_MESSAGES:
+                self._drop("crc")
+                return None
+            self.stats.rx_unknown += 1
+            return _UNKNOWN
+        return msg
+
+    def _drop(self, reason: str) -> None:
+        st = self.stats
+        st.rx_dropped += 1
+        st.by_reason[reason] = st.by_reason.get(reason, 0) + 1
+
+
+_UNKNOWN = object()
+
+
+def _next_marker(data: bytes, start: int) -> int:
+    a, b = data.find(b"\xfd", start), data.find(b"\xfe", start)
+    if a < 0:
+        return b if b >= 0 else len(data)
+    return a if b < 0 else min(a, b)
+
+
+def _frame_length(data: bytes, i: int) -> int:
+    """Length of the frame starting at ``i`` from its header; 0 if the header is incomplete,
+    -1 if it is impossible."""
+    n = len(data) - i
+    if data[i] == MARKER_V2:
+        if n < 3:
+            return 0
+        flags = data[i + 2]
+        if flags & ~_IFLAG_SIGNED:
+            return -1
+        return _HEADER_V2 + data[i + 1] + _CRC_LEN + (_SIG_LEN if flags & _IFLAG_SIGNED else 0)
+    if n < 2:
+        return 0
+    return _HEADER_V1 + data[i + 1] + _CRC_LEN
+
+
+def addressed_to_us(target_system: int, target_component: int | None, sysid: int,
+                    compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1) -> bool:
+    """Routing (devguide): process if the target system is 0 (broadcast) or ours and the
+    target component is 0 or ours."""
+    if target_system not in (0, sysid):
+        return False
+    return target_component is None or target_component in (0, compid)

@@ -1,0 +1,147 @@
+"""Offboard setpoints from the wire (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the
+commander's world-ENU ``Setpoint``, honouring type_mask per field and the coordinate frame.
+
+Frames: LOCAL_NED (origin), LOCAL_OFFSET_NED (offset from the current position), BODY_NED,
+BODY_OFFSET_NED and BODY_FRD (offsets and velocities along the current heading, as PX4 treats
+them); for the global message GLOBAL(_INT) (AMSL), GLOBAL_RELATIVE_ALT(_INT) (above home) and
+GLOBAL_TERRAIN_ALT(_INT) (above the ground). Returns the setpoint or the reason it is refused.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot import frames
+from autopilot.mavlink.dialect import mavlink as M
+from autopilot.modes.commander import Commander
+from autopilot.modes.offboard import Setpoint
+
+IGNORE_X, IGNORE_Y, IGNORE_Z = (M.POSITION_TARGET_TYPEMASK_X_IGNORE,
+                                M.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+                                M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+IGNORE_VX, IGNORE_VY, IGNORE_VZ = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE,
+                                   M.POSITION_TARGET_TYPEMASK_VY_IGNORE,
+                                   M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+IGNORE_AX, IGNORE_AY, IGNORE_AZ = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE,
+                                   M.POSITION_TARGET_TYPEMASK_AY_IGNORE,
+                                   M.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+IGNORE_YAW = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+IGNORE_YAW_RATE = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+
+LOCAL_FRAMES = {M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+                M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD}
+BODY_FRAMES = {M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD}
+GLOBAL_AMSL = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT}
+GLOBAL_RELATIVE = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+GLOBAL_TERRAIN = {M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
+
+
+def _take(values: tuple[float, float, float], mask: int, bits: tuple[int, int, int],
+          what: str) -> tuple[np.ndarray, str | None]:
+    """The fields the type_mask uses (NaN for ignored ones); an error if a used one is not a
+    finite number."""
+    out = np.full(3, np.nan)
+    for i, (v, b) in enumerate(zip(values, bits, strict=True)):
+        if mask & b:
+            continue
+        if not math.isfinite(v):
+            return out, f"{what} not finite"
+        out[i] = float(v)
+    return out, None
+
+
+def _common(m, mask: int) -> tuple[np.ndarray, np.ndarray, float | None, float | None, str | None]:
+    vel, err_v = _take((m.vx, m.vy, m.vz), mask, (IGNORE_VX, IGNORE_VY, IGNORE_VZ), "velocity")
+    acc, err_a = _take((m.afx, m.afy, m.afz), mask, (IGNORE_AX, IGNORE_AY, IGNORE_AZ),
+                       "acceleration")
+    yaw = None if mask & IGNORE_YAW else float(m.yaw)
+    rate = None if mask & IGNORE_YAW_RATE else float(m.yaw_rate)
+    err = err_v or err_a
+    for name, v in (("yaw", yaw), ("yaw rate", rate)):
+        if err is None and v is not None and not math.isfinite(v):
+            err = f"{name} not finite"
+    return vel, acc, yaw, rate, err
+
+
+def _heading_to_ned(v: np.ndarray, heading_ned: float) -> np.ndarray:
+    """A vector along the current heading (x forward, y right, z down) into NED."""
+    out = np.array(v, dtype=float)
+    nan = np.isnan(out)
+    r = frames.rot_zyx(0.0, 0.0, heading_ned)
+    out = r @ np.nan_to_num(out)
+    if nan[0] and nan[1]:
+        out[0:2] = np.nan
+    if nan[2]:
+        out[2] = np.nan
+    return out
+
+
+#: Which ENU component each NED component lands in (to carry "not given" across).
+_ENU_AXIS_OF_NED = np.argmax(np.abs(frames.NED_TO_ENU), axis=0)
+
+
+def _to_enu(v_ned: np.ndarray) -> np.ndarray:
+    nan = np.isnan(v_ned)
+    out = frames.ned_to_enu(np.nan_to_num(v_ned))
+    out[_ENU_AXIS_OF_NED[nan]] = np.nan
+    return out
+
+
+def from_local_ned(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | None]:
+    """SET_POSITION_TARGET_LOCAL_NED -> Setpoint (None and the reason when refused)."""
+    frame, mask = m.coordinate_frame, m.type_mask
+    if frame not in LOCAL_FRAMES:
+        return None, f"Offboard: frame {frame} not supported"
+    vel, acc, yaw, rate, err = _common(m, mask)
+    if err is not None:
+        return None, f"Offboard: {err}"
+    pos, err = _take((m.x, m.y, m.z), mask, (IGNORE_X, IGNORE_Y, IGNORE_Z), "position")
+    if err is not None:
+        return None, f"Offboard: {err}"
+    s = c.sensors
+    here_ned = frames.enu_to_ned(s[0:3]) if s is not None else np.zeros(3)
+    heading = frames.euler_enu_to_ned(s[6], s[7], s[8])[2] if s is not None else 0.0
+    if frame in BODY_FRAMES:
+        pos = _heading_to_ned(pos, heading) + here_ned
+        vel = _heading_to_ned(vel, heading)
+        acc = _heading_to_ned(acc, heading)
+    elif frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+        pos = pos + here_ned
+    if np.any(np.abs(np.nan_to_num(pos[0:2])) > 50_000.0):
+        return None, "Offboard: position more than 50 km from the origin"
+    return Setpoint(t_us, _to_enu(pos), _to_enu(vel), _to_enu(acc),
+                    None if yaw is None else frames.yaw_ned_to_enu(yaw),
+                    None if rate is None else frames.yaw_rate_ned_to_enu(rate)), None
+
+
+def from_global_int(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | None]:
+    """SET_POSITION_TARGET_GLOBAL_INT -> Setpoint."""
+    frame, mask = m.coordinate_frame, m.type_mask
+    if frame not in GLOBAL_AMSL | GLOBAL_RELATIVE | GLOBAL_TERRAIN:
+        return None, f"Offboard: frame {frame} not supported"
+    vel, acc, yaw, rate, err = _common(m, mask)
+    if err is not None:
+        return None, f"Offboard: {err}"
+    pos = np.full(3, np.nan)
+    if not (mask & IGNORE_X or mask & IGNORE_Y):
+        lat, lon = m.lat_int * 1e-7, m.lon_int * 1e-7
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return None, "Offboard: latitude/longitude out of range"
+        e, n, _ = c.origin.to_local(lat, lon, c.origin.alt0)
+        if math.hypot(e, n) > 50_000.0:
+            return None, "Offboard: position more than 50 km from the origin"
+        pos[0], pos[1] = e, n
+    if not mask & IGNORE_Z:
+        if not math.isfinite(m.alt):
+            return None, "Offboard: altitude not finite"
+        if frame in GLOBAL_AMSL:
+            pos[2] = m.alt - c.origin.alt0
+        elif frame in GLOBAL_RELATIVE:
+            pos[2] = c.home[2] + m.alt
+        else:
+            pos[2] = c.ground_z + m.alt
+    return Setpoint(t_us, pos, _to_enu(vel), _to_enu(acc),
+                    None if yaw is None else frames.yaw_ned_to_enu(yaw),
+                    None if rate is None else frames.yaw_rate_ned_to_enu(rate)), None

@@ -1,0 +1,417 @@
+"""Telemetry: the message streams of each link, their rates, and how each message is built.
+
+Two profiles, as PX4's "Normal" (ground station, 14550) and "Onboard" (API, 14540) stream sets
+(reference mavlink-interop.md §1.8). Rates are in simulation time, so a capture holds the same
+samples at any speed; SET_MESSAGE_INTERVAL changes them per link and per message. Every stream
+is aligned to multiples of its interval, so streams with common periods share one snapshot of
+the vehicle (the conversions to NED, FRD and lat/lon are done once per snapshot).
+
+Arm configuration on the wire: ACTUATOR_OUTPUT_STATUS actuator[0..3] = rotor speeds [rad/s],
+actuator[4..7] = arm angles sigma_1..4 [rad] (measured); SERVO_OUTPUT_RAW servo1..4 = rotors,
+servo5..8 = arms, both as 1000-2000 us over their ranges; NAMED_VALUE_FLOAT "FOLD_CFG" = the
+configuration id the arms are in (0 while moving or set one by one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from autopilot import frames
+from autopilot.io import OMEGA, SIGMA, STATE_LEN
+from autopilot.mavlink import identity
+from autopilot.mavlink.dialect import mavlink
+from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE, Link
+from autopilot.modes.mission import STATE_ACTIVE
+from autopilot.wire import FOLD_STATUS_NAME, PX4_AUTO_MISSION, PX4_MAIN_AUTO, SIGMA_MAX
+
+if TYPE_CHECKING:
+    from autopilot.mavlink.vehicle import MavlinkVehicle
+
+M = mavlink
+#: Default rates [Hz] of each profile (PX4 Normal / Onboard, plus the arm configuration).
+PROFILES: dict[str, dict[int, float]] = {
+    GCS_PROFILE: {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0, M.MAVLINK_MSG_ID_ATTITUDE: 15.0,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+        M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0, M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        M.MAVLINK_MSG_ID_ALTITUDE: 1.0, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
+        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,
+    },
+    API_PROFILE: {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+        M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+        M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+        M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+        M.MAVLINK_MSG_ID_VFR_HUD: 10.0, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+        M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        M.MAVLINK_MSG_ID_ALTITUDE: 10.0, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10.0,
+        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,
+    },
+}
+_NO_OFFSET = (0.0, 0.0, 0.0, 0.0)
+#: Highest rate a stream can have: one message per simulation tick.
+MIN_INTERVAL_US = 1000
+
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+_PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+#: Earth magnetic field at the default home, NED [gauss] (WMM, Zurich, rounded).
+_MAG_NED = (0.21, 0.01, 0.43)
+
+
+class Battery:
+    """A 4S LiPo drained by the rotors' thrust: current ~ (U1 / mg)^1.5 x the hover current."""
+
+    CELLS, CAPACITY_MAH, HOVER_A, IDLE_A = 4, 5000.0, 12.0, 0.4
+
+    def __init__(self) -> None:
+        self.consumed_mah = 0.0
+        self.current_a = self.IDLE_A
+        self._t_us: int | None = None
+
+    def update(self, t_us: int, thrust_ratio: float, armed: bool) -> None:
+        load = max(thrust_ratio, 0.0) ** 1.5 if armed else 0.0
+        self.current_a = self.IDLE_A + self.HOVER_A * load
+        if self._t_us is not None and t_us > self._t_us:
+            self.consumed_mah += self.current_a * (t_us - self._t_us) / 3.6e6
+        self._t_us = t_us
+
+    @property
+    def remaining(self) -> float:
+        return max(0.0, 1.0 - self.consumed_mah / self.CAPACITY_MAH)
+
+    @property
+    def cell_v(self) -> float:
+        return 3.5 + 0.7 * self.remaining - 0.002 * self.current_a
+
+    @property
+    def voltage(self) -> float:
+        return self.CELLS * self.cell_v
+
+
+@dataclass
+class Stream:
+    msg_id: int
+    interval_us: int
+    next_us: int
+
+
+class _View:
+    """One snapshot of the vehicle in wire units: the frame conversions are done once (a
+    compiled call), the geodetic position lazily."""
+
+    __slots__ = ("v", "t_us", "s", "c", "w", "_global", "boot_ms")
+
+    def __init__(self, v: MavlinkVehicle, t_us: int) -> None:
+        self.v = v
+        self.t_us = t_us
+        c = v.commander
+        self.c = c
+        self.s = s = c.sensors if c.sensors is not None else _ZERO_STATE
+        self.w = frames.snapshot(s, v.telemetry.snapshot_buffer)
+        self._global: tuple[float, float, float] | None = None
+        self.boot_ms = (t_us // 1000) & 0xFFFFFFFF
+
+    @property
+    def global_pos(self) -> tuple[float, float, float]:
+        if self._global is None:
+            s = self.s
+            self._global = self.c.origin.to_global(float(s[0]), float(s[1]), float(s[2]))
+        return self._global
+
+    @property
+    def heading_deg(self) -> float:
+        return math.degrees(float(self.w[8])) % 360.0
+
+
+_ZERO_STATE = np.zeros(STATE_LEN)
+
+
+class Telemetry:
+    def __init__(self, vehicle: MavlinkVehicle) -> None:
+        self.v = vehicle
+        self.streams: dict[int, list[Stream]] = {}
+        self.battery = Battery()
+        self.snapshot_buffer = np.zeros(frames.W_LEN)
+        self._ref_state = np.zeros(STATE_LEN)
+        self._ref_wire = np.zeros(frames.W_LEN)
+        self._prearm_next_us = 0
+        self._prearm_ok = False
+        self.builders: dict[int, Callable[[_View], mavlink.MAVLink_message]] = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            M.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target_local_ned,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
+            M.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
+            M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._fold_cfg,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda _w: identity.autopilot_version(
+                self.v.sysid),
+            300: lambda _w: identity.protocol_version(),  # PROTOCOL_VERSION (dialect extra)
+        }
+
+    # -- streams --------------------------------------------------------------------------------
+
+    def add_link(self, link: Link, t_us: int = 0) -> None:
+        self.streams[id(link)] = [
+            Stream(mid, _interval(rate), _aligned(t_us, _interval(rate)))
+            for mid, rate in PROFILES[link.profile].items()
+        ]
+
+    def due(self, link: Link) -> int:
+        return min((st.next_us for st in self.streams[id(link)]), default=2**62)
+
+    def send_due(self, link: Link, t_us: int, view: _View | None) -> tuple[int, _View | None]:
+        """Send the streams of ``link`` due at ``t_us``; returns when the next one is due and
+        the snapshot used (shared with the other links)."""
+        nxt = 2**62
+        for st in self.streams[id(link)]:
+            n = st.next_us
+            if n <= t_us:
+                if view is None:
+                    view = _View(self.v, t_us)
+                link.send(self.builders[st.msg_id](view))
+                n += st.interval_us
+                if n <= t_us:  # fell behind (a long tick): realign
+                    n = _aligned(t_us + 1, st.interval_us)
+                st.next_us = n
+            if n < nxt:
+                nxt = n
+        return nxt, view
+
+    def set_interval(self, link: Link, msg_id: int, interval_us: float, t_us: int) -> str | None:
+        """SET_MESSAGE_INTERVAL: -1 stops, 0 restores the profile default; None if applied."""
+        if msg_id not in self.builders or msg_id in (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 300):
+            return f"Set message interval: message {msg_id} cannot be streamed"
+        streams = self.streams[id(link)]
+        current = [st for st in streams if st.msg_id == msg_id]
+        if interval_us == -1:
+            if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+                return "Set message interval: the heartbeat cannot be stopped"
+            for st in current:
+                streams.remove(st)
+            return None
+        if interval_us == 0:
+            rate = PROFILES[link.profile].get(msg_id)
+            if rate is None:
+                for st in current:
+                    streams.remove(st)
+                return None
+            interval = _interval(rate)
+        elif interval_us < 0:
+            return f"Set message interval: interval {interval_us:g} us is invalid"
+        else:
+            interval = max(MIN_INTERVAL_US, int(round(interval_us / MIN_INTERVAL_US)) *
+                           MIN_INTERVAL_US)
+        if interval > 3600 * 10**6:
+            return "Set message interval: interval longer than an hour"
+        if current:
+            current[0].interval_us = interval
+            current[0].next_us = _aligned(t_us + 1, interval)
+        else:
+            streams.append(Stream(msg_id, interval, _aligned(t_us + 1, interval)))
+        return None
+
+    def interval_of(self, link: Link, msg_id: int) -> int:
+        """MESSAGE_INTERVAL.interval_us: the interval, -1 if not streamed, 0 if unknown."""
+        for st in self.streams.get(id(link), []):
+            if st.msg_id == msg_id:
+                return st.interval_us
+        return -1 if msg_id in self.builders else 0
+
+    def build(self, msg_id: int, t_us: int) -> mavlink.MAVLink_message | None:
+        builder = self.builders.get(msg_id)
+        return None if builder is None else builder(_View(self.v, t_us))
+
+    # -- builders -------------------------------------------------------------------------------
+
+    def _heartbeat(self, w: _View) -> mavlink.MAVLink_message:
+        c = w.c
+        return identity.heartbeat(c.custom_mode, c.main, c.armed, c.in_failsafe, c.crashed)
+
+    def _thrust_ratio(self) -> float:
+        ap = self.v.autopilot
+        af = ap.airframe
+        return float(ap.last.u[0]) / (af.mass * af.g)
+
+    def _sys_status(self, w: _View) -> mavlink.MAVLink_message:
+        c, bat = w.c, self.battery
+        bat.update(w.t_us, self._thrust_ratio(), c.armed)
+        if w.t_us >= self._prearm_next_us:  # the check evaluates the allocation: not per sample
+            self._prearm_next_us = w.t_us + 200_000
+            self._prearm_ok = c.prearm_problem() is None
+        health = _SENSORS | (_PREARM if self._prearm_ok else 0)
+        rx = sum(link.stats.rx_messages for link in self.v.links)
+        dropped = sum(link.stats.rx_dropped for link in self.v.links)
+        drop_rate = int(10000 * dropped / (rx + dropped)) if rx + dropped else 0
+        return M.MAVLink_sys_status_message(
+            _SENSORS | _PREARM, _SENSORS | _PREARM, health, min(int(self.v.load_permille), 1000),
+            int(bat.voltage * 1000), int(bat.current_a * 100), int(bat.remaining * 100),
+            min(drop_rate, 10000), min(dropped, 65535), 0, 0, 0, 0)
+
+    def _system_time(self, w: _View) -> mavlink.MAVLink_message:
+        return M.MAVLink_system_time_message(self.v.boot_epoch_us + w.t_us, w.boot_ms)
+
+    def _gps_raw_int(self, w: _View) -> mavlink.MAVLink_message:
+        lat, lon, alt = w.global_pos
+        vn, ve = float(w.w[3]), float(w.w[4])
+        speed = math.hypot(vn, ve)
+        cog = int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if speed > 0.2 else 65535
+        return M.MAVLink_gps_raw_int_message(
+            w.t_us, M.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round(alt * 1000)), 80, 120, int(speed * 100), cog, 12,
+            int(round(alt * 1000)), 500, 800, 200, 0, 0)
+
+    def _attitude(self, w: _View) -> mavlink.MAVLink_message:
+        x = w.w.tolist()
+        return M.MAVLink_attitude_message(w.boot_ms, x[6], x[7], x[8], x[13], x[14], x[15])
+
+    def _attitude_quaternion(self, w: _View) -> mavlink.MAVLink_message:
+        x = w.w.tolist()
+        return M.MAVLink_attitude_quaternion_message(w.boot_ms, x[9], x[10], x[11], x[12],
+                                                     x[13], x[14], x[15], _NO_OFFSET)
+
+    def _local_position_ned(self, w: _View) -> mavlink.MAVLink_message:
+        x = w.w.tolist()
+        return M.MAVLink_local_position_ned_message(w.boot_ms, x[0], x[1], x[2], x[3], x[4],
+                                                    x[5])
+
+    def _global_position_int(self, w: _View) -> mavlink.MAVLink_message:
+        lat, lon, alt = w.global_pos
+        v = w.w.tolist()[3:6]
+        rel = float(w.s[2]) - float(w.c.home[2])
+        return M.MAVLink_global_position_int_message(
+            w.boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            int(round(rel * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
+            int(w.heading_deg * 100) % 36000)
+
+    def _servo_output_raw(self, w: _View) -> mavlink.MAVLink_message:
+        s, af = w.s, self.v.autopilot.airframe
+        motors = [_pwm(x / af.omega_max) for x in s[OMEGA].tolist()]
+        arms = [_pwm(x / SIGMA_MAX) for x in s[SIGMA].tolist()]
+        return M.MAVLink_servo_output_raw_message(w.t_us & 0xFFFFFFFF, 0, *motors, *arms)
+
+    def _mission_current(self, w: _View) -> mavlink.MAVLink_message:
+        c = w.c
+        m = c.mission
+        active = (c.main, c.sub) == (PX4_MAIN_AUTO, PX4_AUTO_MISSION) and \
+            m.state == STATE_ACTIVE
+        return M.MAVLink_mission_current_message(m.seq, len(m.items), m.state, int(active))
+
+    def _vfr_hud(self, w: _View) -> mavlink.MAVLink_message:
+        v = w.w.tolist()[3:6]
+        speed = math.hypot(v[0], v[1])
+        throttle = int(min(max(self._thrust_ratio() * 50.0, 0.0), 100.0))
+        return M.MAVLink_vfr_hud_message(speed, speed, int(w.heading_deg) % 360, throttle,
+                                         w.global_pos[2], -v[2])
+
+    def _position_target_local_ned(self, w: _View) -> mavlink.MAVLink_message:
+        ref = self.v.autopilot.last.ref
+        st = self._ref_state
+        st[0:6] = ref[0:6]  # position and velocity in the state's slots
+        st[8] = ref[9]  # the yaw as a level attitude
+        x = frames.snapshot(st, self._ref_wire).tolist()
+        a = (frames.ENU_TO_NED @ ref[6:9]).tolist()
+        rate = frames.yaw_rate_enu_to_ned(float(ref[10]))
+        return M.MAVLink_position_target_local_ned_message(
+            w.boot_ms, M.MAV_FRAME_LOCAL_NED, 0, x[0], x[1], x[2], x[3], x[4], x[5], a[0],
+            a[1], a[2], x[8], rate)
+
+    def _highres_imu(self, w: _View) -> mavlink.MAVLink_message:
+        c = w.c
+        x = w.w.tolist()
+        r0, r1, r2 = x[16:19], x[19:22], x[22:25]  # rows of the FRD -> NED rotation
+        if c.landed or not c.armed:
+            # at rest the ground holds the vehicle up: specific force = R^T (0, 0, -g)
+            f = [-c.g * r2[0], -c.g * r2[1], -c.g * r2[2]]
+        else:
+            f = frames.flu_to_frd((0.0, 0.0, float(self.v.autopilot.last.u[0]) / c.mass))
+        mn, me, md = _MAG_NED
+        mag = [mn * r0[k] + me * r1[k] + md * r2[k] for k in range(3)]  # R^T m_ned
+        alt = w.global_pos[2]
+        pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        return M.MAVLink_highres_imu_message(
+            w.t_us, f[0], f[1], f[2], x[13], x[14], x[15], mag[0], mag[1], mag[2], pressure,
+            0.0, alt, 20.0 - 0.0065 * alt, 0x1FFF, 0)
+
+    def _battery_status(self, w: _View) -> mavlink.MAVLink_message:
+        bat = self.battery
+        bat.update(w.t_us, self._thrust_ratio(), w.c.armed)
+        cells = [int(bat.cell_v * 1000)] * Battery.CELLS + [65535] * (10 - Battery.CELLS)
+        return M.MAVLink_battery_status_message(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+            int(bat.current_a * 100), int(bat.consumed_mah), -1, int(bat.remaining * 100), 0,
+            M.MAV_BATTERY_CHARGE_STATE_OK)
+
+    def _altitude(self, w: _View) -> mavlink.MAVLink_message:
+        amsl = w.global_pos[2]
+        z, c = float(w.s[2]), w.c
+        height = z - c.ground_z
+        return M.MAVLink_altitude_message(w.t_us, amsl, amsl, z, z - c.home[2], height, height)
+
+    def _home_position(self, w: _View) -> mavlink.MAVLink_message:
+        c = w.c
+        lat, lon, alt = c.home_global()
+        p = frames.enu_to_ned(c.home)
+        q = frames.quat_ned_frd(0.0, 0.0, c.home_yaw)
+        return M.MAVLink_home_position_message(
+            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), p[0], p[1],
+            p[2], list(q), 0.0, 0.0, 0.0, w.t_us)
+
+    def _extended_sys_state(self, w: _View) -> mavlink.MAVLink_message:
+        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,
+                                                    w.c.landed_state)
+
+    def _actuator_output_status(self, w: _View) -> mavlink.MAVLink_message:
+        s = w.s
+        values = [float(x) for x in s[OMEGA]] + [float(x) for x in s[SIGMA]] + [0.0] * 24
+        return M.MAVLink_actuator_output_status_message(w.t_us, 0xFF, values)
+
+    def _fold_cfg(self, w: _View) -> mavlink.MAVLink_message:
+        return M.MAVLink_named_value_float_message(
+            w.boot_ms, FOLD_STATUS_NAME.encode(), float(self.v.autopilot.morphing.current_config))
+
+
+def _interval(rate_hz: float) -> int:
+    return max(MIN_INTERVAL_US, int(round(1e6 / rate_hz / MIN_INTERVAL_US)) * MIN_INTERVAL_US)
+
+
+def _aligned(t_us: int, interval_us: int) -> int:
+    """The first multiple of ``interval_us`` at or after ``t_us``."""
+    return -(-t_us // interval_us) * interval_us
+
+
+def _i16(x: float) -> int:
+    return int(max(-32768, min(32767, round(x))))
+
+
+def _pwm(share: float) -> int:
+    return int(1000 + 1000 * max(0.0, min(1.0, share)))

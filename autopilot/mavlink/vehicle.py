@@ -1,0 +1,417 @@
+"""The vehicle's MAVLink component: system id N, component 1, on any number of links.
+
+It owns the protocol services (commands, parameters, missions, telemetry) and routes every
+valid message addressed to us to one of them; the host (the SITL process, or a test) gives it
+the bytes that arrived (``receive``), calls ``tick`` after every simulation step, and calls
+``wall_heartbeat`` now and then with the wall clock so that heartbeats go out at least once per
+wall second however fast or slow the simulation runs.
+
+Per tick, when nothing is due, ``tick`` is one integer comparison.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from autopilot.mavlink import identity, setpoints
+from autopilot.mavlink.commands import Ack, CommandService
+from autopilot.mavlink.dialect import mavlink
+from autopilot.mavlink.link import Link, addressed_to_us
+from autopilot.mavlink.missions import MissionService, item_from_float, item_from_int
+from autopilot.mavlink.params import ParamService, identity_specs
+from autopilot.mavlink.telemetry import Telemetry
+from autopilot.modes.commander import Commander
+from autopilot.modes.events import DEBUG, Event
+from autopilot.params import ParamTable
+from autopilot.wire import EVENT_ARMING, EVENT_MISSION_ITEM, EVENT_MODE, px4_mode_parts
+
+#: Period of the housekeeping (parameter streaming, upload retries, command progress) [us]
+#: while any of these runs, and otherwise (mission progress and home changes).
+HOUSEKEEPING_US, IDLE_HOUSEKEEPING_US = 10_000, 100_000
+#: Longest STATUSTEXT chunk (the field is 50 characters).
+_CHUNK = 50
+#: Complaints about streamed messages (setpoints) are repeated at most this often [s wall].
+_THROTTLE_S = 1.0
+
+
+class MavlinkVehicle:
+    def __init__(
+        self,
+        autopilot,
+        commander: Commander,
+        sysid: int = 1,
+        wall_clock: Callable[[], float] = time.monotonic,
+        boot_epoch_us: int | None = None,
+        version: str = "0.1.0",
+    ) -> None:
+        if not 1 <= sysid <= 254:
+            raise ValueError(f"system id {sysid} outside 1..254")
+        self.autopilot = autopilot
+        self.commander = commander
+        self.sysid = sysid
+        self.version = version
+        self.wall_clock = wall_clock
+        self.boot_epoch_us = boot_epoch_us if boot_epoch_us is not None else \
+            int(time.time() * 1e6)
+        self.links: list[Link] = []
+        self.identity_params = ParamTable(identity_specs(sysid))
+        self.params = ParamService([autopilot.params, commander.p, self.identity_params],
+                                   self.links, self.text)
+        self.commands = CommandService(self)
+        self.missions = MissionService(self._mission_changed, self.text,
+                                       lambda: self.commander.link_time_scale)
+        self.telemetry = Telemetry(self)
+        self.load_permille = 0  #: the host's loop load, reported in SYS_STATUS
+        self._next_due = 0
+        self._next_housekeeping = 0
+        self._last_hb_wall: dict[int, float] = {}
+        self._sent_mission: tuple[int, int, int] | None = None
+        self._sent_home = -1
+        self._throttle: dict[str, float] = {}
+        self._text_id = 0
+        self._duplicate_warned = False
+        self.t_us = 0
+        commander.events.subscribe(self._on_event)
+        self._dispatch: dict[str, Callable] = {
+            "HEARTBEAT": self._heartbeat,
+            "COMMAND_LONG": self._command_long,
+            "COMMAND_INT": self._command_int,
+            "COMMAND_CANCEL": self._command_cancel,
+            "SET_MODE": self._set_mode,
+            "PARAM_REQUEST_LIST": self._param_request_list,
+            "PARAM_REQUEST_READ": self._param_request_read,
+            "PARAM_SET": self._param_set,
+            "MISSION_COUNT": self._mission_count,
+            "MISSION_ITEM_INT": self._mission_item_int,
+            "MISSION_ITEM": self._mission_item,
+            "MISSION_REQUEST_LIST": self._mission_request_list,
+            "MISSION_REQUEST_INT": self._mission_request_int,
+            "MISSION_REQUEST": self._mission_request,
+            "MISSION_ACK": self._mission_ack,
+            "MISSION_CLEAR_ALL": self._mission_clear_all,
+            "MISSION_SET_CURRENT": self._mission_set_current,
+            "MISSION_WRITE_PARTIAL_LIST": self._mission_partial,
+            "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
+            "SET_ATTITUDE_TARGET": self._attitude_target,
+            "MANUAL_CONTROL": self._manual_control,
+            "PING": self._ping,
+            "TIMESYNC": self._timesync,
+        }
+
+    # =========================================================================================
+    # host interface
+
+    def add_link(self, name: str, profile: str, write: Callable[[bytes], None]) -> Link:
+        link = Link(name, profile, self.sysid, write)
+        link.on_pending = self._flush_soon
+        self.links.append(link)
+        self.telemetry.add_link(link, self.t_us)
+        self._next_due = self.t_us
+        return link
+
+    @property
+    def time_scale(self) -> float:
+        """Factor on link-loss timeouts: the simulation's speed over wall time."""
+        return self.commander.link_time_scale
+
+    @time_scale.setter
+    def time_scale(self, value: float) -> None:
+        self.commander.link_time_scale = max(1.0, float(value))
+
+    def receive(self, link: Link, data: bytes, t_us: int) -> None:
+        """Handle one datagram that arrived on ``link``."""
+        self.t_us = t_us
+        for msg in link.parse(data):
+            self._handle(link, msg, t_us)
+        self.flush()
+        # whatever it started (a parameter list, an upload, a fold) is served from the next tick
+        self._next_housekeeping = min(self._next_housekeeping, t_us + 1)
+        self._next_due = 0
+
+    def tick(self, t_us: int) -> None:
+        """After each simulation step: send what is due."""
+        if t_us >= self._next_due:
+            self._service(t_us)
+
+    def wall_heartbeat(self) -> None:
+        """Send a heartbeat on every link that has not had one for a wall second."""
+        now = self.wall_clock()
+        for link in self.links:
+            if now - self._last_hb_wall.get(id(link), -1e9) >= 1.0:
+                self._send_heartbeat(link, now)
+        self.flush()
+
+    def flush(self) -> None:
+        """Write every link's queued frames."""
+        for link in self.links:
+            link.flush()
+
+    def _flush_soon(self) -> None:
+        self._next_due = 0  # the next tick services (and flushes) whatever is due
+    def build_message(self, msg_id: int, t_us: int) -> mavlink.MAVLink_message | None:
+        """One message of the telemetry set, built now (REQUEST_MESSAGE); None if unknown."""
+        return self.telemetry.build(msg_id, t_us)
+
+    def text(self, link: Link | None, text: str, severity: int = mavlink.MAV_SEVERITY_INFO
+             ) -> None:
+        """STATUSTEXT to ``link`` (None: every link), in 50-character chunks if longer."""
+        raw = text.encode("ascii", errors="replace")
+        targets = self.links if link is None else [link]
+        if len(raw) <= _CHUNK:
+            msgs = [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
+        else:
+            self._text_id = self._text_id % 65535 + 1
+            chunks = [raw[i : i + _CHUNK] for i in range(0, len(raw), _CHUNK)]
+            if len(chunks[-1]) == _CHUNK:
+                chunks.append(b"")  # the receiver needs a NUL-terminated last chunk
+            msgs = [mavlink.MAVLink_statustext_message(severity, ch, self._text_id, k)
+                    for k, ch in enumerate(chunks)]
+        for lk in targets:
+            for m in msgs:
+                lk.send(m)
+
+    # =========================================================================================
+    # periodic work
+
+    def _service(self, t_us: int) -> None:
+        self.t_us = t_us
+        if t_us >= self._next_housekeeping:
+            busy = self.params.streaming() or self.commands.running or self.missions.upload
+            self._next_housekeeping = t_us + (HOUSEKEEPING_US if busy else IDLE_HOUSEKEEPING_US)
+            self._housekeeping(t_us)
+        view = None
+        due = self._next_housekeeping
+        for link in self.links:
+            nxt, view = self.telemetry.send_due(link, t_us, view)
+            if nxt < due:
+                due = nxt
+        self.flush()
+        self._next_due = due
+
+    def _housekeeping(self, t_us: int) -> None:
+        for link in self.links:
+            self.params.service(link)
+        self.commands.service(t_us)
+        self.missions.service(t_us)
+        c = self.commander
+        m = c.mission
+        state = (m.seq, m.state, len(m.items))
+        if state != self._sent_mission:
+            self._sent_mission = state
+            msg = self.telemetry.build(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, t_us)
+            for link in self.links:
+                link.send(msg)
+        if c.home_version != self._sent_home:
+            self._sent_home = c.home_version
+            msg = self.telemetry.build(mavlink.MAVLINK_MSG_ID_HOME_POSITION, t_us)
+            for link in self.links:
+                link.send(msg)
+
+    def _send_heartbeat(self, link: Link, wall_now: float | None = None) -> None:
+        c = self.commander
+        link.send(identity.heartbeat(c.custom_mode, c.main, c.armed, c.in_failsafe, c.crashed))
+        self._last_hb_wall[id(link)] = self.wall_clock() if wall_now is None else wall_now
+
+    def _on_event(self, ev: Event) -> None:
+        if ev.kind in (EVENT_MODE, EVENT_ARMING):
+            for link in self.links:  # the change shows at once, not at the next 1 Hz beat
+                self._send_heartbeat(link)
+        if ev.kind == EVENT_MISSION_ITEM:
+            msg = mavlink.MAVLink_mission_item_reached_message(int(ev.value))
+            for link in self.links:
+                link.send(msg)
+        if ev.severity < DEBUG and ev.text:
+            self.text(None, ev.text, ev.severity)
+
+    def _mission_changed(self, t_us: int, items: list) -> None:
+        self.commander.set_mission(t_us, items)
+
+    def _throttled_text(self, key: str, link: Link, text: str) -> None:
+        now = self.wall_clock()
+        if now - self._throttle.get(key, -1e9) >= _THROTTLE_S:
+            self._throttle[key] = now
+            self.text(link, text, mavlink.MAV_SEVERITY_WARNING)
+
+    # =========================================================================================
+    # message handlers
+
+    def _handle(self, link: Link, msg, t_us: int) -> None:
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if src_sys == self.sysid and src_comp == mavlink.MAV_COMP_ID_AUTOPILOT1:
+            if msg.get_type() == "HEARTBEAT" and not self._duplicate_warned:
+                self._duplicate_warned = True
+                self.text(link, f"Another vehicle uses system id {self.sysid} on {link.name}",
+                          mavlink.MAV_SEVERITY_WARNING)
+            link.stats.rx_ignored += 1
+            return
+        handler = self._dispatch.get(msg.get_type())
+        if handler is None:
+            link.stats.rx_ignored += 1
+            return
+        try:
+            handler(link, msg, t_us)
+        except (ValueError, OverflowError, TypeError, IndexError) as exc:
+            # a field the checks did not anticipate: refuse, tell, keep flying
+            link.stats.rx_ignored += 1
+            self._throttled_text(f"exc:{msg.get_type()}", link,
+                                 f"{msg.get_type()} refused: {exc}")
+
+    def _targets_us(self, link: Link, msg, with_component: bool = True) -> bool:
+        ok = addressed_to_us(msg.target_system,
+                             msg.target_component if with_component else None, self.sysid)
+        if not ok:
+            link.stats.rx_ignored += 1
+        return ok
+
+    def _heartbeat(self, link: Link, msg, t_us: int) -> None:
+        if msg.type == mavlink.MAV_TYPE_GCS:
+            self.commander.gcs_heartbeat(t_us)
+
+    def _command_long(self, link: Link, msg, t_us: int) -> None:
+        if msg.target_system not in (0, self.sysid):
+            link.stats.rx_ignored += 1
+            return
+        if msg.target_component not in (0, mavlink.MAV_COMP_ID_AUTOPILOT1):
+            self.commands.ack(link, msg.command,
+                              Ack(mavlink.MAV_RESULT_DENIED,
+                                  f"Command {msg.command}: no component "
+                                  f"{msg.target_component} on system {self.sysid}"),
+                              msg.get_srcSystem(), msg.get_srcComponent())
+            return
+        self.commands.command_long(link, msg, t_us)
+
+    def _command_int(self, link: Link, msg, t_us: int) -> None:
+        if msg.target_system not in (0, self.sysid):
+            link.stats.rx_ignored += 1
+            return
+        if msg.target_component not in (0, mavlink.MAV_COMP_ID_AUTOPILOT1):
+            self.commands.ack(link, msg.command,
+                              Ack(mavlink.MAV_RESULT_DENIED,
+                                  f"Command {msg.command}: no component "
+                                  f"{msg.target_component} on system {self.sysid}"),
+                              msg.get_srcSystem(), msg.get_srcComponent())
+            return
+        self.commands.command_int(link, msg, t_us)
+
+    def _command_cancel(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.commands.cancel(link, msg.command, msg.get_srcSystem(), msg.get_srcComponent(),
+                                 t_us)
+
+    def _set_mode(self, link: Link, msg, t_us: int) -> None:
+        if msg.target_system != self.sysid:
+            link.stats.rx_ignored += 1
+            return
+        if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.text(link, "SET_MODE: only custom (PX4) modes are supported",
+                      mavlink.MAV_SEVERITY_WARNING)
+            return
+        main, sub = px4_mode_parts(msg.custom_mode)
+        refusal = self.commander.set_mode(t_us, main, sub)
+        if refusal is not None:
+            self.text(link, refusal.reason, mavlink.MAV_SEVERITY_WARNING)
+
+    def _param_request_list(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.params.request_list(link)
+
+    def _param_request_read(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.params.request_read(link, msg)
+
+    def _param_set(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.params.set(link, msg)
+
+    def _mission_count(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.count(link, msg, t_us)
+
+    def _mission_item_int(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.item(link, item_from_int(msg), msg.get_srcSystem(),
+                               msg.get_srcComponent(), t_us)
+
+    def _mission_item(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.item(link, item_from_float(msg), msg.get_srcSystem(),
+                               msg.get_srcComponent(), t_us)
+
+    def _mission_request_list(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.request_list(link, msg)
+
+    def _mission_request_int(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.request_item(link, msg, legacy=False)
+
+    def _mission_request(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.request_item(link, msg, legacy=True)
+
+    def _mission_ack(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.ack(link, msg)
+
+    def _mission_clear_all(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self.missions.clear_all(link, msg, t_us)
+
+    def _mission_set_current(self, link: Link, msg, t_us: int) -> None:
+        if not self._targets_us(link, msg):
+            return
+        refusal = self.commander.mission_set_current(t_us, int(msg.seq))
+        if refusal is not None:
+            self.text(link, refusal.reason, mavlink.MAV_SEVERITY_WARNING)
+        link.send(self.telemetry.build(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, t_us))
+
+    def _mission_partial(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            link.send(mavlink.MAVLink_mission_ack_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), mavlink.MAV_MISSION_UNSUPPORTED,
+                msg.mission_type))
+
+    def _setpoint_local(self, link: Link, msg, t_us: int) -> None:
+        if not self._targets_us(link, msg):
+            return
+        sp, why = setpoints.from_local_ned(msg, self.commander, t_us)
+        if sp is None:
+            self._throttled_text("setpoint", link, why)
+            return
+        self.commander.offboard_setpoint(t_us, sp)
+
+    def _setpoint_global(self, link: Link, msg, t_us: int) -> None:
+        if not self._targets_us(link, msg):
+            return
+        sp, why = setpoints.from_global_int(msg, self.commander, t_us)
+        if sp is None:
+            self._throttled_text("setpoint", link, why)
+            return
+        self.commander.offboard_setpoint(t_us, sp)
+
+    def _attitude_target(self, link: Link, msg, t_us: int) -> None:
+        if self._targets_us(link, msg):
+            self._throttled_text("attitude", link, "Offboard: attitude setpoints are not "
+                                 "supported (use SET_POSITION_TARGET_*)")
+
+    def _manual_control(self, link: Link, msg, t_us: int) -> None:
+        if msg.target != self.sysid:
+            link.stats.rx_ignored += 1
+            return
+
+        def norm(v: int) -> float:
+            return max(-1.0, min(1.0, v / 1000.0))
+
+        self.commander.manual_control(t_us, norm(msg.x), norm(msg.y),
+                                      max(0.0, norm(msg.z)), norm(msg.r))
+
+    def _ping(self, link: Link, msg, t_us: int) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:
+            link.send(mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                   msg.get_srcComponent()))
+
+    def _timesync(self, link: Link, msg, t_us: int) -> None:
+        if msg.tc1 == 0:  # a request; answer with our (simulation) clock in ns
+            link.send(mavlink.MAVLink_timesync_message(t_us * 1000, msg.ts1))
