@@ -250,8 +250,8 @@ def test_tilt_limit_set_in_flight_bounds_the_vehicles_tilt(controller: str) -> N
     "backstepping",
     pytest.param("st", marks=pytest.mark.xfail(strict=True, reason=(
         "autopilot/controllers/kernel.py backstepping_step: a step of the position reference "
-        ">= 4 m makes 'st' pitch the wrong way (8 m: -70 deg, flies 120 m backwards). The "
-        "40 rad/s command filter feeds theta_f'' ~ w_f^2 * 30 deg = 800 rad/s^2 as "
+        ">= 4 m makes 'st' pitch the wrong way (10 m: -70 deg; 8 m: flies 120 m backwards). "
+        "The 40 rad/s command filter feeds theta_f'' ~ w_f^2 * 30 deg = 800 rad/s^2 as "
         "feed-forward; the allocation saturates at w_min, the vehicle lags the filter's "
         "rate, and the sqrt-law correction (lambda1 3) cannot undo the filter's later "
         "deceleration feed-forward; CTL_FILT_W 5 flies it fine"))),
