@@ -248,22 +248,19 @@ def test_tilt_limit_set_in_flight_bounds_the_vehicles_tilt(controller: str) -> N
 
 @pytest.mark.parametrize("controller", [
     "backstepping",
-    pytest.param("st", marks=pytest.mark.xfail(strict=True, reason=(
-        "autopilot/controllers/kernel.py backstepping_step: a step of the position reference "
-        ">= 4 m makes 'st' pitch the wrong way (10 m: -70 deg; 8 m: flies 120 m backwards). "
-        "The 40 rad/s command filter feeds theta_f'' ~ w_f^2 * 30 deg = 800 rad/s^2 as "
-        "feed-forward; the allocation saturates at w_min, the vehicle lags the filter's "
-        "rate, and the sqrt-law correction (lambda1 3) cannot undo the filter's later "
-        "deceleration feed-forward; CTL_FILT_W 5 flies it fine"))),
+    "st",
 ])
 def test_a_step_of_the_position_reference_is_flown_without_overshooting(controller) -> None:
     """Hovering in calm air, the reference jumps 8 m ahead (a raw setpoint, no smoothing):
     the vehicle must go there, tilt within the 30 deg limit plus 5 deg of transient, never
-    move the wrong way by more than 0.2 m, and hold the point within 0.3 m after 15 s."""
+    move the wrong way by more than 0.2 m, and hold the point within 0.1 m after 25 s (with
+    kappa_x = 0.25 1/s the error decays with a 4 s time constant: 8 m e^-6.25 = 1.5 cm).
+    Before the command filter's rate and acceleration were limited, "st" flew this one 120 m
+    the wrong way."""
     _, autopilot, loop = hovering(controller)
     autopilot.guidance = FixedPoint((8.0, 0.0, 2.0))
     worst_tilt, min_x = 0.0, 0.0
-    for _ in range(15_000):
+    for _ in range(25_000):
         loop.tick()
         s = loop.plant.state
         worst_tilt = max(worst_tilt, math.degrees(math.acos(math.cos(s[6]) * math.cos(s[7]))))
@@ -273,7 +270,7 @@ def test_a_step_of_the_position_reference_is_flown_without_overshooting(controll
     assert not loop.plant.crashed
     assert worst_tilt <= 35.0
     assert min_x > -0.2
-    assert loop.plant.state[0] == pytest.approx(8.0, abs=0.3)
+    assert loop.plant.state[0] == pytest.approx(8.0, abs=0.1)
 
 
 def test_gain_parameter_takes_effect_in_flight() -> None:

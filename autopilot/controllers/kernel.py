@@ -46,20 +46,25 @@ LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
 # Gain matrix rows (each a length-6 vector over the channels x, y, z, phi, theta, psi).
 G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
 # Settings vector.
-S_TILT_MAX, S_FILT_W, S_FILT_Z = 0, 1, 2
+S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX = 0, 1, 2, 3, 4
 # Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
 F_LEN = 5
 # Diagnostics vector: ux, uy, phi_d, theta_d, psi_d, v2 (6), I (6), phi_d raw, theta_d raw.
 D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
 D_LEN = 19
 # The controller's block: everything it keeps, one array so that one argument carries it.
-C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 27, 32, 38
+C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 29, 34, 40
 C_LEN = C_DIAG + D_LEN
 
 
 @njit(cache=True, inline="always")
 def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
+def _clip(x: float, limit: float) -> float:
+    return min(max(x, -limit), limit)
 
 
 @njit(cache=True, inline="always")
@@ -161,11 +166,18 @@ def backstepping_step(
     if filt[4] == 0.0:
         filt[0], filt[1], filt[2], filt[3], filt[4] = phi_d, 0.0, theta_d, 0.0, 1.0
     phi_f, dphi_f, th_f, dth_f = filt[0], filt[1], filt[2], filt[3]
-    ddphi_f = w * w * (phi_d - phi_f) - 2.0 * z * w * dphi_f
-    ddth_f = w * w * (theta_d - th_f) - 2.0 * z * w * dth_f
-    filt[1] = dphi_f + dt * ddphi_f  # semi-implicit Euler: stable for w dt << 1
+    # Its rate and acceleration are limited to what the airframe can follow: unlimited, a jump
+    # of the desired tilt asks ~w^2 x 30 deg = 800 rad/s^2 of feed-forward, the mixer
+    # saturates, and the square-root law cannot undo the filter's later braking demand.
+    # The acceleration fed forward is the one the limited rate really makes, so that the three
+    # reference signals stay consistent.
+    r_max, a_max = settings[S_RATE_MAX], settings[S_ACC_MAX]
+    ddphi_f = _clip(w * w * (phi_d - phi_f) - 2.0 * z * w * dphi_f, a_max)
+    ddth_f = _clip(w * w * (theta_d - th_f) - 2.0 * z * w * dth_f, a_max)
+    filt[1] = _clip(dphi_f + dt * ddphi_f, r_max)  # semi-implicit Euler: stable, w dt << 1
+    filt[3] = _clip(dth_f + dt * ddth_f, r_max)
+    ddphi_f, ddth_f = (filt[1] - dphi_f) / dt, (filt[3] - dth_f) / dt
     filt[0] = phi_f + dt * filt[1]
-    filt[3] = dth_f + dt * ddth_f
     filt[2] = th_f + dt * filt[3]
 
     # Rotation (eqs. 12 with the errata fixed, 78-79): U = J_kk (-f_k0 + upsilon1' + upsilon2).

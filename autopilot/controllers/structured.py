@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autopilot.controllers.base import Controller, register, tilt_limit_rad
@@ -18,8 +20,10 @@ from autopilot.controllers.kernel import (
     G_LAM2,
     LAW_CLASSICAL,
     LAW_SUPER_TWISTING,
+    S_ACC_MAX,
     S_FILT_W,
     S_FILT_Z,
+    S_RATE_MAX,
     S_TILT_MAX,
     backstepping_step,
 )
@@ -53,6 +57,8 @@ class KernelController(Controller):
         self.settings[S_TILT_MAX] = tilt_limit_rad(p)
         self.settings[S_FILT_W] = p["CTL_FILT_W"]
         self.settings[S_FILT_Z] = p["CTL_FILT_Z"]
+        self.settings[S_RATE_MAX] = math.radians(p["CTL_ATT_RMAX"])
+        self.settings[S_ACC_MAX] = math.radians(p["CTL_ATT_AMAX"])
 
     def reset(self) -> None:
         self.filt[:] = 0.0
