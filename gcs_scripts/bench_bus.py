@@ -106,11 +106,14 @@ def paced(period_s: float, duration_s: float, catch_up_s: float = 0.02) -> Itera
 # --- the child: a SITL loop with the bus ----------------------------------------------------------
 
 
-def _child(args: argparse.Namespace) -> int:
-    """Run the loop with the bus for ``args.duration`` s of simulated time; print a JSON summary
-    and write the per-tick figures to ``args.out`` (npz)."""
+WARM_UP_TICKS = 50
+
+
+def bench_vehicle():  # noqa: ANN201 (sitl types imported lazily: `bench` must start fast)
+    """The vehicle the bus benchmark flies: the circle scenario's plant and autopilot, armed,
+    after ``WARM_UP_TICKS`` unrecorded ticks (JIT and caches warm). Returns (loop, builder).
+    Deterministic: a test rebuilds it to compare a capture with the offline recorder."""
     from autopilot.vehicle import Autopilot
-    from sitl.bus import BusOptions, StateBus, VehicleSamples
     from sitl.config import SimConfig
     from sitl.loop import TICK_US, SimLoop
     from sitl.offline import ScenarioGuidance
@@ -123,23 +126,31 @@ def _child(args: argparse.Namespace) -> int:
     autopilot.guidance = ScenarioGuidance(CIRCLE)
     autopilot.arm()
     loop = SimLoop(plant, autopilot)
-    loop.run_until(50 * TICK_US)  # warm up (JIT, caches) before anything is measured
+    loop.run_until(WARM_UP_TICKS * TICK_US)
+    return loop, SampleBuilder(plant, autopilot)
+
+
+def _child(args: argparse.Namespace) -> int:
+    """Run the loop with the bus for ``args.duration`` s of simulated time once a subscriber is
+    there; print a JSON summary and write the per-tick figures to ``args.out`` (npz)."""
+    from sitl.bus import BusOptions, StateBus, VehicleSamples
+    from sitl.loop import TICK_US
+
+    loop, builder = bench_vehicle()
     overruns = [0]
     lag_us = [0]
     ticks = round(args.duration / (TICK_US * 1e-6))
     bus = StateBus(BusOptions(listen=(f"tcp/127.0.0.1:{args.port}",)), sysid=1)
-    source = VehicleSamples(
-        SampleBuilder(plant, autopilot), timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0)
-    )
+    source = VehicleSamples(builder, timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0))
     cost = np.zeros(ticks, np.int64)
     after = np.zeros(ticks, np.int64)
     flushed = np.zeros(ticks, bool)
     with bus:
-        bus.attach(source, t_us=loop.t_us)
         deadline = time.monotonic() + 30
         while not bus.subscribed and time.monotonic() < deadline:
             time.sleep(0.01)
         time.sleep(0.5)  # let the subscriber's routes settle everywhere
+        bus.attach(source, t_us=loop.t_us)  # the initial state, seq 0
         gc.collect()
         gc.freeze()
         period = TICK_US * 1e-6 / args.speed if args.speed > 0 else 0.0
@@ -179,6 +190,17 @@ def _child(args: argparse.Namespace) -> int:
 # --- the parent: capture the child ------------------------------------------------------------
 
 
+def start_bench_vehicle(
+    port: int, duration_s: float, speed: float, out: Path, **popen: object
+) -> subprocess.Popen:
+    """Start the child: ``bench_vehicle()`` with the bus on tcp/127.0.0.1:port, flying
+    ``duration_s`` simulated seconds at ``speed`` (0: unpaced) once a subscriber is there; its
+    JSON summary is the last line of its stdout, its per-tick figures go to ``out`` (npz)."""
+    cmd = [sys.executable, "-m", "gcs_scripts.bench_bus", "--child", "--port", str(port)]
+    cmd += ["--duration", str(duration_s), "--speed", str(speed), "--out", str(out)]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, **popen)  # type: ignore[call-overload]
+
+
 def _measure(duration_s: float, speed: float) -> dict:
     """One run: child loop at ``speed`` (0: unpaced) for ``duration_s`` simulated seconds,
     captured here. Returns the raw figures."""
@@ -188,9 +210,7 @@ def _measure(duration_s: float, speed: float) -> dict:
     port = free_tcp_port()
     with tempfile.TemporaryDirectory(prefix="mq-bench-bus-") as tmp:
         npz = Path(tmp) / "child.npz"
-        cmd = [sys.executable, "-m", "gcs_scripts.bench_bus", "--child", "--port", str(port)]
-        cmd += ["--duration", str(duration_s), "--speed", str(speed), "--out", str(npz)]
-        child = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        child = start_bench_vehicle(port, duration_s, speed, npz)
         try:
             cap = Capture(
                 Path(tmp) / "run",

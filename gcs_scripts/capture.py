@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 
 from autopilot import wire
-from gcs_scripts.rundir import RunWriter
+from gcs_scripts.rundir import MANIFEST_NAME, RunDirError, RunWriter
 from gcs_scripts.stream_tally import SequenceTally
 from gcs_scripts.tlog import MavlinkRecorder, TlogTap, TlogWriter
 from gcs_scripts.zenoh_config import (
@@ -211,6 +211,8 @@ class Capture:
         return self
 
     def _start(self) -> None:
+        if (self.out / MANIFEST_NAME).exists():  # fail before waiting for any vehicle
+            raise CaptureError(f"{self.out}: already holds a run; choose a new directory")
         try:
             self._session = open_session(self.zenoh_options, timeout_s=self.schema_timeout_s)
         except BusError as exc:
@@ -225,7 +227,10 @@ class Capture:
         self.tallies = {t: SequenceTally() for t in self._dtypes}
         self._started_wall = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
         self._t0 = time.monotonic()
-        self._writer = RunWriter(self.out, manifest=self._manifest("running"))
+        try:
+            self._writer = RunWriter(self.out, manifest=self._manifest("running"))
+        except (RunDirError, OSError) as exc:
+            raise CaptureError(f"cannot create the run directory: {exc}") from None
         if self.mavlink:
             try:
                 self._recorder = MavlinkRecorder(
@@ -236,7 +241,8 @@ class Capture:
         elif self.mavlink_connection is not None:
             self._tlog = TlogWriter(self.out / TLOG_NAME)
             self._tap = TlogTap(self.mavlink_connection, self._tlog)
-        self._thread = threading.Thread(target=self._write_loop, name="capture-writer")
+        # A daemon: a caller that never calls stop() must not be kept alive by this thread too.
+        self._thread = threading.Thread(target=self._write_loop, name="capture-writer", daemon=True)
         self._thread.start()
 
     def request_stop(self) -> None:
@@ -258,7 +264,7 @@ class Capture:
             return {}
         self.manifest = self._manifest(reason)
         self._writer.close(self.manifest)
-        self.manifest = json.loads((self.out / "manifest.json").read_text())
+        self.manifest = json.loads((self.out / MANIFEST_NAME).read_text())
         self._print_summary()
         if self._writer_error is not None:
             raise CaptureError(f"writing {self.out} failed: {self._writer_error}")
@@ -500,7 +506,11 @@ def run(args: argparse.Namespace) -> int:
             return 1
         if cap.progress is not None:
             print(f"capture: recording vehicle {args.sysid} into {args.out}", file=sys.stderr)
-        cap.wait(args.duration)
+        try:
+            cap.wait(args.duration)
+        except BaseException:  # whatever happens while waiting, close the session, keep the run
+            cap.stop("error")
+            raise
         try:
             cap.stop(reason[0])
         except CaptureError as exc:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,12 +21,13 @@ from sitl.bus import (
     BusError,
     BusOptions,
     StateBus,
-    VehicleSamples,
     add_bus_arguments,
     bus_from_args,
     bus_options_from_args,
     session_config,
 )
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _parse(*argv: str) -> argparse.Namespace:
@@ -191,60 +193,47 @@ def test_a_failed_put_is_counted_not_raised() -> None:
 # --- the SITL loop with the bus ------------------------------------------------------------------
 
 
-def _vehicle():
-    from autopilot.vehicle import Autopilot
-    from sitl.config import SimConfig
-    from sitl.loop import SimLoop
-    from sitl.offline import ScenarioGuidance
-    from sitl.plant import Plant
-    from sitl.samples import SampleBuilder
-    from sitl.scenarios import SQUARE
-
-    plant = Plant(SimConfig(initial=SQUARE.initial))
-    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
-    autopilot.guidance = ScenarioGuidance(SQUARE)
-    autopilot.arm()
-    return SimLoop(plant, autopilot), SampleBuilder(plant, autopilot)
-
-
 def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> None:
-    """The loop unpaced with the bus attached: the capture holds every sample, and its bytes are
-    those the offline recorder writes for the same ticks."""
+    """The SITL's loop in its own process, unpaced, with the bus: the capture holds every
+    sample, and its bytes are those the offline recorder writes for the same ticks."""
+    from gcs_scripts.bench_bus import bench_vehicle, start_bench_vehicle
     from sitl.offline import Recorder
 
     ticks = 3000
-    # reference bytes: the same vehicle, recorded offline
-    loop, builder = _vehicle()
-    offline = {t: bytearray() for t in wire.TOPICS}
-    recorder = Recorder(builder, lambda topic, data: offline[topic].extend(data))
-    offline["state"] += builder.state(0)
-    loop.attachments.append(recorder)
-    loop.run_until(ticks * 1000)
-    recorder.flush()
-
     port = free_tcp_port()
-    loop, builder = _vehicle()
-    with vehicle_bus(port) as bus:
-        cap = Capture(tmp_path / "run", zenoh_options=client_of(port), schema_timeout_s=20)
-        with cap:
-            wait_for(lambda: bus.subscribed, what="the capture's subscription")
-            bus.attach(VehicleSamples(builder), t_us=loop.t_us)
-            loop.attachments.append(bus)
-            loop.run_until(ticks * 1000)
-            bus.flush()
+    child = start_bench_vehicle(port, ticks * 1e-3, 0.0, tmp_path / "child.npz", cwd=ROOT)
+    try:
+        with Capture(tmp_path / "run", zenoh_options=client_of(port), schema_timeout_s=60) as cap:
+            out, _ = child.communicate(timeout=120)
             wait_for(
                 lambda: (
                     cap.samples.get("state", 0) >= ticks + 1
                     and cap.samples.get("estimate", 0) >= ticks
                 ),
-                what="all state samples at the capture",
+                what="all samples at the capture",
             )
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    assert child.returncode == 0
+    assert json.loads(out.splitlines()[-1])["put_failures"] == 0
     manifest = cap.manifest
     assert manifest["lost_total"] == 0
     assert manifest["samples"]["state"] == ticks + 1
+
+    # the same vehicle, recorded offline in this process
+    loop, builder = bench_vehicle()
+    offline = {t: bytearray() for t in wire.TOPICS}
+    recorder = Recorder(builder, lambda topic, data: offline[topic].extend(data))
+    t0 = loop.t_us
+    offline["state"] += builder.state(t0)
+    loop.attachments.append(recorder)
+    loop.run_until(t0 + ticks * 1000)
+    recorder.flush()
     run = open_run(tmp_path / "run")
     for topic in ("state", "reference", "control", "estimate"):
         captured = (tmp_path / "run" / "streams" / f"{topic}.bin").read_bytes()
         assert captured == bytes(offline[topic]), topic
-    np.testing.assert_array_equal(run.stream("state")["t_us"], np.arange(ticks + 1) * 1000)
+    np.testing.assert_array_equal(run.stream("state")["t_us"], t0 + np.arange(ticks + 1) * 1000)
     assert run.lost_samples("state") == 0

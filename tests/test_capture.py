@@ -383,3 +383,14 @@ def test_a_killed_capture_keeps_what_it_had_written(tmp_path: Path) -> None:
     state = open_run(out).stream("state")
     assert state.size >= 1000  # at least all but the last second
     np.testing.assert_array_equal(state["seq"], np.arange(state.size))
+
+
+def test_an_existing_run_is_not_overwritten(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "manifest.json").write_text("{}")
+    # no vehicle on that port: the refusal (not "no record schema") shows it came first
+    cap = Capture(out, zenoh_options=client_of(free_tcp_port()), schema_timeout_s=1)
+    with pytest.raises(CaptureError, match="already holds a run"):
+        cap.start()
+    assert (out / "manifest.json").read_text() == "{}"
