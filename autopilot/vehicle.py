@@ -115,7 +115,7 @@ class Autopilot:
         # CTL_TYPE selects between the first two registered controllers (st, backstepping).
         self._by_type = controller_names()[:2]
         self.controller: Controller = self._make(
-            controller or self._by_type[int(self.params["CTL_TYPE"])]
+            self._by_type[int(self.params["CTL_TYPE"])] if controller is None else controller
         )
         self.params.subscribe(self._on_param)
         self._model = np.zeros(MD_LEN)

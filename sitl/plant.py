@@ -201,6 +201,7 @@ def rk4_step(
     if pp[P_MOTOR_TAU] <= 0.0:
         for i in range(4):
             s[12 + i] = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
+    x0, y0, yaw0 = s[0], s[1], s[8]
     scratch = ws[0:_W_LEN]
     k1 = ws[_W_LEN:_W_LEN + n]
     k2 = ws[_W_LEN + n:_W_LEN + 2 * n]
@@ -257,7 +258,8 @@ def rk4_step(
     s[2] = 0.0
     if s[5] < 0.0:
         s[5] = 0.0
-    if k4[5] <= 0.0:  # the thrust cannot lift it: it rests on the ground
+    if k4[5] <= 0.0:  # the thrust cannot lift it: it rests, held by static friction
+        s[0], s[1], s[8] = x0, y0, yaw0
         s[3] = s[4] = s[5] = 0.0
         s[6] = s[7] = 0.0
         s[9] = s[10] = s[11] = 0.0

@@ -142,13 +142,13 @@ def test_constant_disturbance_accelerates_the_hovering_vehicle() -> None:
 
 def test_vehicle_rests_on_the_ground_with_rotors_off() -> None:
     """The default world (sinusoidal disturbances on) starts at rest on the ground; it stays
-    there: z never below 0. The ground zeroes the velocity after each step, so the horizontal
-    disturbance only creeps it by d dt^2 / 2 a step (up to 0.25 mm/s): bound 1 mm in 3 s."""
+    there: z never below 0, and static friction holds it where it is (it used to creep by
+    d dt^2 / 2 a step, 0.25 mm/s, before the ground also held x, y and yaw)."""
     plant = Plant()
     assert plant.status == STATUS_GROUND and plant.on_ground
     for s in fly(plant, np.zeros(8), 3000):
         assert s[2] == 0.0
-        assert np.all(np.abs(s[0:2]) < 1e-3) and abs(s[8]) < 1e-3  # creep (also of yaw)
+        assert np.array_equal(s[0:2], np.zeros(2)) and s[8] == 0.0
         assert np.array_equal(s[3:8], np.zeros(5)) and np.array_equal(s[9:12], np.zeros(3))
     assert plant.status == STATUS_GROUND
 
