@@ -178,6 +178,8 @@ class Commander:
         self._fold_t0_us = 0
         self.mission_seq_reported = -1
         autopilot.guidance = self
+        autopilot.mode = (self.main, self.sub)
+        self.events.subscribe(self._to_autopilot_events)
 
     # =========================================================================================
     # the Guidance interface (every tick)
@@ -677,7 +679,24 @@ class Commander:
     def pause_mission_to_hold(self, t_us: int) -> None:
         self._switch(t_us, (PX4_MAIN_AUTO, PX4_AUTO_LOITER))
 
+    def report_crash(self, t_us: int, reason: str) -> None:
+        """The host saw the vehicle crash (the plant's contact model): motors off, latched."""
+        if self.crashed and not self.armed:
+            return
+        self.crashed = True
+        self._emit(t_us, EVENT_CRASH, 0.0, f"Crash: {reason}", CRITICAL)
+        self.disarm(t_us, force=True, why="crash")
+
     # -- messages ------------------------------------------------------------------------------
+
+    #: Event kinds the autopilot records itself (arming, folds); the others are forwarded to
+    #: its queue so that the state bus publishes them.
+    _AUTOPILOT_OWN = (EVENT_ARMING, EVENT_FOLD_START, EVENT_FOLD_DONE, EVENT_FOLD_FAILED)
+
+    def _to_autopilot_events(self, ev: Event) -> None:
+        emit = getattr(self.ap, "emit", None)
+        if emit is not None and ev.kind not in self._AUTOPILOT_OWN:
+            emit(ev.kind, ev.value, ev.text)
 
     def text(self, t_us: int, text: str, severity: int = INFO) -> None:
         self.events.emit(Event(t_us, EVENT_TEXT, float(severity), text, severity))
@@ -703,6 +722,7 @@ class Commander:
         if old == (PX4_MAIN_POSCTL, PX4_POSCTL_ORBIT) and key != old:
             self._orbit = None
         self.main, self.sub = key
+        self.ap.mode = key
         if key != (PX4_MAIN_AUTO, PX4_AUTO_LAND) and key != (PX4_MAIN_AUTO, PX4_AUTO_RTL):
             self.landing = False
         if old != key:

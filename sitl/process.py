@@ -1,0 +1,365 @@
+"""``morphquad sitl``: the vehicle as a process, flown over MAVLink (and watched over Zenoh).
+
+    morphquad sitl [--instance N] [--speed 1|N|max] [--controller st|backstepping]
+                   [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
+                   [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST] ...
+
+The 1 ms loop of DESIGN.md with the plant, the autopilot (flight modes as its guidance) and
+MAVLink 2 over UDP: telemetry to 127.0.0.1:14550 (ground-station profile) and to
+127.0.0.1:14540+N (API profile), replies to whoever writes, system id N+1, as PX4 SITL. One line
+per link says where to connect. SIGINT / SIGTERM stop it cleanly (sockets and the Zenoh session
+closed, a summary of the pacing printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import math
+import signal
+import sys
+import time
+import traceback
+
+from autopilot.controllers import controller_names
+from autopilot.frames import TangentPlane
+from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
+from autopilot.mavlink.params import identity_specs
+from autopilot.mavlink.vehicle import MavlinkVehicle
+from autopilot.modes import Commander
+from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
+from autopilot.params import PARAM_SPECS, ParamTable
+from autopilot.vehicle import Autopilot
+from sitl.config import load_config
+from sitl.loop import SimLoop
+from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
+from sitl.plant import Plant
+from sitl.udp import MavlinkEndpoint, UdpPort, parse_address
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+GCS_REMOTE_PORT, API_REMOTE_BASE = 14550, 14540  #: PX4 SITL's remote ports
+GCS_LOCAL_BASE, API_LOCAL_BASE = 18570, 14580  #: PX4 SITL's local ports (+N)
+#: Link-loss timeouts at --speed max are scaled by this many times the measured speed, so
+#: that a burst of speed does not trip them.
+MAX_SPEED_MARGIN = 2.0
+#: Until the speed has been measured, --speed max assumes this factor for the timeouts.
+MAX_SPEED_GUESS = 200.0
+#: Give up after this many loop errors in a row.
+MAX_ERRORS_IN_A_ROW = 100
+
+
+def warm_up_kernels() -> None:
+    """Compile (or load from the cache) the flight modes' and telemetry's kernels."""
+    import numpy as np
+
+    from autopilot import frames
+    from autopilot.modes import trajectory
+    from autopilot.reference import REF_LEN
+
+    trajectory.evaluate(trajectory.hold_segment(0.0, np.zeros(3), 0.0), 0.0, np.zeros(REF_LEN))
+    orbit = trajectory.orbit_segment(0.0, (0.0, 0.0), 1.0, 1.0, 0.0, 1.0, 1.0, 0, 0.0)
+    trajectory.evaluate(orbit, 0.5, np.zeros(REF_LEN))
+    frames.snapshot(np.zeros(24))
+
+
+class _Stop:
+    """Set by SIGINT / SIGTERM; the loop checks it between ticks."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.signal = 0
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        self.requested = True
+        self.signal = signum
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--instance", type=int, default=0, metavar="N",
+                        help="vehicle instance: system id N+1, API port 14540+N, local ports "
+                             "18570+N and 14580+N, Zenoh tcp/127.0.0.1:7447+N (default 0)")
+    parser.add_argument("--speed", default="1", metavar="1|N|max",
+                        help="simulated time per wall time: 1 (real time, default), N, or max "
+                             "(as fast as possible)")
+    parser.add_argument("--controller", choices=controller_names(), default=None,
+                        help="st (backstepping + super-twisting, the paper's) or backstepping "
+                             "(default: the CTL_TYPE parameter, st)")
+    parser.add_argument("--params", default=None, metavar="FILE",
+                        help="TOML file overriding the simulated world (sitl/default.toml)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="on-board parameter at boot, repeatable, e.g. MIS_TAKEOFF_ALT=5")
+    parser.add_argument("--home", default=None, metavar="LAT,LON,ALT",
+                        help="origin of the local frame and first home, degrees and m AMSL "
+                             f"(default {','.join(str(v) for v in DEFAULT_HOME)})")
+    parser.add_argument("--gcs", default=None, metavar="HOST:PORT",
+                        help="ground-station link: where telemetry goes (default "
+                             f"127.0.0.1:{GCS_REMOTE_PORT}); 'off' for no such link")
+    parser.add_argument("--api", default=None, metavar="HOST:PORT",
+                        help=f"API link: where telemetry goes (default 127.0.0.1:"
+                             f"{API_REMOTE_BASE}+N); 'off' for no such link")
+    parser.add_argument("--gcs-local", type=int, default=None, metavar="PORT",
+                        help=f"local port of the ground-station link (default {GCS_LOCAL_BASE}"
+                             "+N; 0: any free port)")
+    parser.add_argument("--api-local", type=int, default=None, metavar="PORT",
+                        help=f"local port of the API link (default {API_LOCAL_BASE}+N; 0: any)")
+    parser.add_argument("--bind", default="127.0.0.1", metavar="HOST",
+                        help="address the MAVLink sockets bind to (default 127.0.0.1, loopback "
+                             "only; 0.0.0.0 accepts other machines)")
+    parser.add_argument("--duration", type=float, default=0.0, metavar="S",
+                        help="stop after S simulated seconds (default 0: run until stopped)")
+    try:
+        from sitl.bus import add_bus_arguments
+    except ImportError:  # a build without the state bus
+        return
+    add_bus_arguments(parser)
+
+
+class _Options:
+    """The command line, checked; ``error`` says what is wrong."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.error = ""
+        try:
+            self._parse(args)
+        except ValueError as exc:
+            self.error = str(exc)
+
+    def _parse(self, args: argparse.Namespace) -> None:
+        n = args.instance
+        if not 0 <= n <= 253:
+            raise ValueError(f"--instance {n} outside 0..253 (system id N+1 must be 1..254)")
+        self.instance, self.sysid = n, n + 1
+        self.speed = parse_speed(args.speed)
+        if args.home is None:
+            self.home = DEFAULT_HOME
+        else:
+            parts = args.home.split(",")
+            if len(parts) != 3:
+                raise ValueError(f"--home {args.home!r} is not LAT,LON,ALT")
+            try:
+                self.home = tuple(float(p) for p in parts)
+            except ValueError:
+                raise ValueError(f"--home {args.home!r}: not three numbers") from None
+            lat, lon, alt = self.home
+            if not (-85 <= lat <= 85 and -180 <= lon <= 180 and math.isfinite(alt)
+                    and -500 <= alt <= 9000):
+                raise ValueError(f"--home {args.home!r} out of range (lat +-85, lon +-180, "
+                                 "alt -500..9000 m)")
+        self.gcs = self._remote(args.gcs, GCS_REMOTE_PORT, "--gcs")
+        self.api = self._remote(args.api, API_REMOTE_BASE + n, "--api")
+        self.gcs_local = GCS_LOCAL_BASE + n if args.gcs_local is None else args.gcs_local
+        self.api_local = API_LOCAL_BASE + n if args.api_local is None else args.api_local
+        for name, port in (("--gcs-local", self.gcs_local), ("--api-local", self.api_local)):
+            if not 0 <= port <= 65535:
+                raise ValueError(f"{name} {port} outside 0..65535")
+        self.bind = args.bind
+        if args.duration < 0 or not math.isfinite(args.duration):
+            raise ValueError("--duration must be >= 0")
+        self.duration_us = int(args.duration * 1e6)
+        self.config = load_config(args.params)
+        self.settings = [self._assignment(text) for text in args.set]
+
+    @staticmethod
+    def _remote(text: str | None, default_port: int, name: str) -> tuple[str, int] | None:
+        if text is None:
+            return ("127.0.0.1", default_port)
+        if text.strip().lower() == "off":
+            return None
+        try:
+            return parse_address(text)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
+
+    @staticmethod
+    def _assignment(text: str) -> tuple[str, float]:
+        name, sep, value = text.partition("=")
+        if not sep:
+            raise ValueError(f"--set {text!r} is not NAME=VALUE")
+        specs = {s.name: s for s in (*PARAM_SPECS, *NAV_PARAM_SPECS, *identity_specs(1))}
+        if name not in specs:
+            raise ValueError(f"--set: unknown parameter {name!r}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--set {name}: {value!r} is not a number") from None
+        reason = specs[name].check(number)
+        if reason:
+            raise ValueError(f"--set: {reason}")
+        return name, number
+
+
+def _link_lines(gcs: UdpPort | None, api: UdpPort | None) -> list[str]:
+    lines = []
+    if gcs is not None:
+        host, port = gcs.remote or ("-", 0)
+        lhost, lport = gcs.local
+        lines.append(
+            f"MAVLink gcs link: telemetry to udp {host}:{port}, listening on udp {lhost}:{lport}"
+            f" -- QGroundControl connects by itself; MAVProxy: mavproxy.py "
+            f"--master=udpin:{host}:{port}")
+    if api is not None:
+        host, port = api.remote or ("-", 0)
+        lhost, lport = api.local
+        lines.append(
+            f"MAVLink api link: telemetry to udp {host}:{port}, listening on udp {lhost}:{lport}"
+            f" -- MAVSDK: add_any_connection(\"udpin://0.0.0.0:{port}\"); pymavlink: "
+            f"mavutil.mavlink_connection(\"udpin:{host}:{port}\")")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    opts = _Options(args)
+    if opts.error:
+        print(f"morphquad sitl: {opts.error}", file=sys.stderr)
+        return 2
+    try:
+        from sitl import bus as bus_module
+    except ImportError:
+        bus_module = None
+    bus = None
+    if bus_module is not None:
+        try:
+            bus = bus_module.bus_from_args(args, opts.sysid, opts.instance)
+        except bus_module.BusError as exc:
+            print(f"morphquad sitl: {exc}", file=sys.stderr)
+            return 2
+
+    from sitl.offline import compile_kernels
+
+    compile_kernels()  # load the compiled kernels before the clock starts
+    warm_up_kernels()
+
+    plant = Plant(opts.config)
+    params, nav = ParamTable(), nav_params()
+    autopilot = Autopilot(params=params, controller=args.controller,
+                          sigma0=plant.state[16:20].copy())
+    commander = Commander(autopilot, nav, TangentPlane(*opts.home))
+    vehicle = MavlinkVehicle(autopilot, commander, opts.sysid)
+    for name, value in opts.settings:
+        table = next(t for t in (params, nav, vehicle.identity_params) if name in t)
+        reason = table.set(name, value)
+        if reason is not None:
+            print(f"morphquad sitl: --set {reason}", file=sys.stderr)
+            return 2
+    speed = opts.speed
+    endpoint = MavlinkEndpoint(vehicle, poll_every=1 if speed is not None and speed <= 4 else 4)
+    ports: list[UdpPort] = []
+    gcs_port = api_port = None
+    try:
+        if opts.gcs is not None:
+            gcs_port = UdpPort((opts.bind, opts.gcs_local), opts.gcs)
+            ports.append(gcs_port)
+            endpoint.add("gcs", GCS_PROFILE, gcs_port)
+        if opts.api is not None:
+            api_port = UdpPort((opts.bind, opts.api_local), opts.api)
+            ports.append(api_port)
+            endpoint.add("api", API_PROFILE, api_port)
+    except OSError as exc:
+        for p in ports:
+            p.close()
+        print(f"morphquad sitl: cannot bind the MAVLink sockets on {opts.bind}: {exc.strerror}"
+              " (another instance? choose --instance, --gcs-local / --api-local)",
+              file=sys.stderr)
+        return 2
+
+    pacer = Pacer(speed)
+    loop = SimLoop(plant, autopilot, [endpoint])
+    stop = _Stop()
+    old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        if bus is not None:
+            try:
+                bus.open()
+            except bus_module.BusError as exc:
+                print(f"morphquad sitl: {exc}", file=sys.stderr)
+                return 2
+            from sitl.samples import SampleBuilder
+
+            def timing() -> tuple[int, int, float, float]:
+                return (int(pacer.last_lag_us), pacer.stats.overruns, 0.0,
+                        float(speed or 0.0))
+
+            bus.attach(bus_module.VehicleSamples(SampleBuilder(plant, autopilot),
+                                                 timing=timing, timing_every=10),
+                       t_us=loop.t_us)
+            loop.attachments.append(bus)
+        speed_text = "max" if speed is None else f"{speed:g}x"
+        print(f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
+              f"{speed_text}, controller {autopilot.controller_name}, home "
+              f"{opts.home[0]:.6f},{opts.home[1]:.6f},{opts.home[2]:.1f}", flush=True)
+        for line in _link_lines(gcs_port, api_port):
+            print(line, flush=True)
+        if bus is not None:
+            where = ", ".join(bus.options.listen or bus.options.connect)
+            print(f"Zenoh state bus: {bus.options.mode} on {where}, keys "
+                  f"morphquad/{opts.sysid}/<topic>", flush=True)
+        code = _fly(loop, plant, commander, vehicle, endpoint, pacer, stop, opts)
+    finally:
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+        endpoint.close()
+        if bus is not None:
+            bus.close()
+    st = pacer.finish(loop.t_us)
+    p50, p99, mx = pacer.lag_percentiles()
+    rtf = st.sim_s / st.wall_s if st.wall_s > 0 else 0.0
+    why = f"signal {stop.signal}" if stop.signal else "end of --duration" if code == 0 else \
+        "errors"
+    print(f"morphquad sitl: stopped ({why}) after {st.sim_s:.1f} s simulated in "
+          f"{st.wall_s:.1f} s ({rtf:.1f}x); lag p50 {p50:.0f} us, p99 {p99:.0f} us, max "
+          f"{mx:.0f} us; overruns {st.overruns} ({st.ticks_lost} ticks lost); MAVLink in "
+          f"{sum(lk.stats.rx_messages for lk in vehicle.links)} messages, dropped "
+          f"{sum(lk.stats.rx_dropped for lk in vehicle.links)}", flush=True)
+    return code
+
+
+def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehicle,
+         endpoint: MavlinkEndpoint, pacer: Pacer, stop: _Stop, opts: _Options) -> int:
+    speed = opts.speed
+    vehicle.time_scale = speed if speed is not None else MAX_SPEED_GUESS
+    end_us = opts.duration_us or None
+    set_timer_slack_ns(1)
+    gc.collect()
+    gc.freeze()  # a full collection of the start-up objects would stall the loop ~15 ms
+    crashed_reported = False
+    errors = 0
+    next_second = time.monotonic() + 0.25
+    busy_wall = 0.0
+    pacer.start(loop.t_us)
+    window_t0 = time.perf_counter()
+    while not stop.requested:
+        if end_us is not None and loop.t_us >= end_us:
+            break
+        t0 = time.perf_counter()
+        try:
+            loop.tick()
+            errors = 0
+        except Exception:  # noqa: BLE001 - the loop reports and keeps the vehicle alive
+            errors += 1
+            if errors <= 3:
+                traceback.print_exc()
+            if errors >= MAX_ERRORS_IN_A_ROW:
+                print("morphquad sitl: the loop keeps failing, stopping", file=sys.stderr)
+                return 1
+            loop.t_us += 1000
+        busy_wall += time.perf_counter() - t0
+        if plant.crashed and not crashed_reported:
+            crashed_reported = True
+            commander.report_crash(loop.t_us, getattr(plant, "crash_reason", "") or "crash")
+            vehicle.flush()
+        pacer.wait(loop.t_us)
+        if loop.t_us % 64_000 == 0:
+            now = time.monotonic()
+            if now >= next_second:
+                next_second = now + 0.25
+                if speed is None:
+                    vehicle.time_scale = max(1.0, MAX_SPEED_MARGIN * pacer.measured_speed)
+                elapsed = time.perf_counter() - window_t0
+                vehicle.load_permille = int(1000 * busy_wall / elapsed) if elapsed > 0 else 0
+                busy_wall, window_t0 = 0.0, time.perf_counter()
+                endpoint.expire_peers()
+    return 0
+
+
+__all__ = ["add_arguments", "run"]
