@@ -125,7 +125,7 @@ class LinkStats:
     rx_bytes: int = 0
     rx_messages: int = 0  #: decoded, valid frames
     rx_dropped: int = 0  #: bad frames: wrong CRC or length, truncated, bad flags, garbage
-    rx_unknown: int = 0  #: valid frames of message ids this dialect does not know
+    rx_unknown: int = 0  #: well-formed frames of message ids this dialect does not know
     rx_ignored: int = 0  #: valid messages not addressed to us or not handled
     by_reason: dict[str, int] = field(default_factory=dict)
 
@@ -222,10 +222,22 @@ class Link:
                     failing = True
                 i = _next_marker(data, i + 1)
                 continue
+            if msg is _UNKNOWN:
+                # an id we cannot check the CRC of: trust its length only if a frame (or the
+                # end) follows, else it may be garbage hiding the next real frame
+                end = i + frame_len
+                if end == n or data[end] in (MARKER_V2, MARKER_V1):
+                    self.stats.rx_unknown += 1
+                    failing = False
+                    i = end
+                else:
+                    if not failing:
+                        self._drop("invalid")
+                        failing = True
+                    i = _next_marker(data, i + 1)
+                continue
             failing = False
             i += frame_len
-            if msg is _UNKNOWN:
-                continue
             st.rx_messages += 1
             out.append(msg)
         return out
@@ -251,7 +263,6 @@ class Link:
             if msg_id in EXTRA_MESSAGES:
                 self._drop("crc")
                 return None
-            self.stats.rx_unknown += 1
             return _UNKNOWN
         return msg
 
