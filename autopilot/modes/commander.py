@@ -446,10 +446,9 @@ class Commander:
     def offboard_setpoint(self, t_us: int, sp: Setpoint) -> None:
         """A new offboard setpoint (world ENU, already converted from the wire)."""
         self._sp_prev2, self._sp_prev, self._sp = self._sp_prev, self._sp, sp
-        if self.main == PX4_MAIN_OFFBOARD:
-            if self.failsafe is not None and self.failsafe.kind == "offboard":
-                self._clear_failsafe(t_us, "Offboard setpoints back")
-                return
+        if self.failsafe is not None and self.failsafe.kind == "offboard":
+            self._clear_failsafe(t_us, "offboard setpoints back")  # back to Offboard
+        elif self.main == PX4_MAIN_OFFBOARD:
             self._apply_setpoint(t_us)
 
     def manual_control(self, t_us: int, x: float, y: float, z: float, r: float) -> None:
@@ -561,10 +560,13 @@ class Commander:
         cur = self.cur(t_us)
         dx, dy = cur[0, 0] - centre[0], cur[1, 0] - centre[1]
         phi0 = math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-3 else 0.0
-        v = min(abs(v_signed), math.sqrt(0.8 * self.p["MPC_ACC_HOR"] * radius))
-        omega = math.copysign(v / radius, v_signed)
         yaw_mode = yaw_mode if yaw_mode in (tj.YAW_FACE_CENTER, tj.YAW_HOLD, tj.YAW_TANGENT) \
             else tj.YAW_FACE_CENTER
+        # within the centripetal acceleration, and (heading turning with the orbit) the yaw rate
+        v = min(abs(v_signed), math.sqrt(0.8 * self.p["MPC_ACC_HOR"] * radius))
+        if yaw_mode != tj.YAW_HOLD:
+            v = min(v, math.radians(self.p["MPC_YAWRAUTO_MAX"]) * radius)
+        omega = math.copysign(v / radius, v_signed)
         yaw0 = tj.orbit_yaw_at_start(phi0, omega, yaw_mode, cur[3, 0])
         entry = np.array([centre[0] + radius * math.cos(phi0),
                           centre[1] + radius * math.sin(phi0), centre[2]])
@@ -754,7 +756,7 @@ class Commander:
             if self.armed:
                 self.mission.start(t_us)
         elif key == (PX4_MAIN_OFFBOARD, 0):
-            self._apply_setpoint(t_us)
+            self._apply_setpoint(t_us, entering=True)
 
     def _on_armed(self, t_us: int, s: np.ndarray) -> None:
         key = (self.main, self.sub)
@@ -763,7 +765,7 @@ class Commander:
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_MISSION):
             self.mission.start(t_us)
         elif key == (PX4_MAIN_OFFBOARD, 0):
-            self._apply_setpoint(t_us)
+            self._apply_setpoint(t_us, entering=True)
 
     # -- Takeoff -------------------------------------------------------------------------------
 
@@ -824,8 +826,6 @@ class Commander:
                 self.p["RTL_LAND_DELAY"]:
             self.begin_landing(t_us, self.home[0:2], None)
             self._rtl_phase = "land"
-        elif self._rtl_phase == "land":
-            self._update_landing(t_us, s)
 
     # -- Offboard ------------------------------------------------------------------------------
 
@@ -834,7 +834,7 @@ class Commander:
         timeout = self.p["COM_OF_LOSS_T"] * self.link_time_scale * 1e6
         return sp is not None and t_us - sp.t_us <= timeout
 
-    def _apply_setpoint(self, t_us: int) -> None:
+    def _apply_setpoint(self, t_us: int, entering: bool = False) -> None:
         sp, s = self._sp, self.sensors
         if sp is None or s is None or not self.armed:
             return
@@ -856,7 +856,8 @@ class Commander:
             else None
         seg = plan_setpoint(t_us * 1e-6, start, sp, prev, self._sp_prev2, self.limits(
             speed=self.p["MPC_XY_VEL_MAX"]), self.p["COM_OF_LOSS_T"] * self.link_time_scale,
-            same_as_previous=prev is not None and prev.same_target(sp) and not self._idle)
+            same_as_previous=not entering and prev is not None and prev.same_target(sp)
+            and not self._idle)
         if seg is not None:
             self._set_seg(t_us, seg)
 
@@ -943,8 +944,6 @@ class Commander:
         key = (self.main, self.sub)
         if key == (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF):
             self._takeoff_update(t_us, s)
-        elif key == (PX4_MAIN_AUTO, PX4_AUTO_LAND):
-            self._update_landing(t_us, s)
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_RTL):
             self._rtl_update(t_us, s)
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_MISSION):
@@ -956,6 +955,8 @@ class Commander:
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_LOITER):
             if self.taking_off:
                 self.climb_done(t_us, s)
+        if self.landing:  # Land, the end of Return, a mission's land item
+            self._update_landing(t_us, s)
         if self.taking_off and key not in ((PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF),
                                            (PX4_MAIN_AUTO, PX4_AUTO_MISSION)) \
                 and s[2] - self.ground_z > 0.5:

@@ -37,6 +37,8 @@ KIND_QUINTIC, KIND_ORBIT = 0.0, 1.0
 YAW_FACE_CENTER, YAW_HOLD, YAW_TANGENT = 0, 1, 3
 
 CHANNELS = 4  #: x, y, z, yaw
+#: Longest planned move [s] (a 10 km leg at 3 m/s takes about an hour).
+MAX_MOVE_S = 7200.0
 #: Reference vector indices of position, velocity, acceleration per channel.
 _REF_IDX = np.array([[0, 3, 6], [1, 4, 7], [2, 5, 8], [9, 10, 11]], dtype=np.int64)
 
@@ -208,19 +210,25 @@ def plan_move(
         math.sqrt(5.7735 * d_yaw / limits.yaw_acc),
     )
     seg = quintic_segment(t0, start, goal_at(big_t), big_t)
+    # what the start state already exceeds cannot be helped: allow it, else no T would do
+    v_xy0, v_up0, v_dn0, a_xy0, a_z0, w0 = _peaks(quintic_segment(t0, start, start, 1e-3), 2)
+    lim_v_xy = max(limits.v_xy, v_xy0)
+    lim_v_up, lim_v_dn = max(limits.v_up, v_up0), max(limits.v_down, v_dn0)
+    lim_a_xy, lim_a_z = max(limits.a_xy, a_xy0), max(limits.a_z, a_z0)
+    lim_w = max(limits.yaw_rate, w0)
     for _ in range(40):
         v_xy, v_up, v_dn, a_xy, a_z, w = _peaks(seg)
         ratio = max(
-            v_xy / (1.05 * limits.v_xy),
-            v_up / (1.05 * limits.v_up),
-            v_dn / (1.05 * limits.v_down),
-            a_xy / (1.1 * limits.a_xy),
-            a_z / (1.1 * limits.a_z),
-            w / (1.05 * limits.yaw_rate),
+            v_xy / (1.05 * lim_v_xy),
+            v_up / (1.05 * lim_v_up),
+            v_dn / (1.05 * lim_v_dn),
+            a_xy / (1.1 * lim_a_xy),
+            a_z / (1.1 * lim_a_z),
+            w / (1.05 * lim_w),
         )
-        if ratio <= 1.0:
+        if ratio <= 1.0 or big_t >= MAX_MOVE_S:
             break
-        big_t *= min(max(ratio, 1.05), 1.5)
+        big_t = min(big_t * min(max(ratio, 1.05), 1.5), MAX_MOVE_S)
         seg = quintic_segment(t0, start, goal_at(big_t), big_t)
     return seg
 
