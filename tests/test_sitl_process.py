@@ -1,0 +1,158 @@
+"""``morphquad sitl`` as a process: where to connect, system id per instance, clean shutdown
+on SIGINT and SIGTERM, refused options, the pacer."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from _sitl_process import free_udp_port, sitl
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from sitl import pacing, process  # noqa: E402
+
+
+def _heartbeat(port: int, timeout: float = 60.0):
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    try:
+        return conn.wait_heartbeat(timeout=timeout)
+    finally:
+        conn.close()
+
+
+def test_prints_where_to_connect_and_uses_instance_ids() -> None:
+    with sitl(instance=3) as s:
+        hb = _heartbeat(s.api)
+        assert hb is not None and hb.get_srcSystem() == 4 and hb.get_srcComponent() == 1
+    out = s.output()
+    assert "system id 4" in out
+    assert f"MAVLink gcs link: telemetry to udp 127.0.0.1:{s.gcs}" in out
+    assert f"MAVLink api link: telemetry to udp 127.0.0.1:{s.api}" in out
+    assert "QGroundControl" in out and "MAVSDK" in out and "mavproxy.py" in out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_clean_shutdown_on_signals(sig: int) -> None:
+    with sitl(speed="1") as s:
+        assert _heartbeat(s.gcs) is not None
+        code = s.stop(sig)
+    assert code == 0
+    out = s.output()
+    assert f"stopped (signal {int(sig)})" in out
+    assert "Traceback" not in out
+    assert "lag p50" in out and "overruns" in out
+
+
+def test_duration_ends_the_run_and_reports() -> None:
+    gcs, api = free_udp_port(), free_udp_port()
+    done = subprocess.run(
+        [sys.executable, "-m", "gcs_scripts.cli", "sitl", "--speed", "max", "--duration", "2",
+         "--no-zenoh", "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local",
+         "0", "--api-local", "0"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "stopped (end of --duration) after 2.0 s simulated" in done.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--speed", "0"], "speed"),
+        (["--speed", "fast"], "speed"),
+        (["--instance", "300"], "--instance"),
+        (["--home", "47,8"], "--home"),
+        (["--home", "95,8,400"], "--home"),
+        (["--gcs", "127.0.0.1:99999"], "--gcs"),
+        (["--set", "NOPE=1"], "unknown parameter"),
+        (["--set", "MIS_TAKEOFF_ALT=-3"], "MIS_TAKEOFF_ALT"),
+        (["--set", "MIS_TAKEOFF_ALT"], "NAME=VALUE"),
+        (["--params", "/nonexistent/file.toml"], "does not exist"),
+        (["--duration", "-1"], "--duration"),
+    ],
+)
+def test_refused_options_exit_2_with_the_reason(args: list[str], message: str) -> None:
+    done = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "sitl", "--no-zenoh", *args],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert message in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_port_in_use_is_a_clear_error() -> None:
+    port = free_udp_port()
+    import socket
+
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", port))
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "gcs_scripts.cli", "sitl", "--no-zenoh", "--gcs-local",
+             str(port), "--api-local", "0", "--duration", "1"],
+            capture_output=True, text=True, timeout=120)
+    finally:
+        blocker.close()
+    assert done.returncode == 2
+    assert "cannot bind" in done.stderr and "--instance" in done.stderr
+
+
+def test_options_parse() -> None:
+    parser = argparse.ArgumentParser()
+    process.add_arguments(parser)
+    opts = process._Options(parser.parse_args(["--instance", "2", "--home", "10,20,30",
+                                               "--gcs", "off", "--speed", "max",
+                                               "--set", "MIS_TAKEOFF_ALT=4"]))
+    assert not opts.error
+    assert (opts.sysid, opts.speed, opts.gcs, opts.home) == (3, None, None, (10.0, 20.0, 30.0))
+    assert opts.api == ("127.0.0.1", 14542)
+    assert (opts.gcs_local, opts.api_local) == (18572, 14582)
+    assert opts.settings == [("MIS_TAKEOFF_ALT", 4.0)]
+
+
+def test_parse_speed() -> None:
+    assert pacing.parse_speed("max") is None
+    assert pacing.parse_speed("1") == 1.0 and pacing.parse_speed("2.5") == 2.5
+    for bad in ("0", "-1", "nan", "inf", "x"):
+        with pytest.raises(ValueError):
+            pacing.parse_speed(bad)
+
+
+def test_pacer_never_runs_ahead_of_the_clock_and_counts_a_stall_as_overrun() -> None:
+    pacer = pacing.Pacer(2.0)
+    t = 0
+    pacer.start(t)
+    w0 = time.perf_counter()
+    for _ in range(200):  # 0.2 s simulated at 2x
+        t += 1000
+        pacer.wait(t)
+    assert time.perf_counter() - w0 >= 0.1  # deadlines are absolute: it cannot be early
+    assert pacer.stats.ticks == 200
+    time.sleep(0.08)  # a stall far beyond the catch-up bound
+    t += 1000
+    pacer.wait(t)
+    assert pacer.stats.overruns >= 1 and pacer.stats.ticks_lost >= 100
+    p50, p99, mx = pacer.lag_percentiles()
+    assert mx >= 70_000 and p50 <= p99 <= mx
+    # after re-anchoring it paces again from where it is
+    before = pacer.stats.overruns
+    for _ in range(20):
+        t += 1000
+        pacer.wait(t)
+    assert pacer.stats.overruns == before
+
+
+def test_unpaced_pacer_measures_the_speed() -> None:
+    pacer = pacing.Pacer(None)
+    t = 0
+    pacer.start(t)
+    end = time.perf_counter() + 0.3
+    while time.perf_counter() < end:
+        t += 1000
+        pacer.wait(t)
+    assert pacer.measured_speed > 1.0 and math.isfinite(pacer.measured_speed)
