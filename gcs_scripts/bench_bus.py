@@ -248,7 +248,7 @@ def _measure(duration_s: float, speed: float) -> dict:
         "gap_lost": sum(t.lost for t in cap.tallies.values()),
         "state_captured": state_tally.samples,
         "state_first_seq": state_tally.first_seq,
-        "published": summary["ticks"],
+        "published": summary["ticks"] + 1,  # and the initial state
         "capture_cpu": cpu / wall if wall > 0 else math.nan,
     }
 

@@ -74,10 +74,17 @@ def fetch_schema(
     """The record schema of vehicle ``sysid``: asked for on ``morphquad/<sysid>/schema`` again
     and again until it answers (or a schema put arrives in ``put_box``) or ``timeout_s``."""
     key = wire.zenoh_key(sysid, wire.SCHEMA_TOPIC)
+
+    def decode(payload: bytes) -> dict:
+        try:
+            return json.loads(payload)
+        except ValueError as exc:
+            raise CaptureError(f"the schema on {key} is not JSON: {exc}") from None
+
     deadline = time.monotonic() + timeout_s
     while True:
         if put_box:
-            return json.loads(put_box[0])
+            return decode(put_box[0])
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             raise CaptureError(
@@ -89,10 +96,7 @@ def fetch_schema(
         t_try = time.monotonic()
         for reply in session.get(key, timeout=min(1.0, max(remaining, 0.05))):
             if reply.ok is not None:
-                try:
-                    return json.loads(reply.ok.payload.to_bytes())
-                except ValueError as exc:
-                    raise CaptureError(f"the schema on {key} is not JSON: {exc}") from None
+                return decode(reply.ok.payload.to_bytes())
         # No queryable reachable yet: get() returns at once, so do not spin.
         time.sleep(max(0.0, 0.1 - (time.monotonic() - t_try)))
 
