@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "capture": ("gcs_scripts.capture", "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
     "fly": ("gcs_scripts.fly", "fly the paper's square or circle over MAVLink and report it"),
     "bench": ("gcs_scripts.bench", "step cost, real-time factor, pacing lag and bus figures"),
+    "router": ("gcs_scripts.router", "a Zenoh router: vehicles on several machines, one bus"),
+    "qgc-actions": ("gcs_scripts.qgc_actions", "QGroundControl buttons for the six configurations"),
 }
 
 

@@ -1,0 +1,39 @@
+# The vehicle, a Zenoh router and a capture service writing run directories to a volume.
+#   docker compose -f docker/compose.yaml up --build
+# QGroundControl on the host gets the vehicle on UDP 14550 as it would from PX4 SITL.
+# Runs land in the volume "runs" (docker compose -f docker/compose.yaml cp capture:/runs .).
+name: morphquad
+
+services:
+  router:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: morphquad:latest
+    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    ports:
+      - "7447:7447/tcp"        # other machines' vehicles and tools join the bus here
+
+  sitl:
+    image: morphquad:latest
+    depends_on: [router]
+    command: ["sitl", "--bind", "0.0.0.0",
+              "--gcs", "host.docker.internal:14550",
+              "--api", "capture:14540",
+              "--zenoh-listen", "tcp/0.0.0.0:7448",
+              "--zenoh-connect", "tcp/router:7447"]
+    extra_hosts:
+      - "host.docker.internal:host-gateway"
+    ports:
+      - "18570:18570/udp"      # the vehicle's ground-station port (PX4's)
+      - "14580:14580/udp"      # the vehicle's API port (PX4's)
+
+  capture:
+    image: morphquad:latest
+    depends_on: [router, sitl]
+    entrypoint: ["sh", "-c", "exec morphquad capture --out /runs/capture-$$(date +%Y%m%d-%H%M%S) --sysid 1 --mavlink udpin:0.0.0.0:14540 --zenoh-mode client --zenoh-connect tcp/router:7447"]
+    volumes:
+      - runs:/runs
+
+volumes:
+  runs:
