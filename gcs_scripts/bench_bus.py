@@ -130,6 +130,25 @@ def bench_vehicle():  # noqa: ANN201 (sitl types imported lazily: `bench` must s
     return loop, SampleBuilder(plant, autopilot)
 
 
+class _TimedSource:
+    """Times the record building of a source (to tell it apart from the puts)."""
+
+    def __init__(self, source: object, ticks: int) -> None:
+        self.source = source
+        self.cost = np.zeros(ticks + 1, np.int64)
+        self.k = 0
+
+    def initial(self, t_us: int) -> dict[str, bytes]:
+        return self.source.initial(t_us)  # type: ignore[attr-defined]
+
+    def records(self, t_us: int) -> dict[str, bytes]:
+        t0 = time.perf_counter_ns()
+        out = self.source.records(t_us)  # type: ignore[attr-defined]
+        self.cost[min(self.k, self.cost.size - 1)] = time.perf_counter_ns() - t0
+        self.k += 1
+        return out
+
+
 def _child(args: argparse.Namespace) -> int:
     """Run the loop with the bus for ``args.duration`` s of simulated time once a subscriber is
     there; print a JSON summary and write the per-tick figures to ``args.out`` (npz)."""
@@ -141,7 +160,9 @@ def _child(args: argparse.Namespace) -> int:
     lag_us = [0]
     ticks = round(args.duration / (TICK_US * 1e-6))
     bus = StateBus(BusOptions(listen=(f"tcp/127.0.0.1:{args.port}",)), sysid=1)
-    source = VehicleSamples(builder, timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0))
+    source = _TimedSource(
+        VehicleSamples(builder, timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0)), ticks
+    )
     cost = np.zeros(ticks, np.int64)
     after = np.zeros(ticks, np.int64)
     flushed = np.zeros(ticks, bool)
@@ -159,18 +180,19 @@ def _child(args: argparse.Namespace) -> int:
         for k in schedule:
             loop.tick()  # no attachments: the bus is timed on its own below
             puts = bus.stats.puts
+            sent = time.monotonic_ns()  # latency counts from the start of publishing
             t0 = time.perf_counter_ns()
             bus.after_tick(loop.t_us)
             t1 = time.perf_counter_ns()
-            after[k] = time.monotonic_ns()
+            after[k] = sent
             cost[k] = t1 - t0
             flushed[k] = bus.stats.puts != puts
         wall = time.perf_counter() - t_wall0
-        bus.flush()
         after[-1] = time.monotonic_ns()
+        bus.flush()
         flushed[-1] = True
         stats = bus.stats
-    np.savez(args.out, cost=cost, after=after, flushed=flushed)
+    np.savez(args.out, cost=cost, after=after, flushed=flushed, build=source.cost[:ticks])
     print(
         json.dumps(
             {
@@ -244,6 +266,7 @@ def _measure(duration_s: float, speed: float) -> dict:
     return {
         "summary": summary,
         "cost_us": ticks["cost"] / 1e3,
+        "build_us": ticks["build"] / 1e3,
         "latency_us": latency_us,
         "gap_lost": sum(t.lost for t in cap.tallies.values()),
         "state_captured": state_tally.samples,
@@ -257,9 +280,13 @@ def _pct(x: np.ndarray, q: float) -> float:
     return float(np.percentile(x, q)) if x.size else math.nan
 
 
-def bus_benchmarks(quick: bool = False, duration_s: float | None = None) -> list[Row]:
+def bus_benchmarks(
+    quick: bool = False, figures: dict[str, float] | None = None, duration_s: float | None = None
+) -> list[Row]:
     """The bus figures as (figure, value, note) rows: cost per tick in a paced 1 kHz loop,
-    latency to the capture, samples lost, and the same unpaced."""
+    latency to the capture, samples lost, and the same unpaced. ``figures`` (for
+    ``morphquad bench --json``) receives the numbers under ``bus_*`` keys."""
+    figures = {} if figures is None else figures
     paced_s = duration_s or (3.0 if quick else 20.0)
     ff_s = 3.0 if quick else 20.0
     rows: list[Row] = []
@@ -270,7 +297,8 @@ def bus_benchmarks(quick: bool = False, duration_s: float | None = None) -> list
         (
             "bus after_tick at 1 kHz (build + put)",
             f"{_pct(cost, 50):.1f} us",
-            f"p99 {_pct(cost, 99):.1f} us, max {cost.max():.0f} us, {paced_s:g} s paced",
+            f"p99 {_pct(cost, 99):.1f} us, max {cost.max():.0f} us, {paced_s:g} s paced; "
+            f"building the records p50 {_pct(r['build_us'], 50):.1f} us of it",
         )
     )
     rows.append(
@@ -295,6 +323,16 @@ def bus_benchmarks(quick: bool = False, duration_s: float | None = None) -> list
             f"capture CPU {100 * r['capture_cpu']:.0f}% of a core",
         )
     )
+    figures.update(
+        bus_after_tick_us_p50=_pct(cost, 50),
+        bus_after_tick_us_p99=_pct(cost, 99),
+        bus_build_us_p50=_pct(r["build_us"], 50),
+        bus_put_us_mean=s["put_ns_mean"] / 1e3,
+        bus_latency_us_p50=_pct(lat, 50),
+        bus_latency_us_p99=_pct(lat, 99),
+        bus_lost_1khz=float(r["gap_lost"] + missing),
+        bus_capture_cpu_fraction=r["capture_cpu"],
+    )
     f = _measure(ff_s, 0.0)
     s = f["summary"]
     missing = f["published"] - f["state_captured"]
@@ -314,6 +352,11 @@ def bus_benchmarks(quick: bool = False, duration_s: float | None = None) -> list
             f"latency p50 {_pct(f['latency_us'], 50):.0f} us "
             f"p99 {_pct(f['latency_us'], 99):.0f} us",
         )
+    )
+    figures.update(
+        bus_speed_max_realtime_factor=s["ticks"] * 1e-3 / s["wall_s"],
+        bus_lost_speed_max=float(f["gap_lost"] + missing),
+        bus_speed_max_latency_us_p50=_pct(f["latency_us"], 50),
     )
     return rows
 

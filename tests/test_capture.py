@@ -394,3 +394,28 @@ def test_an_existing_run_is_not_overwritten(tmp_path: Path) -> None:
     with pytest.raises(CaptureError, match="already holds a run"):
         cap.start()
     assert (out / "manifest.json").read_text() == "{}"
+
+
+def test_capture_as_client_of_a_vehicle_that_is_the_router(tmp_path: Path) -> None:
+    """--zenoh-mode router on the vehicle, --zenoh-mode client on the tool (no zenohd)."""
+    from gcs_scripts.zenoh_config import ClientOptions
+    from sitl.bus import BusOptions, StateBus
+
+    port = free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with StateBus(BusOptions(mode="router", listen=(endpoint,)), sysid=2) as bus:
+        client = ClientOptions(mode="client", connect=(endpoint,))
+        with Capture(tmp_path / "run", sysid=2, zenoh_options=client) as cap:
+            wait_for(lambda: bus.subscribed, what="the client's subscription")
+            source = SyntheticSamples()
+            for k in range(200):
+                bus.publish(source.records((k + 1) * 1000))
+            bus.flush()
+            wait_for(lambda: cap.samples.get("estimate", 0) >= 200, what="the samples")
+    assert cap.manifest["samples"]["state"] == 200 and cap.manifest["lost_total"] == 0
+    assert cap.manifest["sysid"] == 2
+    assert cap.manifest["capture"]["zenoh"] == {
+        "mode": "client",
+        "connect": [endpoint],
+        "listen": [],
+    }
