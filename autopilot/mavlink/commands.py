@@ -56,6 +56,8 @@ FORCE_MAGIC = (21196.0, 2989.0)
 #: IN_PROGRESS updates of a running fold, in simulation time [us].
 PROGRESS_US = 100_000
 INT32_MAX = 2**31 - 1
+#: MESSAGE_INTERVAL carries message ids as uint16 (every id this vehicle streams is below).
+MAX_MSG_ID = 2**16
 STANDARD_MODES = {
     mavlink.MAV_STANDARD_MODE_POSITION_HOLD: (PX4_MAIN_POSCTL, 0),
     mavlink.MAV_STANDARD_MODE_MISSION: (PX4_MAIN_AUTO, PX4_AUTO_MISSION),
@@ -416,7 +418,7 @@ class CommandService:
         return _denied("Pause/continue: param1 must be 0 or 1")
 
     def request_message(self, cmd: Command) -> Ack:
-        if not _finite(cmd.p1) or cmd.p1 < 0 or cmd.p1 != int(cmd.p1):
+        if not _finite(cmd.p1) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied(f"Request message: invalid message id {cmd.p1!r}")
         msg = self.v.build_message(int(cmd.p1), cmd.t_us)
         if msg is None:
@@ -426,13 +428,13 @@ class CommandService:
         return _ACKED
 
     def set_message_interval(self, cmd: Command) -> Ack:
-        if not _finite(cmd.p1, cmd.p2) or cmd.p1 < 0 or cmd.p1 != int(cmd.p1):
+        if not _finite(cmd.p1, cmd.p2) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied("Set message interval: message id and interval must be numbers")
         reason = self.v.telemetry.set_interval(cmd.link, int(cmd.p1), cmd.p2, cmd.t_us)
         return _ok() if reason is None else _denied(reason)
 
     def get_message_interval(self, cmd: Command) -> Ack:
-        if not _finite(cmd.p1) or cmd.p1 < 0:
+        if not _finite(cmd.p1) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied("Get message interval: invalid message id")
         interval = self.v.telemetry.interval_of(cmd.link, int(cmd.p1))
         self.ack(cmd.link, cmd.command, _ok(), cmd.src_system, cmd.src_component)

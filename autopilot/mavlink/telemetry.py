@@ -62,6 +62,8 @@ PROFILES: dict[str, dict[int, float]] = {
 _NO_OFFSET = (0.0, 0.0, 0.0, 0.0)
 #: Highest rate a stream can have: one message per simulation tick.
 MIN_INTERVAL_US = 1000
+#: Longest interval MESSAGE_INTERVAL can report (int32 microseconds).
+MAX_INTERVAL_US = 2**31 - 1
 
 _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -231,8 +233,8 @@ class Telemetry:
         else:
             interval = max(MIN_INTERVAL_US, int(round(interval_us / MIN_INTERVAL_US)) *
                            MIN_INTERVAL_US)
-        if interval > 3600 * 10**6:
-            return "Set message interval: interval longer than an hour"
+        if interval > MAX_INTERVAL_US:
+            return "Set message interval: interval longer than 35 minutes (int32 us)"
         if current:
             current[0].interval_us = interval
             current[0].next_us = _aligned(t_us + 1, interval)

@@ -11,6 +11,7 @@ Per tick, when nothing is due, ``tick`` is one integer comparison.
 
 from __future__ import annotations
 
+import struct
 import time
 from collections.abc import Callable
 
@@ -252,7 +253,7 @@ class MavlinkVehicle:
             return
         try:
             handler(link, msg, t_us)
-        except (ValueError, OverflowError, TypeError, IndexError) as exc:
+        except (ValueError, OverflowError, TypeError, IndexError, KeyError, struct.error) as exc:
             # a field the checks did not anticipate: refuse, tell, keep flying
             link.stats.rx_ignored += 1
             self._throttled_text(f"exc:{msg.get_type()}", link,
