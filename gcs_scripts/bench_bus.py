@@ -167,10 +167,7 @@ def _child(args: argparse.Namespace) -> int:
     after = np.zeros(ticks, np.int64)
     flushed = np.zeros(ticks, bool)
     with bus:
-        deadline = time.monotonic() + 30
-        while not bus.subscribed and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.5)  # let the subscriber's routes settle everywhere
+        bus.wait_for_subscriber(30.0, settle_s=0.5)
         bus.attach(source, t_us=loop.t_us)  # the initial state, seq 0
         gc.collect()
         gc.freeze()

@@ -278,6 +278,19 @@ class StateBus:
         pub = self._publishers.get("state")
         return pub is not None and pub.matching_status.matching
 
+    def wait_for_subscriber(self, timeout_s: float, settle_s: float = 0.2) -> bool:
+        """Wait (before the loop starts) until a subscriber of the state topic is there, then
+        ``settle_s`` more so that its routes are complete; False after ``timeout_s``. At
+        ``--speed max`` a capture that joins late misses the first seconds of a flight, so
+        a launcher that starts both (``morphquad fly --spawn``) waits for it here."""
+        deadline = time.monotonic() + timeout_s
+        while not self.subscribed:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        time.sleep(settle_s)
+        return True
+
     def open(self) -> StateBus:
         """Open the session, declare the publishers and the schema queryable, put the schema."""
         if self._session is not None:

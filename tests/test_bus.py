@@ -174,6 +174,16 @@ def test_fast_ticks_are_coalesced_into_whole_records_in_order() -> None:
     assert stats.records["state"] == 5000 and stats.put_failures == 0
 
 
+def test_the_vehicle_can_wait_for_a_subscriber_before_it_starts() -> None:
+    port = free_tcp_port()
+    with vehicle_bus(port) as bus:
+        assert bus.wait_for_subscriber(0.2) is False  # nobody there
+        with open_session(client_of(port)) as tool:
+            tool.declare_subscriber("morphquad/1/**", zenoh.handlers.FifoChannel(10))
+            assert bus.wait_for_subscriber(30.0) is True
+            assert bus.subscribed
+
+
 def test_a_failed_put_is_counted_not_raised() -> None:
     bus = vehicle_bus(free_tcp_port()).open()
     try:
