@@ -174,6 +174,7 @@ class Capture:
         self._stop = threading.Event()
         self._session_closed = threading.Event()
         self._session: zenoh.Session | None = None
+        self._subscriber: zenoh.Subscriber | None = None  # kept: a dropped one may undeclare
         self._writer: RunWriter | None = None
         self._dtypes: dict[str, np.dtype] = {}
         self._thread: threading.Thread | None = None
@@ -223,7 +224,7 @@ class Capture:
             raise CaptureError(str(exc)) from None
         callback = self._on_sample_timed if self.track_arrivals else self._on_sample
         # Subscribe before asking for the schema, so nothing published meanwhile is missed.
-        self._session.declare_subscriber(f"{self._prefix}**", callback)
+        self._subscriber = self._session.declare_subscriber(f"{self._prefix}**", callback)
         schema = fetch_schema(
             self._session, self.sysid, self.schema_timeout_s, self._stop, self._schema_box
         )
@@ -280,6 +281,7 @@ class Capture:
         session, self._session = self._session, None
         if session is not None:
             session.close()  # returns once no callback runs any more
+        self._subscriber = None
         self._session_closed.set()
         if self._thread is not None:
             self._thread.join()

@@ -179,9 +179,10 @@ def test_the_vehicle_can_wait_for_a_subscriber_before_it_starts() -> None:
     with vehicle_bus(port) as bus:
         assert bus.wait_for_subscriber(0.2) is False  # nobody there
         with open_session(client_of(port)) as tool:
-            tool.declare_subscriber("morphquad/1/**", zenoh.handlers.FifoChannel(10))
+            sub = tool.declare_subscriber("morphquad/1/**", zenoh.handlers.FifoChannel(10))
             assert bus.wait_for_subscriber(30.0) is True
             assert bus.subscribed
+            sub.undeclare()
 
 
 def test_a_failed_put_is_counted_not_raised() -> None:
