@@ -91,6 +91,20 @@ def test_a_bad_endpoint_is_a_clear_error() -> None:
 # --- schema and records --------------------------------------------------------------------------
 
 
+def _plain_dtype(layout: dict) -> np.dtype:
+    """What a tool that does not import morphquad does with a topic's schema entry."""
+    return np.dtype(
+        {
+            "names": [f["name"] for f in layout["fields"]],
+            "formats": [
+                (f["type"], f["count"]) if f["count"] > 1 else f["type"] for f in layout["fields"]
+            ],
+            "offsets": [f["offset"] for f in layout["fields"]],
+            "itemsize": layout["size"],
+        }
+    )
+
+
 def test_the_schema_served_on_the_bus_decodes_every_topic() -> None:
     """A tool that knows only Zenoh and the schema decodes a sample of every topic."""
     port = free_tcp_port()
@@ -117,16 +131,16 @@ def test_the_schema_served_on_the_bus_decodes_every_topic() -> None:
             got.setdefault(topic, sample.payload.to_bytes())
     assert set(got) == set(wire.TOPICS)
     for topic, layout in schema["topics"].items():
-        dt = wire.dtype_from_schema(layout)
+        dt = _plain_dtype(layout)
         first = np.frombuffer(got[topic], dtype=dt)[0]
         expected = np.frombuffer(sent[topic], dtype=wire.RECORDS[topic])[0]
         assert first["seq"] == 0
         assert first["t_us"] == expected["t_us"]
         for name in dt.names:
             np.testing.assert_array_equal(first[name], expected[name])
-    state = np.frombuffer(got["state"], wire.dtype_from_schema(schema["topics"]["state"]))
+    state = np.frombuffer(got["state"], _plain_dtype(schema["topics"]["state"]))
     np.testing.assert_allclose(state["pos"][0], SyntheticSamples.expected_pos(1000))
-    event = np.frombuffer(got["event"], wire.dtype_from_schema(schema["topics"]["event"]))
+    event = np.frombuffer(got["event"], _plain_dtype(schema["topics"]["event"]))
     assert event["text"][0] == b"synthetic" and event["kind"][0] == wire.EVENT_MODE
 
 
