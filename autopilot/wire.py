@@ -66,6 +66,23 @@ def px4_mode_parts(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
+# --- addresses (as PX4 SITL, so that every ground tool's default finds the vehicle) ----------
+
+GCS_REMOTE_PORT = 14550  #: telemetry goes here (QGroundControl, MAVProxy listen on it)
+API_REMOTE_BASE = 14540  #: + instance: the API profile (MAVSDK, MAVROS, scripts)
+GCS_LOCAL_BASE, API_LOCAL_BASE = 18570, 14580  #: + instance: the vehicle's own UDP ports
+ZENOH_PORT_BASE = 7447  #: + instance: the vehicle's Zenoh session listens on tcp/127.0.0.1:port
+
+
+def sysid_of_instance(instance: int) -> int:
+    """Vehicle instance N has MAVLink system id N + 1 (0 is not a valid system id)."""
+    return instance + 1
+
+
+def instance_of_sysid(sysid: int) -> int:
+    return sysid - 1
+
+
 # --- Zenoh key space and records -------------------------------------------------------------
 
 KEY_PREFIX = "morphquad"

@@ -15,7 +15,8 @@ import threading
 
 import zenoh
 
-from sitl.bus import ZENOH_PORT_BASE, BusError, session_config, zenoh_error_text
+from autopilot.wire import ZENOH_PORT_BASE
+from sitl.bus import BusError, session_config, zenoh_error_text
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import zenoh
 
-from sitl.bus import BusError, default_endpoint, instance_of_sysid, session_config, zenoh_error_text
+from autopilot.wire import instance_of_sysid
+from sitl.bus import BusError, default_endpoint, session_config, zenoh_error_text
 
 CLIENT_MODES = ("peer", "client")
 

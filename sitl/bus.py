@@ -34,13 +34,12 @@ from typing import TYPE_CHECKING, Protocol
 import zenoh
 
 from autopilot import wire
+from autopilot.wire import ZENOH_PORT_BASE, instance_of_sysid
 
 if TYPE_CHECKING:
     from autopilot.vehicle import Event
     from sitl.samples import SampleBuilder
 
-#: The vehicle of instance N listens on tcp/127.0.0.1:(ZENOH_PORT_BASE + N).
-ZENOH_PORT_BASE = 7447
 ZENOH_MODES = ("peer", "router", "client")
 #: Transmission queue of the data priority, in batches of up to 64 KiB. Zenoh's default (2)
 #: overflows under DROP during a subscriber stall of a few tens of milliseconds; 16 batches
@@ -62,11 +61,6 @@ def zenoh_error_text(exc: BaseException) -> str:
 def default_endpoint(instance: int) -> str:
     """The endpoint the vehicle of ``instance`` listens on by default."""
     return f"tcp/127.0.0.1:{ZENOH_PORT_BASE + instance}"
-
-
-def instance_of_sysid(sysid: int) -> int:
-    """Vehicle instance N has MAVLink system id N + 1 (DESIGN.md, vehicle identity)."""
-    return sysid - 1
 
 
 def session_config(

@@ -16,9 +16,14 @@ from pathlib import Path
 import pytest
 import yaml
 
+from autopilot.wire import (
+    API_LOCAL_BASE,
+    API_REMOTE_BASE,
+    GCS_LOCAL_BASE,
+    GCS_REMOTE_PORT,
+    ZENOH_PORT_BASE,
+)
 from gcs_scripts.cli import SUBCOMMANDS
-from sitl.bus import ZENOH_PORT_BASE
-from sitl.process import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE, GCS_REMOTE_PORT
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
