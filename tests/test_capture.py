@@ -173,12 +173,15 @@ def test_capture_waits_for_a_vehicle_that_starts_later(tmp_path: Path) -> None:
 # --- MAVLink tlog --------------------------------------------------------------------------------
 
 
-def _mavlogdump() -> str:
-    script = shutil.which("mavlogdump.py", path=str(Path(sys.executable).parent))
-    script = script or shutil.which("mavlogdump.py")
+def _pymavlink_tool(name: str) -> str:
+    script = shutil.which(name, path=str(Path(sys.executable).parent)) or shutil.which(name)
     if script is None:
-        pytest.fail("pymavlink's mavlogdump.py is not installed next to the interpreter")
+        pytest.fail(f"pymavlink's {name} is not installed next to the interpreter")
     return script
+
+
+def _mavlogdump() -> str:
+    return _pymavlink_tool("mavlogdump.py")
 
 
 def _read_tlog(path: Path) -> list:
@@ -248,6 +251,14 @@ def test_tlog_of_a_real_pymavlink_exchange_opens_with_pymavlink(tmp_path: Path) 
     )
     assert dump.returncode == 0, dump.stderr
     assert dump.stdout.count("ATTITUDE") == len(attitude)
+    png = tmp_path / "roll.png"
+    graph = subprocess.run(
+        [sys.executable, _pymavlink_tool("mavgraph.py"), "--output", str(png),
+         str(out / "telemetry.tlog"), "ATTITUDE.roll"],
+        capture_output=True, text=True, timeout=120, env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    assert graph.returncode == 0, graph.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_tlog_tap_records_an_existing_connection_both_ways(tmp_path: Path) -> None:
