@@ -1,0 +1,23 @@
+"""The README's record layout table is the wire contract's schema, field for field."""
+
+from pathlib import Path
+
+from autopilot.wire import schema
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+
+
+def _row(topic: str, entry: dict) -> str:
+    fields = ", ".join(
+        f"`{f['name']}" + (f"[{f['count']}]" if f["count"] > 1 else "") + "` "
+        + f["type"].replace("|", "\\|")
+        for f in entry["fields"]
+    )
+    return f"| `{topic}` | {entry['size']} | {fields} |"
+
+
+def test_readme_lists_every_record_layout_as_the_schema_says() -> None:
+    doc = schema()
+    assert f"(record version {doc['version']})" in README
+    for topic, entry in doc["topics"].items():
+        assert _row(topic, entry) in README, topic
