@@ -21,8 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Spin this long before a deadline instead of sleeping [s].
-SPIN_S = 200e-6
+#: Spin this long before a deadline instead of sleeping [s]: with a 1 ns timer slack the kernel
+#: wakes a sleep ~50-80 us late; 100 us of spin costs 10 % of a core (measured: 200 us gave
+#: no better lag and 6 points more CPU).
+SPIN_S = 100e-6
 #: Give up (overrun) when further behind than this [s of wall time].
 CATCH_UP_S = 0.020
 #: Lag samples kept (one per tick).
@@ -125,6 +127,14 @@ class Pacer:
         self._n += 1
         if lag_us > self.stats.max_lag_us:
             self.stats.max_lag_us = lag_us
+
+    def note(self, t_us: int, ticks: int) -> None:
+        """Unpaced runs: count ``ticks`` done up to ``t_us`` and keep the speed measured."""
+        self.stats.ticks += ticks
+        now = time.perf_counter()
+        if now - self._rate_wall >= 0.25:
+            self.measured_speed = (t_us - self._rate_sim) * 1e-6 / (now - self._rate_wall)
+            self._rate_wall, self._rate_sim = now, t_us
 
     def finish(self, t_us: int) -> PacerStats:
         st = self.stats

@@ -314,6 +314,11 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+#: The loop runs in chunks of this much simulated time between its housekeeping (signals,
+#: crash check, speed measurement, load) [us].
+CHUNK_US = 16_000
+
+
 def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehicle,
          endpoint: MavlinkEndpoint, pacer: Pacer, stop: _Stop, opts: _Options) -> int:
     speed = opts.speed
@@ -324,16 +329,29 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
     gc.freeze()  # a full collection of the start-up objects would stall the loop ~15 ms
     crashed_reported = False
     errors = 0
-    next_second = time.monotonic() + 0.25
+    next_check = time.monotonic() + 0.25
     busy_wall = 0.0
     pacer.start(loop.t_us)
     window_t0 = time.perf_counter()
+    tick, wait, clock = loop.tick, pacer.wait, time.perf_counter
     while not stop.requested:
         if end_us is not None and loop.t_us >= end_us:
             break
-        t0 = time.perf_counter()
+        chunk_end = (loop.t_us // CHUNK_US + 1) * CHUNK_US
+        if end_us is not None:
+            chunk_end = min(chunk_end, end_us)
         try:
-            loop.tick()
+            if speed is None:  # unpaced: nothing but ticks
+                chunk_start = loop.t_us
+                while loop.t_us < chunk_end:
+                    tick()
+                pacer.note(loop.t_us, (loop.t_us - chunk_start) // 1000)
+            else:
+                while loop.t_us < chunk_end:
+                    t0 = clock()
+                    tick()
+                    busy_wall += clock() - t0
+                    wait(loop.t_us)
             errors = 0
         except Exception:  # noqa: BLE001 - the loop reports and keeps the vehicle alive
             errors += 1
@@ -343,22 +361,21 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
                 print("morphquad sitl: the loop keeps failing, stopping", file=sys.stderr)
                 return 1
             loop.t_us += 1000
-        busy_wall += time.perf_counter() - t0
         if plant.crashed and not crashed_reported:
             crashed_reported = True
             commander.report_crash(loop.t_us, getattr(plant, "crash_reason", "") or "crash")
             vehicle.flush()
-        pacer.wait(loop.t_us)
-        if loop.t_us % 64_000 == 0:
-            now = time.monotonic()
-            if now >= next_second:
-                next_second = now + 0.25
-                if speed is None:
-                    vehicle.time_scale = max(1.0, MAX_SPEED_MARGIN * pacer.measured_speed)
-                elapsed = time.perf_counter() - window_t0
+        now = time.monotonic()
+        if now >= next_check:
+            next_check = now + 0.25
+            if speed is None:
+                vehicle.time_scale = max(1.0, MAX_SPEED_MARGIN * pacer.measured_speed)
+                vehicle.load_permille = 1000
+            else:
+                elapsed = clock() - window_t0
                 vehicle.load_permille = int(1000 * busy_wall / elapsed) if elapsed > 0 else 0
-                busy_wall, window_t0 = 0.0, time.perf_counter()
-                endpoint.expire_peers()
+            busy_wall, window_t0 = 0.0, clock()
+            endpoint.expire_peers()
     return 0
 
 

@@ -147,3 +147,29 @@ def test_random_bytes_never_raise() -> None:
             data = bytes(data[: rng.randrange(1, len(data) + 1)])
         link.parse(data)
     assert link.stats.rx_dropped > 1000
+
+
+def test_telemetry_fast_path_writes_pymavlinks_frames() -> None:
+    """Every telemetry message, packed from its constructor arguments, is byte for byte what
+    pymavlink makes of the same message."""
+    from _mav_harness import Harness
+
+    h = Harness(profile="api")
+    h.take_off(2.0, settle=0.2)
+    tel = h.vehicle.telemetry
+    out: list[bytes] = []
+    link = _link(out)
+    for msg_id, build in tel.builders.items():
+        if msg_id in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                      300):
+            continue
+        fields = tel.build(msg_id, h.loop.t_us)
+        assert isinstance(fields, tuple), build
+        cls, args = fields
+        out.clear()
+        link.seq = 7
+        link.send(fields)
+        link.flush()
+        mav = mavlink.MAVLink(None, 7, 1)
+        mav.seq = 7
+        assert out == [bytes(cls(*args).pack(mav))], cls.__name__

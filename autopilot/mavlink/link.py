@@ -10,10 +10,11 @@ next, which a byte-stream parser carrying state across datagrams would allow.
 
 from __future__ import annotations
 
+import inspect
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from operator import attrgetter
+from operator import itemgetter
 
 from autopilot.mavlink.dialect import EXTRA_MESSAGES, decode_extra, mavlink
 
@@ -38,27 +39,31 @@ _CRC = struct.Struct("<H")
 
 
 class _Packer:
-    """Fast MAVLink 2 payload packing of one generated pymavlink message class: its fields in
-    wire order through the class's own struct (pymavlink's generic pack spends most of its
-    time in Python loops; this is the same bytes, checked by a test)."""
+    """Fast MAVLink 2 payload packing of one generated pymavlink message class, from its
+    constructor arguments: reordered to wire order and packed with the class's own struct.
+    (pymavlink's generic pack spends most of its time in Python loops; this is the same
+    bytes, checked by a test.)"""
 
-    __slots__ = ("get", "arrays", "struct", "msg_id", "crc_extra")
+    __slots__ = ("order", "arrays", "defaults", "struct", "msg_id", "crc_extra", "n")
 
     def __init__(self, cls: type) -> None:
-        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-        # char arrays: the generated class keeps the wire bytes as _<name>_raw (the public
-        # attribute is the decoded string)
-        names = [f"_{n}_raw" if types[n] == "char" else n for n in cls.ordered_fieldnames]
-        self.get = attrgetter(*names) if len(names) > 1 else (lambda m, n=names[0]: (
-            getattr(m, n),))
+        names = list(cls.fieldnames)
+        wire = list(cls.ordered_fieldnames)
+        self.order = itemgetter(*[names.index(n) for n in wire]) if len(wire) > 1 else (
+            lambda args: (args[0],))
         # positions (in wire order) of numeric arrays, which the struct wants flattened
         self.arrays = tuple(i for i, n in enumerate(cls.lengths) if n > 1)
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        self.defaults = tuple(p.default for p in params)
+        self.n = len(names)
         self.struct = cls.unpacker
         self.msg_id = cls.id
         self.crc_extra = bytes((cls.crc_extra,))
 
-    def payload(self, msg: object) -> bytes:
-        values = self.get(msg)
+    def payload(self, args: tuple) -> bytes:
+        if len(args) < self.n:  # trailing (extension) fields left at their defaults
+            args = args + self.defaults[len(args):]
+        values = self.order(args)
         if self.arrays:
             flat: list = []
             for i, v in enumerate(values):
@@ -81,6 +86,13 @@ def _packer_of(cls: type) -> _Packer | None:
               and mavlink.mavlink_map.get(getattr(cls, "id", -1)) is cls)
         p = _PACKERS[cls] = _Packer(cls) if ok else None
         return p
+
+
+def _raw_name(msg: object, name: str) -> str:
+    """The attribute holding a field's constructor value (char arrays keep their bytes as
+    _<name>_raw; the public attribute is the decoded string)."""
+    raw = f"_{name}_raw"
+    return raw if hasattr(msg, raw) else name
 
 
 class _Writer:
@@ -155,15 +167,24 @@ class Link:
 
     # -- sending ----------------------------------------------------------------------------
 
-    def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Queue one message; ``flush`` writes the batch."""
+    def send(self, msg: mavlink.MAVLink_message | tuple) -> None:
+        """Queue one message, a pymavlink object or (class, constructor arguments); ``flush``
+        writes the batch."""
         self.tx_messages += 1
-        p = _packer_of(type(msg))
+        if type(msg) is tuple:
+            cls, args = msg
+        else:
+            cls, args = type(msg), None
+        p = _packer_of(cls)
         if p is None:
+            if args is not None:
+                msg = cls(*args)
             self.mav.seq = self.seq  # pymavlink packs it (messages it has no class for)
             self.mav.send(msg)
         else:
-            payload = p.payload(msg)
+            if args is None:
+                args = tuple(getattr(msg, _raw_name(msg, n)) for n in cls.fieldnames)
+            payload = p.payload(args)
             msg_id = p.msg_id
             body = _HEADER.pack(MARKER_V2, len(payload), 0, 0, self.seq, self.sysid,
                                 self.compid, msg_id & 0xFFFF, msg_id >> 16) + payload

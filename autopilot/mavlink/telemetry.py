@@ -62,6 +62,8 @@ PROFILES: dict[str, dict[int, float]] = {
 _NO_OFFSET = (0.0, 0.0, 0.0, 0.0)
 #: Highest rate a stream can have: one message per simulation tick.
 MIN_INTERVAL_US = 1000
+#: Grid of the profiles' default intervals (15 Hz is sent every 70 ms, 30 Hz every 30 ms).
+PROFILE_GRID_US = 10_000
 #: Longest interval MESSAGE_INTERVAL can report (int32 microseconds).
 MAX_INTERVAL_US = 2**31 - 1
 
@@ -115,20 +117,27 @@ class Stream:
 
 
 class _View:
-    """One snapshot of the vehicle in wire units: the frame conversions are done once (a
-    compiled call), the geodetic position lazily."""
+    """One snapshot of the vehicle in wire units, each part computed at most once and only if
+    a message needs it: the frame conversions (one compiled call), the geodetic position."""
 
-    __slots__ = ("v", "t_us", "s", "c", "w", "_global", "boot_ms")
+    __slots__ = ("v", "t_us", "s", "c", "_w", "_global", "boot_ms")
 
     def __init__(self, v: MavlinkVehicle, t_us: int) -> None:
         self.v = v
         self.t_us = t_us
         c = v.commander
         self.c = c
-        self.s = s = c.sensors if c.sensors is not None else _ZERO_STATE
-        self.w = frames.snapshot(s, v.telemetry.snapshot_buffer)
+        self.s = c.sensors if c.sensors is not None else _ZERO_STATE
+        self._w: np.ndarray | None = None
         self._global: tuple[float, float, float] | None = None
         self.boot_ms = (t_us // 1000) & 0xFFFFFFFF
+
+    @property
+    def w(self) -> np.ndarray:
+        """``frames.wire_snapshot`` of the state (layout frames.W_*)."""
+        if self._w is None:
+            self._w = frames.snapshot(self.s, self.v.telemetry.snapshot_buffer)
+        return self._w
 
     @property
     def global_pos(self) -> tuple[float, float, float]:
@@ -253,7 +262,7 @@ class Telemetry:
         builder = self.builders.get(msg_id)
         return None if builder is None else builder(_View(self.v, t_us))
 
-    # -- builders -------------------------------------------------------------------------------
+    # -- builders: each returns (message class, constructor arguments) ---------------------
 
     def _heartbeat(self, w: _View) -> mavlink.MAVLink_message:
         c = w.c
@@ -264,7 +273,7 @@ class Telemetry:
         af = ap.airframe
         return float(ap.last.u[0]) / (af.mass * af.g)
 
-    def _sys_status(self, w: _View) -> mavlink.MAVLink_message:
+    def _sys_status(self, w: _View) -> Fields:
         c, bat = w.c, self.battery
         bat.update(w.t_us, self._thrust_ratio(), c.armed)
         if w.t_us >= self._prearm_next_us:  # the check evaluates the allocation: not per sample
@@ -274,68 +283,72 @@ class Telemetry:
         rx = sum(link.stats.rx_messages for link in self.v.links)
         dropped = sum(link.stats.rx_dropped for link in self.v.links)
         drop_rate = int(10000 * dropped / (rx + dropped)) if rx + dropped else 0
-        return M.MAVLink_sys_status_message(
-            _SENSORS | _PREARM, _SENSORS | _PREARM, health, min(int(self.v.load_permille), 1000),
-            int(bat.voltage * 1000), int(bat.current_a * 100), int(bat.remaining * 100),
-            min(drop_rate, 10000), min(dropped, 65535), 0, 0, 0, 0)
+        return _fields(M.MAVLink_sys_status_message, _SENSORS | _PREARM, _SENSORS | _PREARM,
+                       health, min(int(self.v.load_permille), 1000), int(bat.voltage * 1000),
+                       int(bat.current_a * 100), int(bat.remaining * 100),
+                       min(drop_rate, 10000), min(dropped, 65535), 0, 0, 0, 0)
 
-    def _system_time(self, w: _View) -> mavlink.MAVLink_message:
-        return M.MAVLink_system_time_message(self.v.boot_epoch_us + w.t_us, w.boot_ms)
+    def _system_time(self, w: _View) -> Fields:
+        return _fields(M.MAVLink_system_time_message, self.v.boot_epoch_us + w.t_us, w.boot_ms)
 
-    def _gps_raw_int(self, w: _View) -> mavlink.MAVLink_message:
+    def _gps_raw_int(self, w: _View) -> Fields:
         lat, lon, alt = w.global_pos
-        vn, ve = float(w.w[3]), float(w.w[4])
+        x = w.w.tolist()
+        vn, ve = x[3], x[4]
         speed = math.hypot(vn, ve)
         cog = int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if speed > 0.2 else 65535
-        return M.MAVLink_gps_raw_int_message(
-            w.t_us, M.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000)), 80, 120, int(speed * 100), cog, 12,
-            int(round(alt * 1000)), 500, 800, 200, 0, 0)
+        alt_mm = int(round(alt * 1000))
+        return _fields(M.MAVLink_gps_raw_int_message, w.t_us, M.GPS_FIX_TYPE_3D_FIX,
+                       int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, 80, 120,
+                       int(speed * 100), cog, 12, alt_mm, 500, 800, 200, 0, 0)
 
-    def _attitude(self, w: _View) -> mavlink.MAVLink_message:
+    def _attitude(self, w: _View) -> Fields:
         x = w.w.tolist()
-        return M.MAVLink_attitude_message(w.boot_ms, x[6], x[7], x[8], x[13], x[14], x[15])
+        return _fields(M.MAVLink_attitude_message, w.boot_ms, x[6], x[7], x[8], x[13], x[14],
+                       x[15])
 
-    def _attitude_quaternion(self, w: _View) -> mavlink.MAVLink_message:
+    def _attitude_quaternion(self, w: _View) -> Fields:
         x = w.w.tolist()
-        return M.MAVLink_attitude_quaternion_message(w.boot_ms, x[9], x[10], x[11], x[12],
-                                                     x[13], x[14], x[15], _NO_OFFSET)
+        return _fields(M.MAVLink_attitude_quaternion_message, w.boot_ms, x[9], x[10], x[11],
+                       x[12], x[13], x[14], x[15], _NO_OFFSET)
 
-    def _local_position_ned(self, w: _View) -> mavlink.MAVLink_message:
+    def _local_position_ned(self, w: _View) -> Fields:
         x = w.w.tolist()
-        return M.MAVLink_local_position_ned_message(w.boot_ms, x[0], x[1], x[2], x[3], x[4],
-                                                    x[5])
+        return _fields(M.MAVLink_local_position_ned_message, w.boot_ms, x[0], x[1], x[2], x[3],
+                       x[4], x[5])
 
-    def _global_position_int(self, w: _View) -> mavlink.MAVLink_message:
+    def _global_position_int(self, w: _View) -> Fields:
         lat, lon, alt = w.global_pos
         v = w.w.tolist()[3:6]
         rel = float(w.s[2]) - float(w.c.home[2])
-        return M.MAVLink_global_position_int_message(
-            w.boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            int(round(rel * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
-            int(w.heading_deg * 100) % 36000)
+        return _fields(M.MAVLink_global_position_int_message, w.boot_ms, int(round(lat * 1e7)),
+                       int(round(lon * 1e7)), int(round(alt * 1000)), int(round(rel * 1000)),
+                       _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
+                       int(w.heading_deg * 100) % 36000)
 
-    def _servo_output_raw(self, w: _View) -> mavlink.MAVLink_message:
+    def _servo_output_raw(self, w: _View) -> Fields:
         s, af = w.s, self.v.autopilot.airframe
         motors = [_pwm(x / af.omega_max) for x in s[OMEGA].tolist()]
         arms = [_pwm(x / SIGMA_MAX) for x in s[SIGMA].tolist()]
-        return M.MAVLink_servo_output_raw_message(w.t_us & 0xFFFFFFFF, 0, *motors, *arms)
+        return _fields(M.MAVLink_servo_output_raw_message, w.t_us & 0xFFFFFFFF, 0, *motors,
+                       *arms)
 
-    def _mission_current(self, w: _View) -> mavlink.MAVLink_message:
+    def _mission_current(self, w: _View) -> Fields:
         c = w.c
         m = c.mission
         active = (c.main, c.sub) == (PX4_MAIN_AUTO, PX4_AUTO_MISSION) and \
             m.state == STATE_ACTIVE
-        return M.MAVLink_mission_current_message(m.seq, len(m.items), m.state, int(active))
+        return _fields(M.MAVLink_mission_current_message, m.seq, len(m.items), m.state,
+                       int(active))
 
-    def _vfr_hud(self, w: _View) -> mavlink.MAVLink_message:
+    def _vfr_hud(self, w: _View) -> Fields:
         v = w.w.tolist()[3:6]
         speed = math.hypot(v[0], v[1])
         throttle = int(min(max(self._thrust_ratio() * 50.0, 0.0), 100.0))
-        return M.MAVLink_vfr_hud_message(speed, speed, int(w.heading_deg) % 360, throttle,
-                                         w.global_pos[2], -v[2])
+        return _fields(M.MAVLink_vfr_hud_message, speed, speed, int(w.heading_deg) % 360,
+                       throttle, w.global_pos[2], -v[2])
 
-    def _position_target_local_ned(self, w: _View) -> mavlink.MAVLink_message:
+    def _position_target_local_ned(self, w: _View) -> Fields:
         ref = self.v.autopilot.last.ref
         st = self._ref_state
         st[0:6] = ref[0:6]  # position and velocity in the state's slots
@@ -343,11 +356,11 @@ class Telemetry:
         x = frames.snapshot(st, self._ref_wire).tolist()
         a = (frames.ENU_TO_NED @ ref[6:9]).tolist()
         rate = frames.yaw_rate_enu_to_ned(float(ref[10]))
-        return M.MAVLink_position_target_local_ned_message(
-            w.boot_ms, M.MAV_FRAME_LOCAL_NED, 0, x[0], x[1], x[2], x[3], x[4], x[5], a[0],
-            a[1], a[2], x[8], rate)
+        return _fields(M.MAVLink_position_target_local_ned_message, w.boot_ms,
+                       M.MAV_FRAME_LOCAL_NED, 0, x[0], x[1], x[2], x[3], x[4], x[5], a[0], a[1],
+                       a[2], x[8], rate)
 
-    def _highres_imu(self, w: _View) -> mavlink.MAVLink_message:
+    def _highres_imu(self, w: _View) -> Fields:
         c = w.c
         x = w.w.tolist()
         r0, r1, r2 = x[16:19], x[19:22], x[22:25]  # rows of the FRD -> NED rotation
@@ -360,50 +373,66 @@ class Telemetry:
         mag = [mn * r0[k] + me * r1[k] + md * r2[k] for k in range(3)]  # R^T m_ned
         alt = w.global_pos[2]
         pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return M.MAVLink_highres_imu_message(
-            w.t_us, f[0], f[1], f[2], x[13], x[14], x[15], mag[0], mag[1], mag[2], pressure,
-            0.0, alt, 20.0 - 0.0065 * alt, 0x1FFF, 0)
+        return _fields(M.MAVLink_highres_imu_message, w.t_us, f[0], f[1], f[2], x[13], x[14],
+                       x[15], mag[0], mag[1], mag[2], pressure, 0.0, alt,
+                       20.0 - 0.0065 * alt, 0x1FFF, 0)
 
-    def _battery_status(self, w: _View) -> mavlink.MAVLink_message:
+    def _battery_status(self, w: _View) -> Fields:
         bat = self.battery
         bat.update(w.t_us, self._thrust_ratio(), w.c.armed)
         cells = [int(bat.cell_v * 1000)] * Battery.CELLS + [65535] * (10 - Battery.CELLS)
-        return M.MAVLink_battery_status_message(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-            int(bat.current_a * 100), int(bat.consumed_mah), -1, int(bat.remaining * 100), 0,
-            M.MAV_BATTERY_CHARGE_STATE_OK)
+        return _fields(M.MAVLink_battery_status_message, 0, M.MAV_BATTERY_FUNCTION_ALL,
+                       M.MAV_BATTERY_TYPE_LIPO, 32767, cells, int(bat.current_a * 100),
+                       int(bat.consumed_mah), -1, int(bat.remaining * 100), 0,
+                       M.MAV_BATTERY_CHARGE_STATE_OK)
 
-    def _altitude(self, w: _View) -> mavlink.MAVLink_message:
+    def _altitude(self, w: _View) -> Fields:
         amsl = w.global_pos[2]
         z, c = float(w.s[2]), w.c
         height = z - c.ground_z
-        return M.MAVLink_altitude_message(w.t_us, amsl, amsl, z, z - c.home[2], height, height)
+        return _fields(M.MAVLink_altitude_message, w.t_us, amsl, amsl, z,
+                       z - float(c.home[2]), height, height)
 
-    def _home_position(self, w: _View) -> mavlink.MAVLink_message:
+    def _home_position(self, w: _View) -> Fields:
         c = w.c
         lat, lon, alt = c.home_global()
-        p = frames.enu_to_ned(c.home)
-        q = frames.quat_ned_frd(0.0, 0.0, c.home_yaw)
-        return M.MAVLink_home_position_message(
-            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), p[0], p[1],
-            p[2], list(q), 0.0, 0.0, 0.0, w.t_us)
+        p = frames.enu_to_ned(c.home).tolist()
+        q = list(frames.quat_ned_frd(0.0, 0.0, c.home_yaw))
+        return _fields(M.MAVLink_home_position_message, int(round(lat * 1e7)),
+                       int(round(lon * 1e7)), int(round(alt * 1000)), p[0], p[1], p[2], q,
+                       0.0, 0.0, 0.0, w.t_us)
 
-    def _extended_sys_state(self, w: _View) -> mavlink.MAVLink_message:
-        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,
-                                                    w.c.landed_state)
+    def _extended_sys_state(self, w: _View) -> Fields:
+        return _fields(M.MAVLink_extended_sys_state_message, M.MAV_VTOL_STATE_UNDEFINED,
+                       w.c.landed_state)
 
-    def _actuator_output_status(self, w: _View) -> mavlink.MAVLink_message:
+    def _actuator_output_status(self, w: _View) -> Fields:
         s = w.s
-        values = [float(x) for x in s[OMEGA]] + [float(x) for x in s[SIGMA]] + [0.0] * 24
-        return M.MAVLink_actuator_output_status_message(w.t_us, 0xFF, values)
+        values = s[OMEGA].tolist() + s[SIGMA].tolist() + _ZERO24
+        return _fields(M.MAVLink_actuator_output_status_message, w.t_us, 0xFF, values)
 
-    def _fold_cfg(self, w: _View) -> mavlink.MAVLink_message:
-        return M.MAVLink_named_value_float_message(
-            w.boot_ms, FOLD_STATUS_NAME.encode(), float(self.v.autopilot.morphing.current_config))
+    def _fold_cfg(self, w: _View) -> Fields:
+        return _fields(M.MAVLink_named_value_float_message, w.boot_ms, _FOLD_NAME,
+                       float(self.v.autopilot.morphing.current_config))
+
+
+Fields = tuple  #: (pymavlink message class, constructor arguments)
+_ZERO24 = [0.0] * 24
+_FOLD_NAME = FOLD_STATUS_NAME.encode()
+
+
+def _fields(cls: type, *args: object) -> tuple[type, tuple]:
+    """A message as (class, constructor arguments): the link packs it without building the
+    pymavlink object (the telemetry's hot path)."""
+    return cls, args
 
 
 def _interval(rate_hz: float) -> int:
-    return max(MIN_INTERVAL_US, int(round(1e6 / rate_hz / MIN_INTERVAL_US)) * MIN_INTERVAL_US)
+    """A profile rate as an interval, on a 10 ms grid from 10 ms up: streams then fall due
+    together (one snapshot and one datagram for several messages)."""
+    us = 1e6 / rate_hz
+    grid = PROFILE_GRID_US if us >= PROFILE_GRID_US else MIN_INTERVAL_US
+    return max(MIN_INTERVAL_US, int(round(us / grid)) * grid)
 
 
 def _aligned(t_us: int, interval_us: int) -> int:

@@ -1,0 +1,298 @@
+"""The SITL section of ``morphquad bench``: the real ``morphquad sitl`` process, flown over
+MAVLink by a client like the ones people use.
+
+- ``--speed 1``: how far simulated time lags wall time (p50, p99, max), overruns per minute
+  and the share of a core the process uses, with both telemetry profiles on and a client
+  streaming offboard setpoints at 20 Hz (target: at most 30 % of a core);
+- ``--speed max``: the real-time factor with MAVLink on, hovering after a takeoff
+  (target: at least 50x);
+- in process: the cost per tick of the MAVLink component with both profiles.
+
+Each run is made without and with the Zenoh state bus (the product's default). The lag and the
+overruns are the process's own pacer statistics (printed when it stops); the CPU share is read
+from /proc over the steady part of the run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+Row = tuple[str, str, str]
+
+_SUMMARY = re.compile(
+    r"after ([\d.]+) s simulated in ([\d.]+) s \(([\d.]+)x\); lag p50 (-?\d+) us, p99 (-?\d+) "
+    r"us, max (-?\d+) us; overruns (\d+)")
+
+
+@dataclass
+class RunResult:
+    sim_s: float
+    wall_s: float
+    rtf: float
+    lag_p50_us: float
+    lag_p99_us: float
+    lag_max_us: float
+    overruns: int
+    cpu_share: float  #: of one core, over the steady part (NaN if not measured)
+    flew: bool  #: the vehicle took off during the run
+    telemetry_msgs: int  #: messages (parsing client) or datagrams the client received
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _Client:
+    """A ground station and an API client: both telemetry ports are drained; on the API link
+    it takes off and then (``offboard``) streams setpoints at 20 Hz on a slow circle.
+
+    ``parse`` decodes every message with pymavlink (a realistic script); without it the
+    telemetry is only read off the sockets, so that at --speed max the client's own Python
+    does not compete with the vehicle for the two cores these machines have."""
+
+    def __init__(self, gcs: int, api: int, parse: bool) -> None:
+        from pymavlink.dialects.v20 import common
+
+        self.m = common
+        self.enc = common.MAVLink(None, 245, 190)
+        self.parser = common.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.parse = parse
+        self.socks = []
+        for port in (gcs, api):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", port))
+            s.settimeout(0.005)
+            self.socks.append(s)
+        self.vehicle: tuple[str, int] | None = None
+        self.sysid = 1
+        self.flying = False  #: seen armed and above 1.5 m (the run measured a flight)
+        self.count = 0
+        self.datagrams = 0
+        self.stop = threading.Event()
+
+    def _send(self, msg) -> None:
+        if self.vehicle is not None:
+            self.socks[1].sendto(bytes(msg.pack(self.enc)), self.vehicle)
+            self.enc.seq = (self.enc.seq + 1) % 256
+
+    def _read(self) -> None:
+        for s in self.socks:
+            while True:
+                try:
+                    data, addr = s.recvfrom(65536)
+                except (TimeoutError, BlockingIOError):
+                    break
+                self.datagrams += 1
+                if s is self.socks[1] and self.vehicle is None and len(data) > 10:
+                    self.vehicle = addr
+                    self.sysid = data[5]  # the MAVLink 2 header's system id
+                if self.parse or not self.flying:
+                    msgs = self.parser.parse_buffer(data) or []
+                    self.count += len(msgs)
+                    for msg in msgs:
+                        if msg.get_type() == "GLOBAL_POSITION_INT" and msg.relative_alt > 1500:
+                            self.flying = True
+                s.settimeout(0.0)
+            s.settimeout(0.005)
+
+    def fly(self, offboard: bool, until: float) -> None:
+        m = self.m
+        while self.vehicle is None and time.monotonic() < until and not self.stop.is_set():
+            self._read()
+        nan, sysid = math.nan, self.sysid
+        self._send(m.MAVLink_command_long_message(sysid, 1, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0,
+                                                  nan, nan, nan, 2.0))
+        self._send(m.MAVLink_command_long_message(sysid, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                  1, 0, 0, 0, 0, 0, 0))
+        t0 = time.monotonic()
+        next_sp = next_hb = t0
+        in_offboard = False
+        while time.monotonic() < until and not self.stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb += 1.0
+                self._send(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID,
+                                                       0, 0, 0, 3))
+            if offboard and now >= next_sp:
+                next_sp += 0.05  # 20 Hz, as MAVSDK streams
+                a = 2 * math.pi * (now - t0) / 20.0
+                self._send(m.MAVLink_set_position_target_local_ned_message(
+                    0, sysid, 1, m.MAV_FRAME_LOCAL_NED, 2552, math.cos(a) - 1.0, math.sin(a), -2.0,
+                    0, 0, 0, 0, 0, 0, 0.0, 0))
+                if not in_offboard and now - t0 > 5.0:
+                    in_offboard = True
+                    self._send(m.MAVLink_command_long_message(
+                        sysid, 1, m.MAV_CMD_DO_SET_MODE, 0, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6,
+                        0, 0, 0, 0, 0))
+            self._read()
+
+    def close(self) -> None:
+        self.stop.set()
+        for s in self.socks:
+            s.close()
+
+
+def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
+             instance: int = 90) -> RunResult:
+    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client."""
+    gcs, api = _free_port(), _free_port()
+    args = [sys.executable, "-m", "gcs_scripts.cli", "sitl", "--instance", str(instance),
+            "--speed", speed, "--duration", str(duration_s), "--gcs", f"127.0.0.1:{gcs}",
+            "--api", f"127.0.0.1:{api}", "--gcs-local", "0", "--api-local", "0"]
+    if zenoh:
+        args += ["--zenoh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"]
+    else:
+        args.append("--no-zenoh")
+    client = _Client(gcs, api, parse=speed != "max")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    ready = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("MAVLink api link"):
+                ready.set()
+        ready.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    cpu = math.nan
+    try:
+        ready.wait(120)
+        speed_f = None if speed == "max" else float(speed)
+        wall_expected = duration_s / speed_f if speed_f else duration_s / 20.0
+        flyer = threading.Thread(target=client.fly, args=(offboard, time.monotonic() +
+                                                          wall_expected + 60), daemon=True)
+        flyer.start()
+        if speed_f is not None and wall_expected > 8:
+            time.sleep(3.0)  # past the takeoff
+            c0, w0 = _cpu_seconds(proc.pid), time.monotonic()
+            time.sleep(max(1.0, wall_expected - 6.0))
+            if proc.poll() is None:
+                cpu = (_cpu_seconds(proc.pid) - c0) / (time.monotonic() - w0)
+        proc.wait(timeout=wall_expected * 5 + 120)
+    finally:
+        client.stop.set()
+        flyer_thread = locals().get("flyer")
+        if flyer_thread is not None:
+            flyer_thread.join(timeout=5)
+        client.close()
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=20)
+    text = "".join(lines)
+    m = _SUMMARY.search(text)
+    if m is None:
+        raise RuntimeError(f"morphquad sitl did not report its run:\n{text}")
+    sim_s, wall_s, rtf, p50, p99, mx, overruns = m.groups()
+    return RunResult(float(sim_s), float(wall_s), float(rtf), float(p50), float(p99), float(mx),
+                     int(overruns), cpu, client.flying, client.count or client.datagrams)
+
+
+def _free_tcp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def mavlink_us_per_tick(ticks: int = 20000) -> float:
+    """In process: the MAVLink component's cost per tick (both profiles, no sockets), flying."""
+    import numpy as np
+
+    from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
+    from autopilot.mavlink.vehicle import MavlinkVehicle
+    from autopilot.modes import Commander
+    from autopilot.vehicle import Autopilot
+    from sitl.loop import SimLoop
+    from sitl.plant import Plant
+
+    plant = Plant()
+    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
+    commander = Commander(autopilot)
+    vehicle = MavlinkVehicle(autopilot, commander)
+    for profile in (GCS_PROFILE, API_PROFILE):
+        vehicle.add_link(profile, profile, lambda _data: None)
+    loop = SimLoop(plant, autopilot)
+    loop.run_until(100_000)
+    commander.takeoff(loop.t_us, None)
+    commander.arm(loop.t_us)
+    loop.run_until(5_000_000)
+    t = loop.t_us
+    samples = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            t += 1000
+            vehicle.tick(t)
+        samples.append((time.perf_counter() - t0) / ticks * 1e6)
+    return float(np.median(samples))
+
+
+def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Row]:
+    """Rows (figure, value, note) of the SITL section; fills ``figures`` (numbers for --json):
+    sitl_lag_p50_us / _p99_us / _max_us, sitl_overruns_per_min, sitl_cpu_share,
+    sitl_realtime_factor_max (each also with a _zenoh suffix), sitl_mavlink_us_per_tick."""
+    figures = {} if figures is None else figures
+    rows: list[Row] = []
+    us = mavlink_us_per_tick(5000 if quick else 20000)
+    figures["sitl_mavlink_us_per_tick"] = us
+    rows.append(("MAVLink component per tick, both profiles (in process)", f"{us:.2f} us",
+                 "telemetry building, packing, batching; no sockets"))
+    paced_s = 15.0 if quick else 45.0
+    max_s = 30.0 if quick else 120.0
+    for zenoh in (False, True):
+        tag = "_zenoh" if zenoh else ""
+        bus = "Zenoh bus on" if zenoh else "no Zenoh"
+        r = run_sitl("1", paced_s, zenoh)
+        per_min = r.overruns / (r.wall_s / 60.0) if r.wall_s > 0 else math.nan
+        figures.update({f"sitl_lag_p50_us{tag}": r.lag_p50_us,
+                        f"sitl_lag_p99_us{tag}": r.lag_p99_us,
+                        f"sitl_lag_max_us{tag}": r.lag_max_us,
+                        f"sitl_overruns_per_min{tag}": per_min,
+                        f"sitl_cpu_share{tag}": r.cpu_share})
+        note = (f"--speed 1, {r.sim_s:.0f} s, gcs+api telemetry, offboard setpoints at 20 Hz, "
+                f"{bus}")
+        rows.append((f"sitl lag behind wall time p50 / p99 / max ({bus})",
+                     f"{r.lag_p50_us:.0f} / {r.lag_p99_us:.0f} / {r.lag_max_us:.0f} us", note))
+        rows.append((f"sitl overruns ({bus})", f"{per_min:.2f} /min",
+                     f"{r.overruns} in {r.wall_s:.0f} s (catch-up bound 20 ms)"))
+        rows.append((f"sitl CPU share ({bus})", f"{100 * r.cpu_share:.0f} % of a core",
+                     "target <= 30 %; sleep-then-spin pacing"))
+        r = run_sitl("max", max_s, zenoh, offboard=False)
+        if not r.flew:
+            raise RuntimeError("the --speed max run did not take off: its figure would not be "
+                               "a flight's")
+        figures[f"sitl_realtime_factor_max{tag}"] = r.rtf
+        rows.append((f"sitl --speed max real-time factor ({bus})", f"{r.rtf:.0f}x",
+                     f"target >= 50x; {r.sim_s:.0f} s simulated in {r.wall_s:.1f} s, takeoff "
+                     f"and hover, both profiles to a client ({r.telemetry_msgs} datagrams)"))
+    return rows
+
+
+if __name__ == "__main__":
+    for row in sitl_benchmarks(quick="--quick" in sys.argv):
+        print(" | ".join(row))
