@@ -404,3 +404,14 @@ def test_ping_and_timesync(h: Harness) -> None:
     assert ts.ts1 == 987654321 and ts.tc1 == h.loop.t_us * 1000
     h.send(M.MAVLink_timesync_message(5, 987654321))  # a response: not answered
     assert not h.new("TIMESYNC")
+
+
+def test_ftp_requests_get_a_nak(h: Harness) -> None:
+    request = [0] * 251
+    request[0:2] = [5, 0]  # seq 5
+    request[3] = 4  # OpenFileRO
+    h.new()
+    h.send(M.MAVLink_file_transfer_protocol_message(0, h.sysid, 1, request))
+    (reply,) = h.new("FILE_TRANSFER_PROTOCOL")
+    p = reply.payload
+    assert (p[0], p[3], p[4], p[5], p[12]) == (6, 129, 1, 4, 10)  # NAK, FileNotFound

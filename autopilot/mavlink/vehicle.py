@@ -15,7 +15,7 @@ import struct
 import time
 from collections.abc import Callable
 
-from autopilot.mavlink import identity, setpoints
+from autopilot.mavlink import ftp, identity, setpoints
 from autopilot.mavlink.commands import Ack, CommandService
 from autopilot.mavlink.dialect import mavlink
 from autopilot.mavlink.link import Link, addressed_to_us
@@ -99,6 +99,7 @@ class MavlinkVehicle:
             "MANUAL_CONTROL": self._manual_control,
             "PING": self._ping,
             "TIMESYNC": self._timesync,
+            "FILE_TRANSFER_PROTOCOL": self._file_transfer,
         }
 
     # =========================================================================================
@@ -416,3 +417,8 @@ class MavlinkVehicle:
     def _timesync(self, link: Link, msg, t_us: int) -> None:
         if msg.tc1 == 0:  # a request; answer with our (simulation) clock in ns
             link.send(mavlink.MAVLink_timesync_message(t_us * 1000, msg.ts1))
+
+    def _file_transfer(self, link: Link, msg, t_us: int) -> None:
+        if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
+            link.send(mavlink.MAVLink_file_transfer_protocol_message(
+                0, msg.get_srcSystem(), msg.get_srcComponent(), ftp.nak(msg.payload)))
