@@ -1,6 +1,7 @@
 """The 1 ms loop of DESIGN.md, one thread, one fixed order per tick:
 
 1. ``poll(t_us)`` of every attachment: take what arrived (MAVLink sockets, non-blocking);
+   the disturbance clock restarts at the first arming (``Plant.restart_disturbances``);
 2. ``autopilot.step(t, sensors)`` -> actuator commands;
 3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside;
 4.-5. ``after_tick(t_us)`` of every attachment: Zenoh samples, MAVLink telemetry, recorders;
@@ -41,6 +42,8 @@ class SimLoop:
         t = self.t_us
         for a in self.attachments:
             a.poll(t)
+        if self.autopilot.armed and not self.plant.disturbance_restarted:
+            self.plant.restart_disturbances(t)
         cmd = self.autopilot.step(t, self.plant.state)
         self.plant.step(t, TICK_US, cmd)
         self.t_us = t + TICK_US

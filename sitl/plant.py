@@ -287,6 +287,9 @@ class Plant:
         self._terms = np.zeros((3, 6, max(d1.shape[2], d2.shape[2])))
         self._terms[:, 0:3, : d1.shape[2]] = d1
         self._terms[:, 3:6, : d2.shape[2]] = d2
+        #: The disturbance clock: d(t - origin); the loop restarts it at the first arming.
+        self.disturbance_origin_us = 0
+        self.disturbance_restarted = False
         self._ws = np.zeros(RK4_WS_LEN)
         self.state = np.zeros(STATE_LEN)
         self.status = STATUS_FLYING
@@ -324,8 +327,8 @@ class Plant:
         """Advance by ``dt_us`` from time ``t_us`` under ``cmd``; a crashed plant stays put."""
         if self.status == STATUS_CRASHED:
             return self.status
-        status = rk4_step(t_us * 1e-6, dt_us * 1e-6, self.state, cmd, self.af, self.pp,
-                          self._terms, self._ws)
+        status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
+                          cmd, self.af, self.pp, self._terms, self._ws)
         if status == STATUS_CRASHED:
             s = self.state
             if not np.all(np.isfinite(s)):
@@ -338,8 +341,16 @@ class Plant:
         self.status = status
         return status
 
+    def restart_disturbances(self, t_us: int) -> None:
+        """Restart the disturbance clock at ``t_us``, once: the loop does it when the vehicle
+        first arms, so that a flight feels the same d(t) whenever it starts (an offline run
+        arms at t = 0, a SITL flight after its boot, upload and checks)."""
+        if not self.disturbance_restarted:
+            self.disturbance_origin_us = t_us
+            self.disturbance_restarted = True
+
     def disturbance(self, t_us: int) -> np.ndarray:
         """[d1, d2] at ``t_us`` (for logging and tests)."""
         out = np.zeros(6)
-        disturbance_at(t_us * 1e-6, self._terms, out)
+        disturbance_at((t_us - self.disturbance_origin_us) * 1e-6, self._terms, out)
         return out

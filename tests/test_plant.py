@@ -390,3 +390,27 @@ def test_arm_momentum_is_conserved_when_the_arms_reach_the_stop() -> None:
     worst, rate = _arm_move_in_free_space(math.pi)
     assert abs(rate) < 1e-2
     assert worst < 1e-4
+
+
+def test_disturbance_clock_restarts_at_the_first_arming() -> None:
+    """A flight feels the same d(t) whenever it starts: the loop restarts the disturbance
+    clock when the vehicle first arms (once), so d at arming + t equals d(t) of an offline run
+    that arms at 0."""
+    from autopilot.vehicle import Autopilot
+    from sitl.loop import SimLoop
+
+    plant = Plant()
+    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
+    loop = SimLoop(plant, autopilot)
+    reference = Plant().disturbance(2_000_000)
+    for _ in range(1500):
+        loop.tick()
+    assert plant.disturbance(1_500_000)[0] != 0.0  # running from boot meanwhile
+    autopilot.arm()
+    loop.tick()
+    assert plant.disturbance_origin_us == 1_500_000
+    assert np.array_equal(plant.disturbance(3_500_000), reference)
+    autopilot.disarm()
+    autopilot.arm()
+    loop.tick()
+    assert plant.disturbance_origin_us == 1_500_000  # only the first arming
