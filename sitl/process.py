@@ -243,6 +243,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
     speed = opts.speed
     endpoint = MavlinkEndpoint(vehicle, poll_every=1 if speed is not None and speed <= 4 else 4)
+    if speed is not None:  # the wall-clock heartbeat check at least every 64 ms of wall time
+        endpoint.wall_check_every = max(1, min(64, int(64 * speed)))
     ports: list[UdpPort] = []
     gcs_port = api_port = None
     try:

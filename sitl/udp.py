@@ -128,6 +128,8 @@ class MavlinkEndpoint:
         self._poller = select.epoll()
         self._by_fd: dict[int, tuple[UdpPort, Link]] = {}
         self._ticks = 0
+        #: ticks between checks of the wall clock for the >= 1 Hz heartbeat
+        self.wall_check_every = WALL_CHECK_TICKS
 
     def add(self, name: str, profile: str, port: UdpPort) -> Link:
         link = self.vehicle.add_link(name, profile, port.write)
@@ -138,24 +140,25 @@ class MavlinkEndpoint:
 
     def poll(self, t_us: int) -> None:
         self._ticks += 1
+        if self._ticks % self.wall_check_every == 0:
+            self.vehicle.wall_heartbeat()
         if self._ticks % self.poll_every:
             return
         events = self._poller.poll(0)
-        if events:
-            now = time.monotonic()
-            for fd, _ev in events:
-                port, link = self._by_fd[fd]
-                for data, addr in port.read():
-                    # the sender gets the replies to this very datagram; it stays a peer
-                    # only if the datagram held valid MAVLink
-                    new = addr not in port.peers
-                    port.saw(addr, now)
-                    before = link.stats.rx_messages
-                    self.vehicle.receive(link, data, t_us)
-                    if new and link.stats.rx_messages == before:
-                        port.forget(addr)
-        if self._ticks % WALL_CHECK_TICKS == 0:
-            self.vehicle.wall_heartbeat()
+        if not events:
+            return
+        now = time.monotonic()
+        for fd, _ev in events:
+            port, link = self._by_fd[fd]
+            for data, addr in port.read():
+                # the sender gets the replies to this very datagram; it stays a peer only if
+                # the datagram held valid MAVLink
+                new = addr not in port.peers
+                port.saw(addr, now)
+                before = link.stats.rx_messages
+                self.vehicle.receive(link, data, t_us)
+                if new and link.stats.rx_messages == before:
+                    port.forget(addr)
 
     def after_tick(self, t_us: int) -> None:
         self.vehicle.tick(t_us)

@@ -415,3 +415,36 @@ def test_ftp_requests_get_a_nak(h: Harness) -> None:
     (reply,) = h.new("FILE_TRANSFER_PROTOCOL")
     p = reply.payload
     assert (p[0], p[3], p[4], p[5], p[12]) == (6, 129, 1, 4, 10)  # NAK, FileNotFound
+
+
+def test_qgroundcontrol_connect_sequence(h: Harness) -> None:
+    """QGC's initial connect (reference §1.10): autopilot version, protocol version, standard
+    modes (a fast UNSUPPORTED), component information (UNSUPPORTED), the parameter list to
+    component 0, then the mission, fence and rally counts; all answered at once."""
+    answers = {}
+    for msg_id in (148, 300, 435, 397, 395):
+        h.new()
+        h.command(M.MAV_CMD_REQUEST_MESSAGE, msg_id)
+        answers[msg_id] = [m for m in h.new() if m.get_type() != "STATUSTEXT"]
+    assert answers[148][0].result == ACCEPTED and answers[148][1].get_type() == \
+        "AUTOPILOT_VERSION"
+    assert answers[300][0].result == ACCEPTED and answers[300][1].get_type() == "UNKNOWN_300"
+    for msg_id in (435, 397, 395):
+        assert answers[msg_id][0].result == UNSUPPORTED
+    h.send(M.MAVLink_param_request_list_message(h.sysid, 0))
+    h.run(0.2)
+    values = h.new("PARAM_VALUE")
+    assert values and len({v.param_index for v in values}) == values[0].param_count
+    for mtype in (0, 1, 2):
+        h.send(M.MAVLink_mission_request_list_message(h.sysid, 1, mtype))
+        (count,) = h.new("MISSION_COUNT")
+        assert count.count == 0 and count.mission_type == mtype
+    caps = answers[148][1].capabilities
+    assert caps & M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    assert caps & M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    sys_status = h.wait_for("SYS_STATUS", timeout=1.5)
+    prearm = M.MAV_SYS_STATUS_PREARM_CHECK
+    assert sys_status.onboard_control_sensors_enabled & prearm
+    assert sys_status.onboard_control_sensors_health & prearm  # ready to fly
+    gps = h.wait_for("GPS_RAW_INT", timeout=1.5)
+    assert gps.fix_type >= 3 and gps.satellites_visible > 5

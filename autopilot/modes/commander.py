@@ -25,24 +25,22 @@ import numpy as np
 
 from autopilot import frames
 from autopilot.allocation import hover_feasible
-from autopilot.io import EULER, POS, SIGMA, VEL
+from autopilot.io import POS, SIGMA
 from autopilot.mavlink.dialect import mavlink as mav
 from autopilot.modes import settings
 from autopilot.modes import trajectory as tj
-from autopilot.modes.events import CRITICAL, INFO, NOTICE, WARNING, Event, EventHub
+from autopilot.modes.events import CRITICAL, DEBUG, INFO, NOTICE, WARNING, Event, EventHub
 from autopilot.modes.mission import (
     GLOBAL_FRAMES,
     LOCAL_FRAMES,
     RELATIVE_FRAMES,
     STATE_ACTIVE,
-    STATE_COMPLETE,
     TERRAIN_FRAMES,
     MissionItem,
     MissionRunner,
 )
 from autopilot.modes.offboard import Setpoint, plan_setpoint
 from autopilot.params import ParamTable
-from autopilot.reference import REF_LEN
 from autopilot.wire import (
     CONFIG_BY_ID,
     EVENT_ARMING,
@@ -176,7 +174,8 @@ class Commander:
         self._stick_active = False
         self._fold_watch = ""  # morphing status last seen while a fold runs
         self._fold_t0_us = 0
-        self.mission_seq_reported = -1
+        self._landing_request: tuple[np.ndarray | None, float | None] = (None, None)
+        self._orbit_plan: tuple = ()
         autopilot.guidance = self
         autopilot.mode = (self.main, self.sub)
         self.events.subscribe(self._to_autopilot_events)
@@ -664,9 +663,6 @@ class Commander:
 
     # -- mission runner callbacks --------------------------------------------------------------
 
-    def mission_item_started(self, seq: int) -> None:
-        pass  # MISSION_CURRENT is sent by the link when mission.seq changes
-
     def mission_reached(self, t_us: int, seq: int) -> None:
         self._emit(t_us, EVENT_MISSION_ITEM, float(seq), f"Mission: item {seq} reached", INFO)
 
@@ -729,7 +725,7 @@ class Commander:
             self.landing = False
         if old != key:
             self._emit(t_us, EVENT_MODE, float(self.custom_mode),
-                       f"Mode: {MODE_NAMES.get(key, key)}", INFO if not quiet else 7)
+                       f"Mode: {MODE_NAMES.get(key, key)}", INFO if not quiet else DEBUG)
         if not quiet_enter:
             self._enter(t_us)
 
@@ -746,7 +742,7 @@ class Commander:
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF):
             self._takeoff_enter(t_us)
         elif key == (PX4_MAIN_AUTO, PX4_AUTO_LAND):
-            xy, yaw = getattr(self, "_landing_request", (None, None))
+            xy, yaw = self._landing_request
             self._landing_request = (None, None)
             if self.armed:
                 self.begin_landing(t_us, xy, yaw)
@@ -985,8 +981,6 @@ class Commander:
             if self.armed:
                 self._emit(t_us, EVENT_LANDED, 1.0, "Landing detected", INFO)
                 self.ground_idle(t_us)
-                if self.main == PX4_MAIN_AUTO and self.sub == PX4_AUTO_MISSION:
-                    pass  # the runner sees self.landed
 
     def _auto_disarm(self, t_us: int) -> None:
         if not (self.armed and self.landed and not self.taking_off):
@@ -1002,8 +996,6 @@ class Commander:
             self.mission.state == STATE_ACTIVE and not self.has_flown
         if limit > 0 and since >= limit and not waiting:
             self.disarm(t_us, why=f"auto-disarm: {why}")
-            if self.mission.state == STATE_COMPLETE:
-                pass
 
     # -- failsafes -----------------------------------------------------------------------------
 
@@ -1089,4 +1081,4 @@ class Commander:
             self.text(t_us, f"Home set: {lat:.6f}, {lon:.6f}, {alt:.1f} m", INFO)
 
 
-__all__ = ["Commander", "Refusal", "MODE_NAMES", "REF_LEN", "VEL", "EULER"]
+__all__ = ["Commander", "Refusal", "MODE_NAMES"]

@@ -208,7 +208,6 @@ class MissionRunner:
             return
         item = self.items[self.seq]
         cmd = item.command
-        c.mission_item_started(self.seq)
         if cmd not in SUPPORTED_COMMANDS:
             c.text(t_us, f"Mission: item {self.seq} command {cmd} not supported, skipped",
                    WARNING)
