@@ -82,6 +82,7 @@ class Pacer:
         self._rate_sim = 0
         self.measured_speed = speed or 1.0  #: simulated / wall time, last quarter second
         self.last_lag_us = 0.0
+        self.last_step_us = 0.0  #: wall time of the last tick's work, set by the loop [us]
 
     def start(self, t_us: int) -> None:
         now = time.perf_counter()

@@ -279,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
             from sitl.samples import SampleBuilder
 
             def timing() -> tuple[int, int, float, float]:
-                return (int(pacer.last_lag_us), pacer.stats.overruns, 0.0,
+                return (int(pacer.last_lag_us), pacer.stats.overruns, pacer.last_step_us,
                         float(speed or 0.0))
 
             bus.attach(bus_module.VehicleSamples(SampleBuilder(plant, autopilot),
@@ -352,7 +352,9 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
                 while loop.t_us < chunk_end:
                     t0 = clock()
                     tick()
-                    busy_wall += clock() - t0
+                    step = clock() - t0
+                    busy_wall += step
+                    pacer.last_step_us = step * 1e6
                     wait(loop.t_us)
             errors = 0
         except Exception:  # noqa: BLE001 - the loop reports and keeps the vehicle alive

@@ -448,3 +448,18 @@ def test_qgroundcontrol_connect_sequence(h: Harness) -> None:
     assert sys_status.onboard_control_sensors_health & prearm  # ready to fly
     gps = h.wait_for("GPS_RAW_INT", timeout=1.5)
     assert gps.fix_type >= 3 and gps.satellites_visible > 5
+
+
+def test_long_statustext_is_sent_in_chunks(h: Harness) -> None:
+    h.new()
+    h.vehicle.text(None, "x" * 60 + " the end of a long reason", M.MAV_SEVERITY_WARNING)
+    h.run(0.002)  # queued; the next tick writes it
+    chunks = h.new("STATUSTEXT")
+    assert len(chunks) == 2
+    assert {c.id for c in chunks} != {0} and len({c.id for c in chunks}) == 1
+    assert [c.chunk_seq for c in chunks] == [0, 1]
+    assert "".join(c.text for c in chunks) == "x" * 60 + " the end of a long reason"
+    h.vehicle.text(None, "y" * 50)  # exactly one field: one chunk, no id needed
+    h.run(0.002)
+    (one,) = h.new("STATUSTEXT")
+    assert one.id == 0 and one.text == "y" * 50
