@@ -45,7 +45,7 @@ class RunResult:
     overruns: int
     cpu_share: float  #: of one core, over the steady part (NaN if not measured)
     flew: bool  #: the vehicle took off during the run
-    telemetry_msgs: int  #: messages (parsing client) or datagrams the client received
+    telemetry_msgs: int  #: datagrams of telemetry the client received
 
 
 def _free_port() -> int:
@@ -208,7 +208,7 @@ def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
         raise RuntimeError(f"morphquad sitl did not report its run:\n{text}")
     sim_s, wall_s, rtf, p50, p99, mx, overruns = m.groups()
     return RunResult(float(sim_s), float(wall_s), float(rtf), float(p50), float(p99), float(mx),
-                     int(overruns), cpu, client.flying, client.count or client.datagrams)
+                     int(overruns), cpu, client.flying, client.datagrams)
 
 
 def _free_tcp_port() -> int:

@@ -920,6 +920,8 @@ class Commander:
         self._update_landed(t_us, s)
         self._watch_fold(t_us)
         if not self.armed:
+            # the reference follows the vehicle while it is disarmed (refreshed once a second,
+            # it may be carried or pushed), so that arming starts from where it stands
             if not self._idle or t_us % 1_000_000 < DECIDE_US:
                 self.seg = tj.hold_segment(t_us * 1e-6, np.array(s[POS], float), float(s[8]))
                 self._idle = True
