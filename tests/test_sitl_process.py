@@ -156,3 +156,11 @@ def test_unpaced_pacer_measures_the_speed() -> None:
         t += 1000
         pacer.wait(t)
     assert pacer.measured_speed > 1.0 and math.isfinite(pacer.measured_speed)
+
+
+def test_bench_sitl_measures_a_real_flight() -> None:
+    from gcs_scripts import bench_sitl
+
+    assert 0 < bench_sitl.mavlink_us_per_tick(500) < 1e4
+    r = bench_sitl.run_sitl("max", 8.0, zenoh=False, offboard=False, instance=95)
+    assert r.flew and r.sim_s == 8.0 and r.rtf > 1.0 and r.telemetry_msgs > 0
