@@ -42,15 +42,22 @@ class Tracking:
 
 
 def tracking(run: Run) -> Tracking:
-    """Join state, reference and control on ``t_us`` and compute the tracking errors."""
+    """Join state, reference and control on ``t_us`` and compute the tracking errors; only
+    the samples inside the manifest's ``window_us`` [first, last] when it has one (a SITL
+    flight marks the scenario's part of a longer capture so)."""
     joined = run.join(("state", "reference", "control"))
+    window = run.manifest.get("window_us")
+    if window is not None:
+        keep = (joined["t_us"] >= int(window[0])) & (joined["t_us"] <= int(window[1]))
+        joined = {k: v[keep] for k, v in joined.items()}
     for topic, name in (("state", "pos"), ("state", "euler"), ("reference", "pos"),
                         ("control", "att_d"), ("control", "u")):
         run.field(topic, name)  # a clear error if an older/newer schema lacks a field
     if joined["t_us"].size == 0:
         raise RunDirError(
-            f"{run.path}: state, reference and control share no t_us "
-            "(expected state stamped k+1 ms beside reference/control stamped k ms)"
+            f"{run.path}: state, reference and control share no t_us"
+            + (f" inside window_us {window}" if window is not None else
+               " (expected state stamped k+1 ms beside reference/control stamped k ms)")
         )
     state, reference, control = joined["state"], joined["reference"], joined["control"]
     e_pos = state["pos"] - reference["pos"]

@@ -159,6 +159,11 @@ class SampleSource(Protocol):
 
     def records(self, t_us: int) -> Mapping[str, bytes]: ...
 
+    # Optional: ``skip(t_us)``, called instead of ``records`` while nobody subscribes.
+
+
+#: Ticks between two checks whether anyone subscribes to the vehicle's topics.
+MATCH_CHECK_TICKS = 50
 
 #: (lag_us, overruns, step_us, speed) of the pacer, for the ``timing`` record.
 TimingProbe = Callable[[], tuple[int, int, float, float]]
@@ -192,6 +197,11 @@ class VehicleSamples:
         """The state before the first tick (the offline run records it too, so that the
         reference and control of the first tick have their state)."""
         return {"state": self.builder.state(t_us)}
+
+    def skip(self, t_us: int) -> None:
+        """A tick nobody listens to: the events it had are dropped, not queued forever."""
+        self._events()
+        self._ticks += 1
 
     def records(self, t_us: int) -> dict[str, bytes]:
         b = self.builder
@@ -257,6 +267,8 @@ class StateBus:
         self._pending_ticks = 0
         self._last_flush_ns = 0
         self._record_size = {t: dt.itemsize for t, dt in wire.RECORDS.items()}
+        self._ticks = 0
+        self._listened = True  # until the first check: never miss the start of a capture
         self._schema = wire.schema_json()
         self._schema_key = wire.zenoh_key(sysid, wire.SCHEMA_TOPIC)
 
@@ -357,10 +369,23 @@ class StateBus:
         """Attachment hook; the bus takes no input from the loop's start of tick."""
 
     def after_tick(self, t_us: int) -> None:
-        """Publish the samples the source has for the tick that ended at ``t_us``."""
+        """Publish the samples the source has for the tick that ended at ``t_us``. While no
+        subscriber is connected (checked every MATCH_CHECK_TICKS ticks) nothing is built nor
+        sent: building the records is most of the bus's cost, and at --speed max it would
+        halve the real-time factor for nobody. Sequence numbers count published samples, so a
+        subscriber that joins later sees no gap."""
         if self.source is None or self._session is None:
             return
-        self.publish(self.source.records(t_us))
+        self._ticks += 1
+        if self._ticks >= MATCH_CHECK_TICKS:
+            self._ticks = 0
+            self._listened = any(p.matching_status.matching for p in self._publishers.values())
+        if self._listened:
+            self.publish(self.source.records(t_us))
+        else:
+            skip = getattr(self.source, "skip", None)
+            if skip is not None:
+                skip(t_us)
 
     def publish(self, records: Mapping[str, bytes]) -> None:
         """Queue one tick's payloads (topic -> whole records) and send them, together with any
