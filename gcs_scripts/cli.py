@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("gcs_scripts.bench", "step cost, real-time factor, pacing lag and bus figures"),
     "router": ("gcs_scripts.router", "a Zenoh router: vehicles on several machines, one bus"),
     "qgc-actions": ("gcs_scripts.qgc_actions", "QGroundControl buttons for the six configurations"),
+    "swarm": ("gcs_scripts.swarm", "several vehicles in a formation, one ground station for all"),
 }
 
 
