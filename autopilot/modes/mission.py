@@ -213,6 +213,10 @@ class MissionRunner:
                    WARNING)
             self._next(t_us, reached=False)
             return
+        if c.landed and cmd == mav.MAV_CMD_NAV_LAND:
+            # already down (a waypoint on the ground before it): the landing is done
+            self._next(t_us)
+            return
         if c.landed and cmd not in (mav.MAV_CMD_NAV_TAKEOFF, MAV_CMD_FOLD,
                                     mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_DO_SET_ACTUATOR,
                                     mav.MAV_CMD_DO_JUMP):

@@ -1,0 +1,286 @@
+"""``morphquad fly``: the paper's square and circle flown over MAVLink, captured and reported.
+
+    morphquad fly square --spawn --speed 20 --out DIR     start a SITL, fly, stop it
+    morphquad fly circle --out DIR                        a vehicle already running (QGC's port)
+    morphquad fly square --spawn --offboard --out DIR     stream setpoints instead of a mission
+    morphquad fly compare --spawn --out DIR               four flights and Tables 5 and 6
+
+The ground-station way: wait until the vehicle is ready, upload the scenario as a mission
+(with the fold command at the square's corners), switch to Mission, arm, follow the progress,
+wait for the landing and the disarm. While it flies, the capture records the tlog and the Zenoh
+streams into DIR; then the report writes the metrics and figures, as ``morphquad sim`` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.controllers import controller_names
+from autopilot.frames import TangentPlane, enu_to_ned, yaw_enu_to_ned
+from autopilot.reference import REF_LEN
+from autopilot.wire import (
+    CONFIG_BY_ID,
+    CONFIG_BY_NAME,
+    EVENT_ARMING,
+    EVENT_MISSION_ITEM,
+    PX4_AUTO_LAND,
+    PX4_MAIN_AUTO,
+)
+from gcs_scripts import tables
+from gcs_scripts.capture import Capture, CaptureError
+from gcs_scripts.missions import Mission, mission_for
+from gcs_scripts.report import write_report
+from gcs_scripts.rundir import RunDirError, open_run, write_json_atomic
+from gcs_scripts.spawn import SpawnedSitl, spawn_sitl
+from gcs_scripts.vehicle_link import FlightError, M, VehicleLink
+from gcs_scripts.zenoh_config import ClientOptions
+from sitl.scenarios import SCENARIOS, Scenario, Segment, WaypointScenario, scenario
+
+COMPARE = "compare"
+#: Offboard setpoints go out every this much simulation time (MAVSDK streams at 20 Hz).
+SETPOINT_PERIOD_S = 0.05
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity, acceleration and yaw.
+POS_VEL_ACC_YAW = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+#: Wall-clock allowance beyond the scenario's own length for the vehicle to get through it.
+SLACK_S = 60.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE])
+    parser.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="ADDRESS",
+                        help="pymavlink address of the vehicle (default %(default)s: listen "
+                             "where a ground station listens)")
+    parser.add_argument("--spawn", action="store_true",
+                        help="start a SITL of our own for the flight and stop it afterwards")
+    parser.add_argument("--speed", default="1",
+                        help="with --spawn: its --speed, 1 (real time, default), N or max")
+    parser.add_argument("--controller", choices=controller_names(), default="st",
+                        help="the vehicle's controller for the flight (CTL_TYPE; default st)")
+    parser.add_argument("--offboard", action="store_true",
+                        help="stream position/velocity/acceleration setpoints in Offboard mode "
+                             "instead of uploading a mission")
+    parser.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
+                        help="the vehicle's Zenoh endpoint (default: the one of its system id "
+                             "on this machine)")
+    parser.add_argument("--out", type=Path, required=True, help="run directory to create")
+    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--timeout", type=float, default=30.0,
+                        help="seconds to wait for the vehicle at each step (default 30)")
+
+
+# --- one flight -------------------------------------------------------------------------------
+
+
+class Flight:
+    """One scenario flown on one vehicle, with its progress line."""
+
+    def __init__(self, link: VehicleLink, scen: Scenario, timeout_s: float) -> None:
+        self.link, self.scen, self.timeout_s = link, scen, timeout_s
+        self.t_armed_s: float | None = None
+        self._shown = 0.0
+
+    def progress(self, step: str) -> None:
+        """One line, rewritten: mission item, configuration, simulated time, tracking error."""
+        now = time.monotonic()
+        if now - self._shown < 0.5:
+            return
+        self._shown = now
+        link = self.link
+        item = getattr(link.last.get("MISSION_CURRENT"), "seq", "-")
+        fold = link.last.get("NAMED_VALUE_FLOAT")
+        config = CONFIG_BY_ID.get(int(fold.value)) if fold is not None else None
+        pos, target = link.last.get("LOCAL_POSITION_NED"), link.last.get(
+            "POSITION_TARGET_LOCAL_NED")
+        error = (math.dist((pos.x, pos.y, pos.z), (target.x, target.y, target.z))
+                 if pos is not None and target is not None else math.nan)
+        elapsed = link.sim_time_s - self.t_armed_s if self.t_armed_s is not None else 0.0
+        print(f"\r  {self.scen.name}: {step:<9} item {item:>2}  "
+              f"arms {config.name if config else 'moving':<6} t {elapsed:6.1f} s  "
+              f"error {error * 100:5.1f} cm ", end="", file=sys.stderr, flush=True)
+
+    def armed_now(self) -> None:
+        self.link.arm()
+        self.t_armed_s = self.link.sim_time_s
+
+    def wait_landed(self) -> None:
+        """Until the vehicle has landed and disarmed itself (PX4's auto-disarm)."""
+        budget = self.scen.duration_s * 2.0 + SLACK_S
+        link = self.link
+        while True:
+            msg = link.recv(0.2)
+            self.progress("flying")
+            if link.sim_time_s - (self.t_armed_s or 0.0) > budget:
+                raise FlightError(f"waiting for the landing: none within {budget:.0f} s of "
+                                  "simulated flight")
+            if (msg is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1
+                    and not msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED):
+                return
+
+    def fly_mission(self, mission: Mission, home: tuple[float, float, float]) -> None:
+        plane = TangentPlane(*home)
+        items = []
+        for it in mission.items:
+            x = y = 0
+            if not math.isnan(it.x):
+                lat, lon, _ = plane.to_global(it.x, it.y, 0.0)
+                x, y = round(lat * 1e7), round(lon * 1e7)
+            items.append((it.command, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, it.params, x, y, it.z))
+        self.link.upload_mission(items, self.timeout_s)
+        self.link.start_mission()
+        self.armed_now()
+        self.wait_landed()
+
+    def fly_offboard(self) -> None:
+        """Stream the scenario's reference as setpoints in simulation time, fold on schedule,
+        then land. The circle is joined from the ground by a 10 s climb to its start."""
+        link, scen = self.link, self.scen
+        lead_s = 0.0
+        if scen.initial.position[2] > 0.0:
+            lead_s = 10.0
+            path = WaypointScenario("lead-in", (0.0, 0.0, 0.0),
+                                    (Segment(scen.initial.position, lead_s, "X"),))
+        buf = np.zeros(REF_LEN)
+
+        def setpoint(t: float) -> None:
+            if t < lead_s:
+                path.reference(t, buf)
+            else:
+                scen.reference(t - lead_s, buf)
+            n, v, a = enu_to_ned(buf[0:3]), enu_to_ned(buf[3:6]), enu_to_ned(buf[6:9])
+            link.conn.mav.set_position_target_local_ned_send(
+                link.time_boot_ms, link.sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_VEL_ACC_YAW,
+                *n, *v, *a, yaw_enu_to_ned(buf[9]), 0.0)
+
+        folds = [(lead_s + t, CONFIG_BY_NAME[c].id) for t, c in scen.fold_schedule]
+        t_sent = -1.0
+        start = link.sim_time_s
+        while link.sim_time_s - start < 1.0:  # PX4 wants setpoints before Offboard
+            link.recv(0.05)
+            setpoint(0.0)
+        link.start_offboard()
+        self.armed_now()
+        end = lead_s + scen.duration_s
+        while (t := link.sim_time_s - self.t_armed_s) < end:
+            link.recv(0.02)
+            if t - t_sent >= SETPOINT_PERIOD_S:
+                setpoint(t + SETPOINT_PERIOD_S)  # where it should be at the next one
+                t_sent = t
+            while folds and t >= folds[0][0]:
+                link.fold(folds.pop(0)[1])
+            self.progress("offboard")
+        link.set_mode(PX4_MAIN_AUTO, PX4_AUTO_LAND)
+        self.wait_landed()
+
+
+def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: float) -> list:
+    """The scenario's part of the capture, from its event stream (exact simulation times)."""
+    events = open_run(out, require=()).stream("event")
+    arming = events[events["kind"] == EVENT_ARMING]
+    armed = arming[arming["value"] == 1.0]
+    if armed.size == 0:
+        raise FlightError("the capture holds no arming event")
+    t_arm = int(armed["t_us"][0])
+    if mission is None:  # offboard: the scenario's reference ran from t_arm + lead
+        start = t_arm + round(lead_s * 1e6)
+        return [start, start + round(duration_s * 1e6)]
+    reached = events[events["kind"] == EVENT_MISSION_ITEM]
+    times = {int(v): int(t) for t, v in zip(reached["t_us"], reached["value"], strict=True)}
+    first, last = mission.window
+    for item in (first, last):
+        if item is not None and item not in times:
+            raise FlightError(f"the capture lacks the completion of mission item {item}")
+    return [t_arm if first is None else times[first], times[last]]
+
+
+def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: Path) -> dict:
+    """Fly one scenario; returns its metrics. Raises FlightError/CaptureError naming the step."""
+    scen = scenario(scenario_name)
+    sitl: SpawnedSitl | None = spawn_sitl(args.speed) if args.spawn else None
+    address = sitl.address if sitl else args.connect
+    link = VehicleLink(address)
+    capture: Capture | None = None
+    try:
+        print(f"{scen.name}/{controller}: connecting to {address} ...", file=sys.stderr)
+        link.connect(args.timeout)
+        home = link.wait_ready(args.timeout)
+        link.set_param("CTL_TYPE", controller_names().index(controller))
+        mission = None if args.offboard else mission_for(scen)
+        for name, value in (mission.params if mission else {}).items():
+            link.set_param(name, value)
+        zenoh = (ClientOptions(connect=tuple(args.zenoh_connect)) if args.zenoh_connect else
+                 ClientOptions(connect=(sitl.zenoh_endpoint,)) if sitl else
+                 ClientOptions.for_sysid(link.sysid))
+        capture = Capture(out, sysid=link.sysid, zenoh_options=zenoh,
+                          mavlink_connection=link.conn, schema_timeout_s=args.timeout,
+                          manifest={"kind": "sitl-flight", "scenario": scen.name,
+                                    "controller": controller, "speed": args.speed,
+                                    "way": "offboard" if args.offboard else "mission"})
+        capture.start()
+        flight = Flight(link, scen, args.timeout)
+        if mission is None:
+            flight.fly_offboard()
+        else:
+            flight.fly_mission(mission, home)
+        print(file=sys.stderr)
+        time.sleep(0.2)  # the last samples in flight on the bus
+        manifest = capture.stop("landed")
+        capture = None
+        lead_s = 10.0 if args.offboard and scen.initial.position[2] > 0 else 0.0
+        manifest["window_us"] = _window_us(out, mission, lead_s, scen.duration_s)
+        write_json_atomic(out / "manifest.json", manifest)
+        return write_report(out, figures=not args.no_figures)
+    finally:
+        if capture is not None:
+            capture.stop("aborted")
+        link.close()
+        if sitl is not None:
+            sitl.stop()
+
+
+def _line(scen: str, controller: str, metrics: dict, out: Path) -> str:
+    return (f"{scen}/{controller}: MSE_position {metrics['mse_position']:.3g}, MSE_attitude "
+            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f} -> {out}")
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from gcs_scripts.sim import fly_to_directory
+    from sitl.config import SimConfig
+
+    if not args.spawn:
+        print("morphquad fly compare: needs --spawn (one fresh vehicle per flight)",
+              file=sys.stderr)
+        return 2
+    flights: dict[str, dict[str, dict]] = {}
+    offline: dict[str, dict[str, dict]] = {}
+    for scen in SCENARIOS:
+        for ctl in (tables.PROPOSED, tables.CLASSICAL):
+            out = args.out / f"{scen}-{ctl}"
+            flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out)
+            print(_line(scen, ctl, metrics, out), file=sys.stderr)
+            _, offline.setdefault(scen, {})[ctl] = fly_to_directory(
+                scen, ctl, args.out / "offline" / f"{scen}-{ctl}", SimConfig(), {},
+                figures=False)
+    sources = {"SITL flight": flights, "offline": offline}
+    text = tables.format_text(sources)
+    (args.out / "comparison.txt").write_text(text + "\n")
+    (args.out / "comparison.md").write_text(tables.format_markdown(sources) + "\n")
+    print(text)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        if args.scenario == COMPARE:
+            return _compare(args)
+        metrics = fly_one(args, args.scenario, args.controller, args.out)
+    except (FlightError, CaptureError, RunDirError) as exc:
+        print(f"\nmorphquad fly: {exc}", file=sys.stderr)
+        return 1
+    print(_line(args.scenario, args.controller, metrics, args.out))
+    return 0
