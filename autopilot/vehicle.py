@@ -35,7 +35,7 @@ Event = tuple[int, int, float, str]  #: (t_us, wire.EVENT_* kind, value, text)
 #: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
 #: reference is below GROUND_REF [m] and not rising) and not moving vertically faster than
 #: GROUND_VZ [m/s].
-GROUND_Z, GROUND_REF, GROUND_VZ = 0.02, 0.05, 0.3
+GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1.
 MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_LEN = 0, 4, 7, 16, 28, 44, 60

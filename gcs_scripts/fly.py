@@ -209,7 +209,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         print(f"{scen.name}/{controller}: connecting to {address} ...", file=sys.stderr)
         link.connect(args.timeout)
         home = link.wait_ready(args.timeout)
-        link.set_param("CTL_TYPE", controller_names().index(controller))
+        link.set_param("CTL_TYPE", controller_names().index(controller), integer=True)
         mission = None if args.offboard else mission_for(scen)
         for name, value in (mission.params if mission else {}).items():
             link.set_param(name, value)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import threading
 import time
 
@@ -131,20 +132,28 @@ class VehicleLink:
         msg = self.last.get("STATUSTEXT")
         return msg.text if msg is not None else ""
 
-    def set_param(self, name: str, value: float, timeout_s: float = 10.0) -> None:
+    def set_param(self, name: str, value: float, integer: bool = False,
+                  timeout_s: float = 10.0) -> None:
         """PARAM_SET, then wait for the PARAM_VALUE that confirms it (a refused value comes
-        back as the old one)."""
+        back as the old one). PX4 carries an INT32 parameter's bytes in the float field
+        ("byte-wise" encoding), so ``integer`` ones are packed and unpacked so."""
+        if integer:
+            raw = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+            kind = M.MAV_PARAM_TYPE_INT32
+        else:
+            raw, kind = float(value), M.MAV_PARAM_TYPE_REAL32
         for _ in range(3):
             with self._lock:
-                self.conn.mav.param_set_send(self.sysid, 1, name.encode(), float(value),
-                                             M.MAV_PARAM_TYPE_REAL32)
+                self.conn.mav.param_set_send(self.sysid, 1, name.encode(), raw, kind)
             try:
                 echo = self.wait_for(f"setting parameter {name}", "PARAM_VALUE", timeout_s / 3,
                                      lambda m: m.param_id == name)
             except FlightError:
                 continue
-            if not math.isclose(echo.param_value, value, rel_tol=1e-6, abs_tol=1e-9):
-                raise FlightError(f"parameter {name} = {value} refused (kept {echo.param_value}): "
+            got = (struct.unpack("<i", struct.pack("<f", echo.param_value))[0]
+                   if echo.param_type == M.MAV_PARAM_TYPE_INT32 else echo.param_value)
+            if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-9):
+                raise FlightError(f"parameter {name} = {value} refused (kept {got}): "
                                   f"{self.last_text()}")
             return
         raise FlightError(f"setting parameter {name}: no PARAM_VALUE")
