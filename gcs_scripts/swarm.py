@@ -553,7 +553,8 @@ def run(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         if swarm.vehicles:
-            outcome = ", ".join(f"{v.spec.sysid}: {v.why_ended()}" for v in swarm.vehicles)
+            outcome = ", ".join(f"{v.spec.label} (pid {v.pid}) {v.why_ended()}"
+                                for v in swarm.vehicles)
             swarm.say(f"morphquad swarm: all stopped ({outcome})")
     return code
 
