@@ -229,6 +229,8 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
             flight.fly_mission(mission, home)
         print(file=sys.stderr)
         time.sleep(0.2)  # the last samples in flight on the bus
+        if sitl is not None:  # ours: it goes first, so that no sample is left in flight
+            sitl.stop()
         manifest = capture.stop("landed")
         capture = None
         lead_s = 10.0 if args.offboard and scen.initial.position[2] > 0 else 0.0
