@@ -201,7 +201,7 @@ def _mavproxy_session() -> list[tuple[str, list[str]]]:
             if line.startswith("MAV> "):
                 steps.append((line.removeprefix("MAV> ").split("  #")[0].strip(), []))
             elif line.strip() and steps and not line.startswith("#"):
-                steps[-1][1].append(line.strip())
+                steps[-1][1].append(" ".join(line.split()))
     return steps
 
 
@@ -226,7 +226,8 @@ def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
                 proc.stdin.write(command + "\n")
                 proc.stdin.flush()
                 end = time.monotonic() + 30
-                while not all(any(e in x for x in out[start:]) for e in expected):
+                while not all(any(e in " ".join(x.split()) for x in out[start:])
+                              for e in expected):
                     assert time.monotonic() < end, (f"'{command}': expected {expected}, got:\n"
                                                     + "".join(out[start:]))
                     time.sleep(0.2)
@@ -234,3 +235,14 @@ def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
         finally:
             proc.kill()
             proc.wait(timeout=10)
+
+
+def test_mavproxy_mode_table_is_the_vehicles_modes() -> None:
+    from autopilot.modes.commander import MODE_NAMES
+
+    text = (ROOT / "docs" / "guides" / "mavproxy.md").read_text()
+    rows = re.findall(r"^\| (\w+) \| `long DO_SET_MODE 1 (\d+) (\d+)` \|", text, re.M)
+    by_name = {name: key for key, name in MODE_NAMES.items()}
+    assert {name for name, _, _ in rows} == set(by_name) - {"Orbit"}  # Orbit: DO_ORBIT only
+    for name, main, sub in rows:
+        assert by_name[name] == (int(main), int(sub)), name
