@@ -522,10 +522,12 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     try:
         cores = os.cpu_count() or 1
-        if args.speed == "1" and len(specs) * CORES_PER_VEHICLE > cores:
-            swarm.say(f"morphquad swarm: note: {len(specs)} vehicles at real time need about "
-                      f"{len(specs) * CORES_PER_VEHICLE:.1f} cores, this machine has {cores}; "
-                      "each vehicle reports its lag and overruns when it stops")
+        speed = parse_speed(args.speed)  # checked by plan()
+        need = len(specs) * CORES_PER_VEHICLE * (speed or 0.0)
+        if need > cores:
+            swarm.say(f"morphquad swarm: note: {len(specs)} vehicles at {speed:g}x need about "
+                      f"{need:.1f} cores, this machine has {cores}: they will lag behind the "
+                      "wall clock (each reports its lag and overruns when it stops)")
         swarm.start()
         try:
             dead = swarm.wait_ready(args.ready_timeout, stop)
