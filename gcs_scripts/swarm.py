@@ -230,7 +230,6 @@ class RunningVehicle:
     local_ports: dict[str, int] = field(default_factory=dict)
     ready: threading.Event = field(default_factory=threading.Event)
     ended: threading.Event = field(default_factory=threading.Event)
-    stop_requested: bool = False
 
     @property
     def pid(self) -> int:
@@ -362,7 +361,6 @@ class Swarm:
         SIGKILL the rest (at once if ``force`` gets set: a second Ctrl-C)."""
         for v in self.vehicles:
             if v.proc.poll() is None:
-                v.stop_requested = True
                 try:
                     v.proc.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
