@@ -323,13 +323,20 @@ class Swarm:
         vehicle.ended.set()
         self.changed.set()
 
-    def wait_ready(self, timeout_s: float, stop: threading.Event) -> RunningVehicle | None:
+    @staticmethod
+    def _ended_normally(v: RunningVehicle, duration_set: bool) -> bool:
+        """Came up and then reached the end of its --duration (a short one, at --speed max,
+        ends a vehicle before the slowest of the others is even up)."""
+        return duration_set and v.ready.is_set() and v.proc.returncode == 0
+
+    def wait_ready(self, timeout_s: float, stop: threading.Event, duration_set: bool = False
+                   ) -> RunningVehicle | None:
         """Wait until every vehicle is up; the first vehicle that ended instead (or None).
         Raises ``SwarmError`` after ``timeout_s``; returns early (None) once ``stop`` is set."""
         deadline = time.monotonic() + timeout_s
         while not stop.is_set():
             for v in self.vehicles:
-                if v.ended.is_set():
+                if v.ended.is_set() and not self._ended_normally(v, duration_set):
                     return v
             if all(v.ready.is_set() for v in self.vehicles):
                 return None
@@ -348,7 +355,7 @@ class Swarm:
         while not stop.is_set():
             ended = [v for v in self.vehicles if v.ended.is_set()]
             for v in ended:
-                if not (duration_set and v.proc.returncode == 0):
+                if not self._ended_normally(v, duration_set):
                     return v
             if len(ended) == len(self.vehicles):
                 return None
@@ -528,7 +535,7 @@ def run(args: argparse.Namespace) -> int:
                       "wall clock (each reports its lag and overruns when it stops)")
         swarm.start()
         try:
-            dead = swarm.wait_ready(args.ready_timeout, stop)
+            dead = swarm.wait_ready(args.ready_timeout, stop, duration_set=args.duration > 0)
         except SwarmError as exc:
             swarm.say(f"morphquad swarm: {exc}; stopping them all")
             return 1

@@ -175,14 +175,15 @@ def test_swarm_killed_outright_leaves_no_vehicle_behind() -> None:
 
 
 def test_duration_ends_every_vehicle_and_the_swarm_cleanly() -> None:
-    gcs, api = free_port_run(1), free_port_run(2)
+    # so short that at --speed max the first vehicle may be done before the last is up
+    gcs, api = free_port_run(1), free_port_run(3)
     done = subprocess.run(
-        [sys.executable, "-m", "gcs_scripts.cli", "swarm", "--count", "2", "--speed", "max",
-         "--duration", "2", "--no-zenoh", "--local-ports", "any", "--gcs", f"127.0.0.1:{gcs}",
+        [sys.executable, "-m", "gcs_scripts.cli", "swarm", "--count", "3", "--speed", "max",
+         "--duration", "0.5", "--no-zenoh", "--local-ports", "any", "--gcs", f"127.0.0.1:{gcs}",
          "--api", f"127.0.0.1:{api}"], capture_output=True, text=True, timeout=180, cwd=ROOT)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.count("stopped (end of --duration) after 2.0 s simulated") == 2
-    assert "vehicle 1: system id 1" in done.stdout and "vehicle 2: system id 2" in done.stdout
+    assert done.stdout.count("stopped (end of --duration) after 0.5 s simulated") == 3
+    assert all(f"vehicle {i}: system id {i}" in done.stdout for i in (1, 2, 3))
 
 
 def _free_instance_pair() -> int:
