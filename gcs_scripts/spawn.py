@@ -54,15 +54,21 @@ class SpawnedSitl:
 
     def stop(self, timeout_s: float = 10.0) -> int:
         """SIGINT (a clean shutdown), then SIGKILL if it does not go; returns its exit code."""
-        p = self.process
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            try:
-                p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=timeout_s)
-        return p.returncode
+        return stop_process(self.process, signal.SIGINT, timeout_s)
+
+
+def stop_process(process: subprocess.Popen, sig: int = signal.SIGTERM,
+                 timeout_s: float = 10.0) -> int:
+    """Stop a process we started, by its pid: ``sig``, then SIGKILL after ``timeout_s``;
+    returns its exit code."""
+    if process.poll() is None:
+        process.send_signal(sig)
+        try:
+            process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=10)
+    return process.returncode
 
 
 def spawn_sitl(speed: str, controller: str | None = None,

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 from _sitl_process import _PORT_LOCK, _USED
 
+from gcs_scripts.spawn import stop_process
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _VEHICLE_LINE = re.compile(r"^vehicle (\d+): system id (\d+), pid (\d+)")
 
@@ -102,14 +104,7 @@ class Spawned:
                 self.changed.wait(min(left, 0.5))
 
     def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 60.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        return self.proc.returncode
+        return stop_process(self.proc, sig, timeout_s)
 
     def output(self) -> str:
         return "\n".join(self.lines)

@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+from gcs_scripts.spawn import stop_process
+
 os.environ.setdefault("MAVLINK20", "1")
 
 _PORT_LOCK = threading.Lock()
@@ -46,14 +48,7 @@ class Sitl:
     lines: list[str] = field(default_factory=list)
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 20.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-        return self.proc.returncode
+        return stop_process(self.proc, sig, timeout)
 
     def output(self) -> str:
         """Everything printed so far (after stop: all of it)."""

@@ -271,31 +271,28 @@ class MavlinkVehicle:
         if msg.type == mavlink.MAV_TYPE_GCS:
             self.commander.gcs_heartbeat(t_us)
 
-    def _command_long(self, link: Link, msg, t_us: int) -> None:
+    def _addressed_command(self, link: Link, msg) -> bool:
+        """Whether a COMMAND_LONG/INT is ours to execute; one for another component of this
+        system is refused with an ACK (never silence), one for another system ignored."""
         if msg.target_system not in (0, self.sysid):
             link.stats.rx_ignored += 1
-            return
+            return False
         if msg.target_component not in (0, mavlink.MAV_COMP_ID_AUTOPILOT1):
             self.commands.ack(link, msg.command,
                               Ack(mavlink.MAV_RESULT_DENIED,
                                   f"Command {msg.command}: no component "
                                   f"{msg.target_component} on system {self.sysid}"),
                               msg.get_srcSystem(), msg.get_srcComponent())
-            return
-        self.commands.command_long(link, msg, t_us)
+            return False
+        return True
+
+    def _command_long(self, link: Link, msg, t_us: int) -> None:
+        if self._addressed_command(link, msg):
+            self.commands.command_long(link, msg, t_us)
 
     def _command_int(self, link: Link, msg, t_us: int) -> None:
-        if msg.target_system not in (0, self.sysid):
-            link.stats.rx_ignored += 1
-            return
-        if msg.target_component not in (0, mavlink.MAV_COMP_ID_AUTOPILOT1):
-            self.commands.ack(link, msg.command,
-                              Ack(mavlink.MAV_RESULT_DENIED,
-                                  f"Command {msg.command}: no component "
-                                  f"{msg.target_component} on system {self.sysid}"),
-                              msg.get_srcSystem(), msg.get_srcComponent())
-            return
-        self.commands.command_int(link, msg, t_us)
+        if self._addressed_command(link, msg):
+            self.commands.command_int(link, msg, t_us)
 
     def _command_cancel(self, link: Link, msg, t_us: int) -> None:
         if self._targets_us(link, msg):
