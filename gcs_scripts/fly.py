@@ -45,8 +45,6 @@ from sitl.scenarios import SCENARIOS, Scenario, Segment, WaypointScenario, scena
 COMPARE = "compare"
 #: Offboard setpoints go out every this much simulation time (MAVSDK streams at 20 Hz).
 SETPOINT_PERIOD_S = 0.05
-#: SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity, acceleration and yaw.
-POS_VEL_ACC_YAW = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 #: Wall-clock allowance beyond the scenario's own length for the vehicle to get through it.
 SLACK_S = 60.0
 
@@ -152,10 +150,8 @@ class Flight:
                 path.reference(t, buf)
             else:
                 scen.reference(t - lead_s, buf)
-            n, v, a = enu_to_ned(buf[0:3]), enu_to_ned(buf[3:6]), enu_to_ned(buf[6:9])
-            link.conn.mav.set_position_target_local_ned_send(
-                link.time_boot_ms, link.sysid, 1, M.MAV_FRAME_LOCAL_NED, POS_VEL_ACC_YAW,
-                *n, *v, *a, yaw_enu_to_ned(buf[9]), 0.0)
+            link.send_position_target(enu_to_ned(buf[0:3]), enu_to_ned(buf[3:6]),
+                                      enu_to_ned(buf[6:9]), yaw_enu_to_ned(buf[9]))
 
         folds = [(lead_s + t, CONFIG_BY_NAME[c].id) for t, c in scen.fold_schedule]
         t_sent = -1.0

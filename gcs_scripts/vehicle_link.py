@@ -181,6 +181,15 @@ class VehicleLink:
             if ack.result != M.MAV_RESULT_ACCEPTED:
                 raise FlightError(f"fold to {config_id} failed: {self.last_text()}")
 
+    def send_position_target(self, pos_ned, vel_ned, acc_ned, yaw_ned: float) -> None:  # noqa: ANN001
+        """An offboard setpoint: SET_POSITION_TARGET_LOCAL_NED with position, velocity,
+        acceleration and yaw (type_mask ignores only the yaw rate)."""
+        with self._lock:
+            self.conn.mav.set_position_target_local_ned_send(
+                self.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED,
+                M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE, *pos_ned, *vel_ned, *acc_ned,
+                yaw_ned, 0.0)
+
     def start_mission(self) -> None:
         self.set_mode(PX4_MAIN_AUTO, 4)  # Mission
 
