@@ -271,7 +271,10 @@ class Swarm:
 
     def say(self, text: str) -> None:
         with self._print_lock:
-            print(text, file=self.out, flush=True)
+            try:
+                print(text, file=self.out, flush=True)
+            except (OSError, ValueError):  # output closed (| head): keep watching the vehicles
+                pass
 
     # lifetime
 
