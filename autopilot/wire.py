@@ -72,6 +72,8 @@ GCS_REMOTE_PORT = 14550  #: telemetry goes here (QGroundControl, MAVProxy listen
 API_REMOTE_BASE = 14540  #: + instance: the API profile (MAVSDK, MAVROS, scripts)
 GCS_LOCAL_BASE, API_LOCAL_BASE = 18570, 14580  #: + instance: the vehicle's own UDP ports
 ZENOH_PORT_BASE = 7447  #: + instance: the vehicle's Zenoh session listens on tcp/127.0.0.1:port
+#: Default home (PX4 SITL's): origin of the local tangent plane, degrees and m AMSL.
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 
 def sysid_of_instance(instance: int) -> int:

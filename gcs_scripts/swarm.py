@@ -42,13 +42,13 @@ from autopilot.frames import TangentPlane
 from autopilot.wire import (
     API_LOCAL_BASE,
     API_REMOTE_BASE,
+    DEFAULT_HOME,
     GCS_LOCAL_BASE,
     GCS_REMOTE_PORT,
     ZENOH_PORT_BASE,
     sysid_of_instance,
 )
 from sitl.pacing import parse_speed
-from sitl.process import DEFAULT_HOME
 from sitl.udp import parse_address
 
 FORMATIONS = ("line", "grid")

@@ -30,15 +30,19 @@ from autopilot.modes import Commander
 from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
 from autopilot.params import PARAM_SPECS, ParamTable
 from autopilot.vehicle import Autopilot
+from autopilot.wire import (
+    API_LOCAL_BASE,
+    API_REMOTE_BASE,
+    DEFAULT_HOME,
+    GCS_LOCAL_BASE,
+    GCS_REMOTE_PORT,
+)
 from sitl.config import load_config
 from sitl.loop import SimLoop
 from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
 from sitl.plant import Plant
 from sitl.udp import MavlinkEndpoint, UdpPort, parse_address
 
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)
-GCS_REMOTE_PORT, API_REMOTE_BASE = 14550, 14540  #: PX4 SITL's remote ports
-GCS_LOCAL_BASE, API_LOCAL_BASE = 18570, 14580  #: PX4 SITL's local ports (+N)
 #: Link-loss timeouts at --speed max are scaled by this many times the measured speed, so
 #: that a burst of speed does not trip them.
 MAX_SPEED_MARGIN = 2.0
