@@ -14,6 +14,7 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from datetime import datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             print("morphquad sim: --seed must be >= 0", file=sys.stderr)
             return 2
-        config = SimConfig(**{**config.__dict__, "seed": args.seed})
+        config = replace(config, seed=args.seed)
     params = dict(args.set)
     what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
     out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
