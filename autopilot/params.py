@@ -96,6 +96,25 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 Listener = Callable[[str, float], None]
 
 
+def parse_assignment(text: str, specs: Iterable[ParamSpec]) -> tuple[str, float]:
+    """``NAME=VALUE`` (a command line's ``--set``) checked against ``specs``; ValueError with
+    the reason when the name is unknown or the value refused."""
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise ValueError(f"{text!r} is not NAME=VALUE")
+    by_name = {s.name: s for s in specs}
+    if name not in by_name:
+        raise ValueError(f"unknown parameter {name!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"{name}: {value!r} is not a number") from None
+    reason = by_name[name].check(number)
+    if reason:
+        raise ValueError(reason)
+    return name, number
+
+
 class ParamTable:
     """An ordered, fixed table of parameters (index 0..N-1 never changes)."""
 

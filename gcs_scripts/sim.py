@@ -20,7 +20,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from autopilot.controllers import controller_names
-from autopilot.params import ParamTable
+from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
 from autopilot.wire import RECORD_VERSION
 from gcs_scripts import tables
 from gcs_scripts.report import write_report
@@ -40,20 +40,10 @@ def package_version() -> str:
 
 
 def _param_assignment(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE")
-    table = ParamTable()
-    if name not in table:
-        raise argparse.ArgumentTypeError(f"unknown parameter {name!r}")
     try:
-        number = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
-    reason = table.spec(name).check(number)
-    if reason:
-        raise argparse.ArgumentTypeError(reason)
-    return name, number
+        return parse_assignment(text, PARAM_SPECS)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

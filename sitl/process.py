@@ -28,7 +28,7 @@ from autopilot.mavlink.params import identity_specs
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
-from autopilot.params import PARAM_SPECS, ParamTable
+from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
 from autopilot.vehicle import Autopilot
 from autopilot.wire import (
     API_LOCAL_BASE,
@@ -176,20 +176,10 @@ class _Options:
 
     @staticmethod
     def _assignment(text: str) -> tuple[str, float]:
-        name, sep, value = text.partition("=")
-        if not sep:
-            raise ValueError(f"--set {text!r} is not NAME=VALUE")
-        specs = {s.name: s for s in (*PARAM_SPECS, *NAV_PARAM_SPECS, *identity_specs(1))}
-        if name not in specs:
-            raise ValueError(f"--set: unknown parameter {name!r}")
         try:
-            number = float(value)
-        except ValueError:
-            raise ValueError(f"--set {name}: {value!r} is not a number") from None
-        reason = specs[name].check(number)
-        if reason:
-            raise ValueError(f"--set: {reason}")
-        return name, number
+            return parse_assignment(text, (*PARAM_SPECS, *NAV_PARAM_SPECS, *identity_specs(1)))
+        except ValueError as exc:
+            raise ValueError(f"--set: {exc}") from None
 
 
 def _link_lines(gcs: UdpPort | None, api: UdpPort | None) -> list[str]:
