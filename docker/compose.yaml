@@ -16,7 +16,7 @@ services:
 
   sitl:
     image: morphquad:latest
-    depends_on: [router]
+    depends_on: [router, capture]   # it resolves "capture" (its API link) when it starts
     command: ["sitl", "--bind", "0.0.0.0",
               "--gcs", "host.docker.internal:14550",
               "--api", "capture:14540",
@@ -30,8 +30,8 @@ services:
 
   capture:
     image: morphquad:latest
-    depends_on: [router, sitl]
-    entrypoint: ["sh", "-c", "exec morphquad capture --out /runs/capture-$$(date +%Y%m%d-%H%M%S) --sysid 1 --mavlink udpin:0.0.0.0:14540 --zenoh-mode client --zenoh-connect tcp/router:7447"]
+    depends_on: [router]
+    entrypoint: ["sh", "-c", "exec morphquad capture --out /runs/capture-$$(date +%Y%m%d-%H%M%S) --sysid 1 --mavlink udpin:0.0.0.0:14540 --zenoh-mode client --zenoh-connect tcp/router:7447 --schema-timeout 120"]
     volumes:
       - runs:/runs
 

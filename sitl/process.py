@@ -17,6 +17,7 @@ import argparse
 import gc
 import math
 import signal
+import socket
 import sys
 import time
 import traceback
@@ -170,9 +171,15 @@ class _Options:
         if text.strip().lower() == "off":
             return None
         try:
-            return parse_address(text)
+            host, port = parse_address(text)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
+        # Resolved once: sendto() with a host name would look it up for every datagram, in
+        # the 1 kHz loop (a compose file names its services so).
+        try:
+            return socket.gethostbyname(host), port
+        except OSError:
+            raise ValueError(f"{name}: cannot resolve host {host!r}") from None
 
     @staticmethod
     def _assignment(text: str) -> tuple[str, float]:

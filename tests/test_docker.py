@@ -90,8 +90,10 @@ def test_compose_file_structure() -> None:
     assert set(services) == {"router", "sitl", "capture"}
     assert services["router"]["build"] == {"context": "..", "dockerfile": "docker/Dockerfile"}
     assert all(s["image"] == "morphquad:latest" for s in services.values())
-    assert set(services["sitl"]["depends_on"]) == {"router"}
-    assert set(services["capture"]["depends_on"]) == {"router", "sitl"}
+    # the vehicle resolves the capture's name for its API link, so the capture starts first
+    # and waits for the vehicle's schema
+    assert set(services["sitl"]["depends_on"]) == {"router", "capture"}
+    assert set(services["capture"]["depends_on"]) == {"router"}
     assert services["capture"]["volumes"] == ["runs:/runs"] and "runs" in doc["volumes"]
     assert "host.docker.internal:host-gateway" in services["sitl"]["extra_hosts"]
 
@@ -110,3 +112,4 @@ def test_every_compose_command_is_accepted_by_morphquad() -> None:
     assert capture.mavlink == f"udpin:0.0.0.0:{API_REMOTE_BASE}"
     assert sitl.gcs == f"host.docker.internal:{GCS_REMOTE_PORT}"
     assert str(capture.out).startswith("/runs/")
+    assert capture.schema_timeout >= 60
