@@ -13,15 +13,24 @@ import sys
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("gcs_scripts.sim", "fly a paper scenario offline, unpaced, into a run directory"),
-    "sitl": ("sitl.process", "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
-    "report": ("gcs_scripts.report", "metrics (eq. 84) and paper-style figures of a run directory"),
-    "capture": ("gcs_scripts.capture", "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
-    "fly": ("gcs_scripts.fly", "fly the paper's square or circle over MAVLink and report it"),
-    "bench": ("gcs_scripts.bench", "step cost, real-time factor, pacing lag and bus figures"),
-    "router": ("gcs_scripts.router", "a Zenoh router: vehicles on several machines, one bus"),
-    "qgc-actions": ("gcs_scripts.qgc_actions", "QGroundControl buttons for the six configurations"),
-    "swarm": ("gcs_scripts.swarm", "several vehicles in a formation, one ground station for all"),
+    "sim": ("gcs_scripts.flights.sim",
+            "fly a paper scenario offline, unpaced, into a run directory"),
+    "sitl": ("sitl.process",
+             "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
+    "report": ("gcs_scripts.report.report",
+               "metrics (eq. 84) and paper-style figures of a run directory"),
+    "capture": ("gcs_scripts.runs.capture",
+                "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
+    "fly": ("gcs_scripts.flights.fly",
+            "fly the paper's square or circle over MAVLink and report it"),
+    "bench": ("gcs_scripts.bench.bench",
+              "step cost, real-time factor, pacing lag and bus figures"),
+    "router": ("gcs_scripts.fleet.router",
+               "a Zenoh router: vehicles on several machines, one bus"),
+    "qgc-actions": ("gcs_scripts.flights.qgc_actions",
+                    "QGroundControl buttons for the six configurations"),
+    "swarm": ("gcs_scripts.fleet.swarm",
+              "several vehicles in a formation, one ground station for all"),
 }
 
 

@@ -8,8 +8,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from gcs_scripts.bench_bus import SyntheticSamples, free_tcp_port, paced
-from gcs_scripts.zenoh_config import ClientOptions
+from gcs_scripts.bench.state_bus import SyntheticSamples, free_tcp_port, paced
+from gcs_scripts.link.zenoh_config import ClientOptions
 from sitl.bus import BusOptions, StateBus
 
 __all__ = ["SyntheticSamples", "free_tcp_port", "free_udp_port", "vehicle_bus", "client_of"]

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 from _sitl_process import _PORT_LOCK, _USED
 
-from gcs_scripts.spawn import stop_process
+from gcs_scripts.fleet.spawn import stop_process
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _VEHICLE_LINE = re.compile(r"^vehicle (\d+): system id (\d+), pid (\d+)")

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot import wire
-from gcs_scripts.rundir import RunWriter
+from gcs_scripts.runs.rundir import RunWriter
 
 TICK_US = 1000
 

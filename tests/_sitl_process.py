@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-from gcs_scripts.spawn import stop_process
+from gcs_scripts.fleet.spawn import stop_process
 
 os.environ.setdefault("MAVLINK20", "1")
 

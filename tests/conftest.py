@@ -18,14 +18,14 @@ class Flight:
     controller: str
     path: Path  #: the run directory
     result: object  #: sitl.offline.OfflineResult
-    metrics: dict  #: gcs_scripts.metrics.compute_metrics of the directory
+    metrics: dict  #: gcs_scripts.report.metrics.compute_metrics of the directory
 
 
 def fly_offline(scenario_name: str, controller: str, out: Path, **kwargs) -> Flight:
     """Fly ``scenario_name`` with ``controller`` through ``run_offline`` into a RunWriter
     directory ``out`` and compute its metrics with the report's own code."""
-    from gcs_scripts.metrics import compute_metrics
-    from gcs_scripts.rundir import RunWriter, open_run
+    from gcs_scripts.report.metrics import compute_metrics
+    from gcs_scripts.runs.rundir import RunWriter, open_run
     from sitl.offline import run_offline
     from sitl.scenarios import scenario
 

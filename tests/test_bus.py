@@ -14,9 +14,9 @@ import zenoh
 from _bus_helpers import SyntheticSamples, client_of, free_tcp_port, vehicle_bus, wait_for
 
 from autopilot import wire
-from gcs_scripts.capture import Capture, fetch_schema
-from gcs_scripts.rundir import open_run
-from gcs_scripts.zenoh_config import open_session
+from gcs_scripts.link.zenoh_config import open_session
+from gcs_scripts.runs.capture import Capture, fetch_schema
+from gcs_scripts.runs.rundir import open_run
 from sitl.bus import (
     BusError,
     BusOptions,
@@ -221,7 +221,7 @@ def test_a_failed_put_is_counted_not_raised() -> None:
 def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> None:
     """The SITL's loop in its own process, unpaced, with the bus: the capture holds every
     sample, and its bytes are those the offline recorder writes for the same ticks."""
-    from gcs_scripts.bench_bus import bench_vehicle, start_bench_vehicle
+    from gcs_scripts.bench.state_bus import bench_vehicle, start_bench_vehicle
     from sitl.offline import Recorder
 
     ticks = 3000

@@ -27,10 +27,10 @@ from _bus_helpers import (
 )
 
 from autopilot import wire
-from gcs_scripts.capture import Capture, CaptureError
-from gcs_scripts.rundir import open_run
-from gcs_scripts.stream_tally import SequenceTally
-from gcs_scripts.tlog import TlogTap, TlogWriter
+from gcs_scripts.link.tlog import TlogTap, TlogWriter
+from gcs_scripts.runs.capture import Capture, CaptureError
+from gcs_scripts.runs.rundir import open_run
+from gcs_scripts.runs.stream_tally import SequenceTally
 from sitl.bus import session_config
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -409,7 +409,7 @@ def test_an_existing_run_is_not_overwritten(tmp_path: Path) -> None:
 
 def test_capture_as_client_of_a_vehicle_that_is_the_router(tmp_path: Path) -> None:
     """--zenoh-mode router on the vehicle, --zenoh-mode client on the tool (no zenohd)."""
-    from gcs_scripts.zenoh_config import ClientOptions
+    from gcs_scripts.link.zenoh_config import ClientOptions
     from sitl.bus import BusOptions, StateBus
 
     port = free_tcp_port()

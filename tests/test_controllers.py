@@ -16,7 +16,7 @@ from autopilot.controllers.kernel import D_ATT
 from autopilot.params import ParamTable
 from autopilot.vehicle import Autopilot
 from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE, RECORDS
-from gcs_scripts.rundir import stream_path
+from gcs_scripts.runs.rundir import stream_path
 from sitl.config import Disturbance, Initial, SimConfig
 from sitl.loop import SimLoop
 from sitl.plant import Plant

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE
-from gcs_scripts.rundir import open_run
+from gcs_scripts.runs.rundir import open_run
 
 SITL_TOLERANCE = {"mse_position": 0.25, "msi": 0.01}
 SPEED = "20"

@@ -179,7 +179,7 @@ def test_shell_command_is_one_morphquad_accepts(where: str, argv: list[str]) -> 
 
         assert not _Options(args).error, f"{where}: {_Options(args).error}"
     elif argv[0] == "swarm":
-        from gcs_scripts.swarm import plan
+        from gcs_scripts.fleet.swarm import plan
 
         assert len(plan(args)) == args.count
 

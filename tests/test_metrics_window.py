@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 from _report_synth import make_run
 
-from gcs_scripts.metrics import compute_metrics
-from gcs_scripts.rundir import RunDirError, open_run
+from gcs_scripts.report.metrics import compute_metrics
+from gcs_scripts.runs.rundir import RunDirError, open_run
 
 
 def test_window_keeps_only_the_samples_inside_it(tmp_path: Path) -> None:

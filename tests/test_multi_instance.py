@@ -23,7 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot import frames, wire  # noqa: E402
-from gcs_scripts.zenoh_config import ClientOptions  # noqa: E402
+from gcs_scripts.link.zenoh_config import ClientOptions  # noqa: E402
 
 M = mavutil.mavlink
 NAN = math.nan

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from autopilot import wire
-from gcs_scripts.rundir import open_run, stream_path
-from gcs_scripts.tables import PAPER
+from gcs_scripts.report.tables import PAPER
+from gcs_scripts.runs.rundir import open_run, stream_path
 from sitl.config import Disturbance, SimConfig
 from sitl.scenarios import CIRCLE, SQUARE
 

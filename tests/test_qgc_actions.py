@@ -6,7 +6,7 @@ from pathlib import Path
 
 from autopilot.wire import CONFIGURATIONS, MAV_CMD_FOLD
 from gcs_scripts.cli import main
-from gcs_scripts.qgc_actions import actions_json
+from gcs_scripts.flights.qgc_actions import actions_json
 
 SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "qgc" / "morphquad-fold.json"
 

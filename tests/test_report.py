@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from _report_synth import make_run, records
 
-from gcs_scripts import tables
 from gcs_scripts.cli import main
-from gcs_scripts.figures import (
+from gcs_scripts.report import tables
+from gcs_scripts.report.figures import (
     COMPARISON_FIGURES,
     FIGURES,
     configuration_segments,
@@ -20,9 +20,9 @@ from gcs_scripts.figures import (
     write_comparison_figures,
     write_figures,
 )
-from gcs_scripts.metrics import compute_metrics, tracking, wrap_pi, write_metrics
-from gcs_scripts.report import collect_results, write_report
-from gcs_scripts.rundir import RunDirError, RunWriter, open_run, stream_path
+from gcs_scripts.report.metrics import compute_metrics, tracking, wrap_pi, write_metrics
+from gcs_scripts.report.report import collect_results, write_report
+from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run, stream_path
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -19,7 +19,7 @@ from _guides_spawn import ROOT, free_port_run, spawned
 from _sitl_process import sitl
 
 from autopilot import wire
-from gcs_scripts.zenoh_config import ClientOptions, open_session
+from gcs_scripts.link.zenoh_config import ClientOptions, open_session
 
 WALL = 60.0
 

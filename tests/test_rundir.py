@@ -15,7 +15,7 @@ import pytest
 from _report_synth import make_run, records
 
 from autopilot import wire
-from gcs_scripts.rundir import (
+from gcs_scripts.runs.rundir import (
     RunDirError,
     RunWriter,
     TruncatedStreamWarning,
@@ -89,7 +89,7 @@ KILLED_WRITER = textwrap.dedent(
     import os, signal, sys
     import numpy as np
     from autopilot import wire
-    from gcs_scripts.rundir import RunWriter
+    from gcs_scripts.runs.rundir import RunWriter
     w = RunWriter(sys.argv[1], {"kind": "capture"}, flush_interval_s=0.0)
     rec = np.zeros(1, wire.RECORDS["state"])
     for k in range(int(sys.argv[2])):

@@ -13,7 +13,7 @@ import pytest
 
 from autopilot import wire
 from gcs_scripts.cli import main
-from gcs_scripts.rundir import stream_path
+from gcs_scripts.runs.rundir import stream_path
 
 
 def sim(*args: str) -> int:

@@ -159,7 +159,7 @@ def test_unpaced_pacer_measures_the_speed() -> None:
 
 
 def test_bench_sitl_measures_a_real_flight() -> None:
-    from gcs_scripts import bench_sitl
+    from gcs_scripts.bench import sitl_process as bench_sitl
 
     assert 0 < bench_sitl.mavlink_us_per_tick(500) < 1e4
     r = bench_sitl.run_sitl("max", 8.0, zenoh=False, offboard=False, instance=95)

@@ -20,7 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot.frames import TangentPlane  # noqa: E402
-from gcs_scripts import swarm as swarm_module  # noqa: E402
+from gcs_scripts.fleet import swarm as swarm_module  # noqa: E402
 from sitl import process  # noqa: E402
 
 WALL = 60.0

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs_scripts.rundir import Run, RunDirError, write_json_atomic
+from gcs_scripts.runs.rundir import Run, RunDirError, write_json_atomic
 
 METRICS_NAME = "metrics.json"
 POSITION_AXES = ("x", "y", "z")

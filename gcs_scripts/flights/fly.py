@@ -32,14 +32,14 @@ from autopilot.wire import (
     PX4_AUTO_LAND,
     PX4_MAIN_AUTO,
 )
-from gcs_scripts import tables
-from gcs_scripts.capture import Capture, CaptureError
-from gcs_scripts.missions import Mission, mission_for
-from gcs_scripts.report import write_report
-from gcs_scripts.rundir import RunDirError, open_run, write_json_atomic
-from gcs_scripts.spawn import SpawnedSitl, spawn_sitl
-from gcs_scripts.vehicle_link import FlightError, M, VehicleLink
-from gcs_scripts.zenoh_config import ClientOptions
+from gcs_scripts.fleet.spawn import SpawnedSitl, spawn_sitl
+from gcs_scripts.flights.missions import Mission, mission_for
+from gcs_scripts.link.vehicle_link import FlightError, M, VehicleLink
+from gcs_scripts.link.zenoh_config import ClientOptions
+from gcs_scripts.report import tables
+from gcs_scripts.report.report import write_report
+from gcs_scripts.runs.capture import Capture, CaptureError
+from gcs_scripts.runs.rundir import RunDirError, open_run, write_json_atomic
 from sitl.scenarios import SCENARIOS, Scenario, Segment, WaypointScenario, scenario
 
 COMPARE = "compare"
@@ -247,7 +247,7 @@ def _line(scen: str, controller: str, metrics: dict, out: Path) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from gcs_scripts.sim import fly_to_directory
+    from gcs_scripts.flights.sim import fly_to_directory
     from sitl.config import SimConfig
 
     if not args.spawn:

@@ -37,10 +37,10 @@ import numpy as np
 import zenoh
 
 from autopilot import wire
-from gcs_scripts.rundir import MANIFEST_NAME, RunDirError, RunWriter
-from gcs_scripts.stream_tally import SequenceTally
-from gcs_scripts.tlog import MavlinkRecorder, TlogTap, TlogWriter
-from gcs_scripts.zenoh_config import (
+from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter
+from gcs_scripts.runs.stream_tally import SequenceTally
+from gcs_scripts.link.tlog import MavlinkRecorder, TlogTap, TlogWriter
+from gcs_scripts.link.zenoh_config import (
     ClientOptions,
     add_zenoh_arguments,
     open_session,
@@ -159,7 +159,7 @@ class Capture:
         self.manifest: dict[str, Any] | None = None
         #: For the topics in ``track_arrivals``: per payload, the sequence number of its last
         #: record and its arrival time (``time.monotonic_ns()`` in Zenoh's callback), for
-        #: latency measurements (``gcs_scripts.bench_bus``).
+        #: latency measurements (``gcs_scripts.bench.state_bus``).
         self.arrivals: dict[str, tuple[array.array, array.array]] = {
             t: (array.array("q"), array.array("q")) for t in self.track_arrivals
         }

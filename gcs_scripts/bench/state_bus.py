@@ -11,7 +11,7 @@ attached, paced at 1 kHz or unpaced; this process captures it with ``Capture``, 
 - samples lost over the run (gaps in the sequence numbers, and published minus captured);
 - the same at ``--speed max``, where the bus coalesces ticks into fewer messages.
 
-``python -m gcs_scripts.bench_bus --duration 600`` is the 10-minute sustained capture.
+``python -m gcs_scripts.bench.state_bus --duration 600`` is the 10-minute sustained capture.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 
 from autopilot import wire
 
-Row = tuple[str, str, str]  #: (figure, value, note), as gcs_scripts.bench prints them
+Row = tuple[str, str, str]  #: (figure, value, note), as gcs_scripts.bench.bench prints them
 
 
 def free_tcp_port() -> int:
@@ -215,7 +215,7 @@ def start_bench_vehicle(
     """Start the child: ``bench_vehicle()`` with the bus on tcp/127.0.0.1:port, flying
     ``duration_s`` simulated seconds at ``speed`` (0: unpaced) once a subscriber is there; its
     JSON summary is the last line of its stdout, its per-tick figures go to ``out`` (npz)."""
-    cmd = [sys.executable, "-m", "gcs_scripts.bench_bus", "--child", "--port", str(port)]
+    cmd = [sys.executable, "-m", "gcs_scripts.bench.state_bus", "--child", "--port", str(port)]
     cmd += ["--duration", str(duration_s), "--speed", str(speed), "--out", str(out)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, **popen)  # type: ignore[call-overload]
 
@@ -223,8 +223,8 @@ def start_bench_vehicle(
 def _measure(duration_s: float, speed: float) -> dict:
     """One run: child loop at ``speed`` (0: unpaced) for ``duration_s`` simulated seconds,
     captured here. Returns the raw figures."""
-    from gcs_scripts.capture import Capture
-    from gcs_scripts.zenoh_config import ClientOptions
+    from gcs_scripts.link.zenoh_config import ClientOptions
+    from gcs_scripts.runs.capture import Capture
 
     port = free_tcp_port()
     with tempfile.TemporaryDirectory(prefix="mq-bench-bus-") as tmp:
@@ -360,7 +360,7 @@ def bus_benchmarks(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m gcs_scripts.bench_bus", description="Zenoh state bus benchmarks"
+        prog="python -m gcs_scripts.bench.state_bus", description="Zenoh state bus benchmarks"
     )
     parser.add_argument("--duration", type=float, help="paced run length [s] (default 20)")
     parser.add_argument("--quick", action="store_true")

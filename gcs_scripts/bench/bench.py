@@ -24,8 +24,8 @@ Figures = dict[str, float]
 
 SECTIONS = {
     "offline": None,  # here
-    "sitl": ("gcs_scripts.bench_sitl", "sitl_benchmarks"),
-    "bus": ("gcs_scripts.bench_bus", "bus_benchmarks"),
+    "sitl": ("gcs_scripts.bench.sitl_process", "sitl_benchmarks"),
+    "bus": ("gcs_scripts.bench.state_bus", "bus_benchmarks"),
 }
 
 

@@ -19,8 +19,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from autopilot import wire
-from gcs_scripts.metrics import Tracking, tracking
-from gcs_scripts.rundir import Run
+from gcs_scripts.report.metrics import Tracking, tracking
+from gcs_scripts.runs.rundir import Run
 
 MAX_POINTS = 4000  #: points drawn per line at most
 DPI = 100

@@ -22,9 +22,9 @@ from pathlib import Path
 from autopilot.controllers import controller_names
 from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
 from autopilot.wire import RECORD_VERSION
-from gcs_scripts import tables
-from gcs_scripts.report import write_report
-from gcs_scripts.rundir import RunDirError, RunWriter, open_run
+from gcs_scripts.report import tables
+from gcs_scripts.report.report import write_report
+from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
 from sitl.config import SimConfig, load_config
 from sitl.offline import OfflineResult, compile_kernels, run_offline
 from sitl.scenarios import SCENARIOS, scenario
@@ -132,7 +132,7 @@ def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dic
     (out / "comparison.md").write_text(tables.format_markdown(sources) + "\n")
     (out / "comparison.json").write_text(json.dumps(tables.comparison_data(sources), indent=1))
     if not args.no_figures:
-        from gcs_scripts.figures import write_comparison_figures
+        from gcs_scripts.report.figures import write_comparison_figures
 
         for scen in SCENARIOS:
             runs = {c: open_run(out / f"{scen}-{c}") for c in (tables.PROPOSED, tables.CLASSICAL)}

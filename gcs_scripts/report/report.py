@@ -16,9 +16,9 @@ import sys
 import warnings
 from collections.abc import Iterable
 
-from gcs_scripts import tables
-from gcs_scripts.metrics import METRICS_NAME, write_metrics
-from gcs_scripts.rundir import Run, RunDirError, open_run, strict_json
+from gcs_scripts.report import tables
+from gcs_scripts.report.metrics import METRICS_NAME, write_metrics
+from gcs_scripts.runs.rundir import Run, RunDirError, open_run, strict_json
 
 FIGURES_DIR = "figures"
 
@@ -29,7 +29,7 @@ def write_report(run_dir: str | os.PathLike, figures: bool = True) -> dict:
     run = open_run(run_dir)
     metrics = write_metrics(run)
     if figures:
-        from gcs_scripts.figures import write_figures  # matplotlib only when drawing
+        from gcs_scripts.report.figures import write_figures  # matplotlib only when drawing
 
         write_figures(run, run.path / FIGURES_DIR)
     return metrics
@@ -104,7 +104,7 @@ def _report(args: argparse.Namespace) -> int:
     figure_count = 0
     others = [open_run(d) for d in args.compare]
     if not args.no_figures:
-        from gcs_scripts.figures import write_comparison_figures, write_figures
+        from gcs_scripts.report.figures import write_comparison_figures, write_figures
 
         figure_count = len(write_figures(run, run.path / FIGURES_DIR))
         if others:
@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m gcs_scripts.report``), same as ``morphquad report``."""
+    """Stand-alone entry (``python -m gcs_scripts.report.report``), same as ``morphquad report``."""
     parser = argparse.ArgumentParser(prog="morphquad report", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))

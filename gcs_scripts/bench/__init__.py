@@ -1,0 +1,1 @@
+"""``morphquad bench`` and its sections (offline loop, SITL process, Zenoh state bus)."""

@@ -1,0 +1,1 @@
+"""Starting vehicles: the one SITL spawner, ``morphquad swarm`` and the Zenoh router."""
