@@ -1,24 +1,17 @@
-"""Shared pieces of the Zenoh bus and capture tests: free ports, loopback options, a publisher
-thread and a wait helper. Every session a test opens is closed by the test."""
+"""Shared pieces of the Zenoh bus and capture tests: loopback options, a publisher thread and a
+wait helper. Every session a test opens is closed by the test."""
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Callable
 
-from gcs_scripts.bench.state_bus import SyntheticSamples, free_tcp_port, paced
+from gcs_scripts.bench.state_bus import SyntheticSamples, paced
 from gcs_scripts.link.zenoh_config import ClientOptions
 from sitl.bus import BusOptions, StateBus
 
-__all__ = ["SyntheticSamples", "free_tcp_port", "free_udp_port", "vehicle_bus", "client_of"]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+__all__ = ["SyntheticSamples", "vehicle_bus", "client_of"]
 
 
 def vehicle_bus(port: int, sysid: int = 1, **kwargs: object) -> StateBus:

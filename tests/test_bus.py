@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from _bus_helpers import SyntheticSamples, client_of, free_tcp_port, vehicle_bus, wait_for
+from _bus_helpers import SyntheticSamples, client_of, vehicle_bus, wait_for
 
 from autopilot import wire
+from gcs_scripts.link.ports import free_port
 from gcs_scripts.link.zenoh_config import open_session
 from gcs_scripts.runs.capture import Capture, fetch_schema
 from gcs_scripts.runs.rundir import open_run
@@ -74,7 +75,7 @@ def test_inconsistent_options_are_refused_with_a_reason() -> None:
 
 
 def test_a_port_in_use_is_a_clear_error_and_leaves_nothing_open() -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     with vehicle_bus(port):
         second = vehicle_bus(port)
         with pytest.raises(BusError, match=r"Address already in use.*--zenoh-listen"):
@@ -107,7 +108,7 @@ def _plain_dtype(layout: dict) -> np.dtype:
 
 def test_the_schema_served_on_the_bus_decodes_every_topic() -> None:
     """A tool that knows only Zenoh and the schema decodes a sample of every topic."""
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     source = SyntheticSamples()
     with vehicle_bus(port) as bus, open_session(client_of(port)) as tool:
         sub = tool.declare_subscriber("morphquad/1/*", zenoh.handlers.FifoChannel(1000))
@@ -146,7 +147,7 @@ def test_the_schema_served_on_the_bus_decodes_every_topic() -> None:
 
 def test_the_schema_is_put_once_at_start_for_tools_already_listening() -> None:
     """A tool that listens before the vehicle starts gets the schema without asking."""
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     tool_options = client_of(port).__class__(listen=(f"tcp/127.0.0.1:{port}",))
     with open_session(tool_options) as tool:
         sub = tool.declare_subscriber("morphquad/7/schema", zenoh.handlers.FifoChannel(10))
@@ -162,7 +163,7 @@ def test_the_schema_is_put_once_at_start_for_tools_already_listening() -> None:
 
 def test_fast_ticks_are_coalesced_into_whole_records_in_order() -> None:
     """Unpaced, several ticks go out per message, always whole records, never reordered."""
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     source = SyntheticSamples()
     payloads: list[bytes] = []
     with vehicle_bus(port) as bus, open_session(client_of(port)) as tool:
@@ -189,7 +190,7 @@ def test_fast_ticks_are_coalesced_into_whole_records_in_order() -> None:
 
 
 def test_the_vehicle_can_wait_for_a_subscriber_before_it_starts() -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     with vehicle_bus(port) as bus:
         assert bus.wait_for_subscriber(0.2) is False  # nobody there
         with open_session(client_of(port)) as tool:
@@ -200,7 +201,7 @@ def test_the_vehicle_can_wait_for_a_subscriber_before_it_starts() -> None:
 
 
 def test_a_failed_put_is_counted_not_raised() -> None:
-    bus = vehicle_bus(free_tcp_port()).open()
+    bus = vehicle_bus(free_port(tcp=True)).open()
     try:
         bus._session.close()  # the transport dies under the loop's feet
         rec = np.zeros(1, wire.RECORDS["state"]).tobytes()
@@ -225,7 +226,7 @@ def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> N
     from sitl.offline import Recorder
 
     ticks = 3000
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     child = start_bench_vehicle(port, ticks * 1e-3, 0.0, tmp_path / "child.npz", cwd=ROOT)
     try:
         with Capture(tmp_path / "run", zenoh_options=client_of(port), schema_timeout_s=60) as cap:

@@ -20,13 +20,12 @@ from _bus_helpers import (
     PacedPublisher,
     SyntheticSamples,
     client_of,
-    free_tcp_port,
-    free_udp_port,
     vehicle_bus,
     wait_for,
 )
 
 from autopilot import wire
+from gcs_scripts.link.ports import free_port
 from gcs_scripts.link.tlog import TlogTap, TlogWriter
 from gcs_scripts.runs.capture import Capture, CaptureError
 from gcs_scripts.runs.rundir import open_run
@@ -65,7 +64,7 @@ def test_tally_counts_gaps_duplicates_restarts_and_wraps() -> None:
 
 def test_capture_of_a_1khz_publisher_has_every_sample(tmp_path: Path) -> None:
     """A few seconds at 1 kHz, paced like the SITL: nothing lost, every value decodes."""
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     out = tmp_path / "run"
     log = io.StringIO()
     with vehicle_bus(port) as bus:
@@ -96,7 +95,7 @@ def test_capture_of_a_1khz_publisher_has_every_sample(tmp_path: Path) -> None:
 
 
 def test_lost_samples_are_found_by_sequence_number_and_reported(tmp_path: Path) -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     log = io.StringIO()
     rec = np.zeros(1, wire.RECORDS["state"])
     skipped = {10, 11, 12, 50}
@@ -123,14 +122,14 @@ def test_lost_samples_are_found_by_sequence_number_and_reported(tmp_path: Path) 
 
 def test_no_vehicle_is_a_clear_error_and_creates_nothing(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cap = Capture(out, zenoh_options=client_of(free_tcp_port()), schema_timeout_s=1.5)
+    cap = Capture(out, zenoh_options=client_of(free_port(tcp=True)), schema_timeout_s=1.5)
     with pytest.raises(CaptureError, match=r"no record schema on morphquad/1/schema.*1.5 s"):
         cap.start()
     assert not out.exists()
 
 
 def test_a_vehicle_with_another_record_layout_is_refused(tmp_path: Path) -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     foreign = dict(wire.schema(), version=99)
     key = wire.zenoh_key(1, wire.SCHEMA_TOPIC)
     config = session_config("peer", [f"tcp/127.0.0.1:{port}"])
@@ -146,7 +145,7 @@ def test_capture_waits_for_a_vehicle_that_starts_later(tmp_path: Path) -> None:
     """The capture is started first (as in a script); the vehicle comes up a moment later."""
     import threading
 
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     ready = threading.Event()
     done = threading.Event()
 
@@ -198,7 +197,7 @@ def _read_tlog(path: Path) -> list:
 def test_tlog_of_a_real_pymavlink_exchange_opens_with_pymavlink(tmp_path: Path) -> None:
     """A vehicle-like pymavlink sender and the capture's GCS heartbeat: both directions are in
     the tlog, which mavutil and mavlogdump.py read as they are."""
-    zport, uport = free_tcp_port(), free_udp_port()
+    zport, uport = free_port(tcp=True), free_port()
     out = tmp_path / "run"
     vehicle = mavutil.mavlink_connection(
         f"udpout:127.0.0.1:{uport}", source_system=1, source_component=1
@@ -263,7 +262,7 @@ def test_tlog_of_a_real_pymavlink_exchange_opens_with_pymavlink(tmp_path: Path) 
 
 def test_tlog_tap_records_an_existing_connection_both_ways(tmp_path: Path) -> None:
     """A mission script's own connection: what it reads and what it sends go to the tlog."""
-    port = free_udp_port()
+    port = free_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1)
     tlog = TlogWriter(tmp_path / "t.tlog")
@@ -304,7 +303,7 @@ def _start_cli(*args: str) -> subprocess.Popen:
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_cli_capture_stops_cleanly_on_a_signal(tmp_path: Path, signum: int) -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     out = tmp_path / "run"
     with vehicle_bus(port) as bus:
         proc = _start_cli("--out", str(out), "--zenoh-connect", f"tcp/127.0.0.1:{port}")
@@ -330,7 +329,7 @@ def test_cli_capture_stops_cleanly_on_a_signal(tmp_path: Path, signum: int) -> N
 
 
 def test_cli_capture_for_a_duration_and_without_a_vehicle(tmp_path: Path) -> None:
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     with vehicle_bus(port):
         proc = _start_cli(
             "--out",
@@ -355,7 +354,7 @@ def test_cli_capture_for_a_duration_and_without_a_vehicle(tmp_path: Path) -> Non
         "--out",
         str(tmp_path / "b"),
         "--zenoh-connect",
-        f"tcp/127.0.0.1:{free_tcp_port()}",
+        f"tcp/127.0.0.1:{free_port(tcp=True)}",
         "--schema-timeout",
         "1",
     )
@@ -373,7 +372,7 @@ def test_cli_capture_for_a_duration_and_without_a_vehicle(tmp_path: Path) -> Non
 def test_a_killed_capture_keeps_what_it_had_written(tmp_path: Path) -> None:
     """SIGKILL gives no chance to clean up: the streams still hold whole records up to about
     the last flush, and the directory is still a run (its provisional manifest)."""
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     out = tmp_path / "run"
     with vehicle_bus(port) as bus:
         proc = _start_cli("--out", str(out), "--zenoh-connect", f"tcp/127.0.0.1:{port}")
@@ -401,7 +400,7 @@ def test_an_existing_run_is_not_overwritten(tmp_path: Path) -> None:
     out.mkdir()
     (out / "manifest.json").write_text("{}")
     # no vehicle on that port: the refusal (not "no record schema") shows it came first
-    cap = Capture(out, zenoh_options=client_of(free_tcp_port()), schema_timeout_s=1)
+    cap = Capture(out, zenoh_options=client_of(free_port(tcp=True)), schema_timeout_s=1)
     with pytest.raises(CaptureError, match="already holds a run"):
         cap.start()
     assert (out / "manifest.json").read_text() == "{}"
@@ -412,7 +411,7 @@ def test_capture_as_client_of_a_vehicle_that_is_the_router(tmp_path: Path) -> No
     from gcs_scripts.link.zenoh_config import ClientOptions
     from sitl.bus import BusOptions, StateBus
 
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     endpoint = f"tcp/127.0.0.1:{port}"
     with StateBus(BusOptions(mode="router", listen=(endpoint,)), sysid=2) as bus:
         client = ClientOptions(mode="client", connect=(endpoint,))

@@ -36,10 +36,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from _guides_spawn import free_port_run, swarm
+from _guides_spawn import swarm
 from _sitl_process import sitl
 
 from gcs_scripts.cli import SUBCOMMANDS
+from gcs_scripts.link.ports import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 GUIDES = sorted((ROOT / "docs" / "guides").glob("*.md"))
@@ -99,7 +100,7 @@ def _vehicles(setup: str) -> Iterator[tuple[dict[str, str], object]]:
     """Start what a block runs against; yield the environment it gets and the runner."""
     argv = shlex.split(setup)
     if argv[0] == "sitl":
-        zport = free_port_run(1, tcp=True)
+        zport = free_port(tcp=True, count=1)
         with sitl(*argv[1:], "--zenoh-listen", f"tcp/127.0.0.1:{zport}", speed="max",
                   zenoh=True) as s:
             yield {"MORPHQUAD_API_PORT": str(s.api), "MORPHQUAD_GCS_PORT": str(s.gcs),

@@ -16,13 +16,13 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 import zenoh
-from _guides_spawn import free_port_run
 from _sitl_process import sitl
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot import frames, wire  # noqa: E402
+from gcs_scripts.link.ports import free_port  # noqa: E402
 from gcs_scripts.link.zenoh_config import ClientOptions  # noqa: E402
 
 M = mavutil.mavlink
@@ -126,7 +126,7 @@ def _fly_mission(api_port: int, sysid: int) -> None:
                                       source_component=190, dialect="common")
     try:
         assert conn.wait_heartbeat(timeout=WALL) is not None
-        origin = frames.TangentPlane(47.397742, 8.545594, 488.0)
+        origin = frames.TangentPlane(*wire.DEFAULT_HOME)
 
         def item(seq: int, command: int, north: float, up: float):
             lat, lon, _ = origin.to_global(0.0, north, 0.0)
@@ -162,8 +162,8 @@ def _fly_mission(api_port: int, sysid: int) -> None:
 
 
 def test_three_instances_are_independent_vehicles() -> None:
-    gcs = free_port_run(1)
-    zport = free_port_run(3, tcp=True)
+    gcs = free_port()
+    zport = free_port(tcp=True, count=3)
     gcs_port = SharedGcsPort(gcs)
     watch = StateWatch()
     with ExitStack() as stack:
@@ -204,4 +204,4 @@ def test_three_instances_are_independent_vehicles() -> None:
                 # and they were running all along: their clocks covered the flight
                 assert watch.t_us[other][1] - watch.t_us[other][0] > 5_000_000
         for i, v in enumerate(vehicles):
-            assert v.proc.poll() is None, f"vehicle {i + 1} ended:\n{v.output()}"
+            assert v.process.poll() is None, f"vehicle {i + 1} ended:\n{v.output()}"

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from _guides_spawn import ROOT, free_port_run, spawned
+from _guides_spawn import ROOT, spawned
 from _sitl_process import sitl
 
 from autopilot import wire
+from gcs_scripts.link.ports import free_port
 from gcs_scripts.link.zenoh_config import ClientOptions, open_session
 
 WALL = 60.0
@@ -33,8 +34,8 @@ def _wait(predicate, what: str, timeout: float = WALL) -> None:
 
 
 def test_two_vehicles_one_router_one_bus(tmp_path: Path) -> None:
-    router_port = free_port_run(1, tcp=True)
-    own_port = free_port_run(1, tcp=True)
+    router_port = free_port(tcp=True, count=1)
+    own_port = free_port(tcp=True, count=1)
     router = f"tcp/127.0.0.1:{router_port}"
     with spawned("router", "--listen", router, ready="morphquad router: listening") as rt, \
             sitl("--zenoh-listen", f"tcp/127.0.0.1:{own_port}", "--zenoh-connect", router,
@@ -91,6 +92,6 @@ def test_two_vehicles_one_router_one_bus(tmp_path: Path) -> None:
             assert len(state) > 1000  # seconds of 1 kHz samples
             assert np.all(np.diff(state["t_us"].astype(np.int64)) > 0)
         for s in (v1, v2, rt):
-            assert s.proc.poll() is None, s.output()
+            assert s.process.poll() is None, s.output()
     assert "Zenoh state bus: client on " + router in v2.output()
     assert "morphquad router: stopped" in rt.output()

@@ -125,7 +125,7 @@ def test_fuzzed_sitl_survives_keeps_flying_and_answers() -> None:
                     time.sleep(0.01)  # let the vehicle's socket drain now and then
         finally:
             sock.close()
-        assert s.proc.poll() is None, s.output()
+        assert s.process.poll() is None, s.output()
         # still answers, and its clock still runs
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{s.gcs_local}", source_system=250,
                                           source_component=190, dialect="common")

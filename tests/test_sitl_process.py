@@ -12,11 +12,12 @@ import sys
 import time
 
 import pytest
-from _sitl_process import free_udp_port, sitl
+from _sitl_process import sitl
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from gcs_scripts.link.ports import free_port  # noqa: E402
 from sitl import pacing, process  # noqa: E402
 
 
@@ -52,7 +53,7 @@ def test_clean_shutdown_on_signals(sig: int) -> None:
 
 
 def test_duration_ends_the_run_and_reports() -> None:
-    gcs, api = free_udp_port(), free_udp_port()
+    gcs, api = free_port(), free_port()
     done = subprocess.run(
         [sys.executable, "-m", "gcs_scripts.cli", "sitl", "--speed", "max", "--duration", "2",
          "--no-zenoh", "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local",
@@ -86,7 +87,7 @@ def test_refused_options_exit_2_with_the_reason(args: list[str], message: str) -
 
 
 def test_port_in_use_is_a_clear_error() -> None:
-    port = free_udp_port()
+    port = free_port()
     import socket
 
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

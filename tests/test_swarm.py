@@ -14,13 +14,15 @@ import sys
 import time
 
 import pytest
-from _guides_spawn import ROOT, free_port_run, pid_alive, swarm, wait_gone
+from _guides_spawn import ROOT, pid_alive, swarm, wait_gone
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from autopilot.frames import TangentPlane  # noqa: E402
+from autopilot.wire import API_LOCAL_BASE, DEFAULT_HOME, GCS_LOCAL_BASE  # noqa: E402
 from gcs_scripts.fleet import swarm as swarm_module  # noqa: E402
+from gcs_scripts.link.ports import free_port, port_is_free  # noqa: E402
 from sitl import process  # noqa: E402
 
 WALL = 60.0
@@ -36,7 +38,7 @@ def test_formation_offsets_and_homes() -> None:
     assert swarm_module.formation_offsets(3, 3.0) == [(0.0, 0.0), (3.0, 0.0), (6.0, 0.0)]
     grid = swarm_module.formation_offsets(5, 2.0, "grid")
     assert grid == [(0.0, 0.0), (2.0, 0.0), (4.0, 0.0), (0.0, 2.0), (2.0, 2.0)]
-    home = (47.397742, 8.545594, 488.0)
+    home = DEFAULT_HOME
     plane = TangentPlane(*home)
     for (east, north), (lat, lon, alt) in zip(grid, swarm_module.slot_homes(home, grid),
                                               strict=True):
@@ -158,7 +160,7 @@ def test_swarm_flies_a_formation_on_one_gcs_port_and_stops_all() -> None:
 def test_swarm_stops_the_others_when_one_dies_and_says_which() -> None:
     with swarm(2) as run:
         os.kill(run.pids[2], signal.SIGKILL)
-        code = run.spawned.proc.wait(timeout=WALL)
+        code = run.spawned.process.wait(timeout=WALL)
     assert code == 1
     assert wait_gone(list(run.pids.values())) == []
     out = run.output()
@@ -169,14 +171,14 @@ def test_swarm_stops_the_others_when_one_dies_and_says_which() -> None:
 
 def test_swarm_killed_outright_leaves_no_vehicle_behind() -> None:
     with swarm(2) as run:
-        run.spawned.proc.kill()
-        run.spawned.proc.wait(timeout=WALL)
+        run.spawned.process.kill()
+        run.spawned.process.wait(timeout=WALL)
         assert wait_gone(list(run.pids.values())) == []
 
 
 def test_duration_ends_every_vehicle_and_the_swarm_cleanly() -> None:
     # so short that at --speed max the first vehicle may be done before the last is up
-    gcs, api = free_port_run(1), free_port_run(3)
+    gcs, api = free_port(), free_port(count=3)
     done = subprocess.run(
         [sys.executable, "-m", "gcs_scripts.cli", "swarm", "--count", "3", "--speed", "max",
          "--duration", "0.5", "--no-zenoh", "--local-ports", "any", "--gcs", f"127.0.0.1:{gcs}",
@@ -189,18 +191,9 @@ def test_duration_ends_every_vehicle_and_the_swarm_cleanly() -> None:
 def _free_instance_pair() -> int:
     """An instance N whose default local ports (and N+1's) are free now."""
     for n in range(120, 250, 2):
-        ports = [18570 + n, 18571 + n, 14580 + n, 14581 + n]
-        free = []
-        for p in ports:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            try:
-                s.bind(("127.0.0.1", p))
-                free.append(True)
-            except OSError:
-                free.append(False)
-            finally:
-                s.close()
-        if all(free):
+        ports = [GCS_LOCAL_BASE + n, GCS_LOCAL_BASE + n + 1, API_LOCAL_BASE + n,
+                 API_LOCAL_BASE + n + 1]
+        if all(port_is_free(p) for p in ports):
             return n
     raise RuntimeError("no free instance pair")
 
@@ -208,8 +201,8 @@ def _free_instance_pair() -> int:
 def test_a_vehicle_that_cannot_start_is_named_and_the_others_stopped() -> None:
     first = _free_instance_pair()
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    blocker.bind(("127.0.0.1", 14580 + first + 1))  # the second vehicle's API port
-    gcs, api = free_port_run(1), free_port_run(2)
+    blocker.bind(("127.0.0.1", API_LOCAL_BASE + first + 1))  # the second vehicle's API port
+    gcs, api = free_port(), free_port(count=2)
     try:
         done = subprocess.run(
             [sys.executable, "-m", "gcs_scripts.cli", "swarm", "--count", "2", "--speed", "max",

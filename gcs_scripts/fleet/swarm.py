@@ -25,17 +25,14 @@ from __future__ import annotations
 
 import argparse
 import collections
-import ctypes
 import math
 import os
-import re
 import signal
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from autopilot.controllers import controller_names
 from autopilot.frames import TangentPlane
@@ -45,21 +42,23 @@ from autopilot.wire import (
     DEFAULT_HOME,
     GCS_LOCAL_BASE,
     GCS_REMOTE_PORT,
+    MAX_INSTANCE,
     ZENOH_PORT_BASE,
     sysid_of_instance,
 )
+from gcs_scripts.fleet.spawn import Sitl
 from sitl.pacing import parse_speed
+from sitl.process import parse_home
 from sitl.udp import parse_address
 
 FORMATIONS = ("line", "grid")
-MAX_INSTANCE = 253  #: system id N+1 must stay within 1..254
 #: CPU share of one vehicle at --speed 1 on the 2-core reference machine (26-36 %,
 #: performance-notes.md); used only to warn that a swarm will not keep real time.
 CORES_PER_VEHICLE = 0.35
 #: Lines of each vehicle's output kept to say why it ended.
 TAIL_LINES = 12
-
-_LISTENING = re.compile(r"^MAVLink (gcs|api) link: .* listening on udp [^ ]+:(\d+)")
+#: How often the swarm looks whether a vehicle came up or ended [s].
+WATCH_INTERVAL_S = 0.1
 
 
 class SwarmError(Exception):
@@ -115,14 +114,10 @@ class VehicleSpec:
 def _parse_home(text: str | None) -> tuple[float, float, float]:
     if text is None:
         return DEFAULT_HOME
-    parts = text.split(",")
     try:
-        lat, lon, alt = (float(p) for p in parts)
-    except ValueError:
-        raise SwarmError(f"--home {text!r} is not LAT,LON,ALT (three numbers)") from None
-    if not (-85 <= lat <= 85 and -180 <= lon <= 180 and -500 <= alt <= 9000):
-        raise SwarmError(f"--home {text!r} out of range (lat +-85, lon +-180, alt -500..9000 m)")
-    return lat, lon, alt
+        return parse_home(text)
+    except ValueError as exc:
+        raise SwarmError(str(exc)) from None
 
 
 def _parse_remote(text: str, name: str) -> tuple[str, int] | None:
@@ -208,52 +203,28 @@ def plan(args: argparse.Namespace) -> list[VehicleSpec]:
 # --- the running vehicles --------------------------------------------------------------------
 
 
-def _die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when the swarm dies, however it dies (Linux), so
-    that a swarm killed outright leaves no vehicle behind."""
-    try:
-        libc = ctypes.CDLL(None)
-        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
 @dataclass
 class RunningVehicle:
-    """A started ``morphquad sitl`` and what it printed."""
+    """A started ``morphquad sitl`` and what it printed after it came up."""
 
     spec: VehicleSpec
-    proc: subprocess.Popen
-    expected: frozenset[str]  #: the start-up lines that say it is up
-    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=TAIL_LINES))
-    seen: set[str] = field(default_factory=set)
-    local_ports: dict[str, int] = field(default_factory=dict)
-    ready: threading.Event = field(default_factory=threading.Event)
-    ended: threading.Event = field(default_factory=threading.Event)
+    sitl: Sitl
+    tail: collections.deque  #: its last lines, start-up lines left out
 
     @property
     def pid(self) -> int:
-        return self.proc.pid
+        return self.sitl.pid
+
+    @property
+    def up(self) -> bool:
+        return self.sitl.ready.is_set()
+
+    @property
+    def ended(self) -> bool:
+        return self.sitl.ended.is_set()
 
     def why_ended(self) -> str:
-        code = self.proc.poll()
-        if code is None:
-            return "still running"
-        if code < 0:
-            try:
-                name = signal.Signals(-code).name
-            except ValueError:
-                name = f"signal {-code}"
-            return f"killed by {name}"
-        return f"exited with code {code}"
-
-
-def _startup_marker(line: str) -> str | None:
-    for marker in ("morphquad sitl: instance", "MAVLink gcs link", "MAVLink api link",
-                   "Zenoh state bus"):
-        if line.startswith(marker):
-            return marker
-    return None
+        return self.sitl.why_ended()
 
 
 class Swarm:
@@ -266,8 +237,7 @@ class Swarm:
         self.verbose = verbose
         self.out = out if out is not None else sys.stdout
         self._print_lock = threading.Lock()
-        self.changed = threading.Event()  #: set when a vehicle ends or is up (wakes the watcher)
-        self._threads: list[threading.Thread] = []
+        self.changed = threading.Event()  #: set on a stop request (wakes the watcher)
 
     def say(self, text: str) -> None:
         with self._print_lock:
@@ -283,54 +253,36 @@ class Swarm:
         kernels, and they do that in parallel)."""
         cwd = os.getcwd()
         for spec in self.specs:
-            expected = {"morphquad sitl: instance"}
-            if spec.gcs is not None:
-                expected.add("MAVLink gcs link")
-            if spec.api is not None:
-                expected.add("MAVLink api link")
-            if "--no-zenoh" not in spec.argv:
-                expected.add("Zenoh state bus")
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "gcs_scripts.cli", "sitl", *spec.argv],
-                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                text=True, bufsize=1, cwd=cwd, process_group=0,
-                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-            self.vehicles.append(RunningVehicle(spec, proc, frozenset(expected)))
-        # readers only after every fork: preexec_fn is not safe while other threads run
-        for vehicle in self.vehicles:
-            t = threading.Thread(target=self._read, args=(vehicle,), daemon=True,
-                                 name=f"swarm-{vehicle.spec.sysid}")
-            t.start()
-            self._threads.append(t)
+            tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
+            sitl = Sitl(spec.argv, on_line=self._line_printer(spec, tail),
+                        keep_lines=TAIL_LINES, cwd=cwd, own_group=True, die_with_parent=True,
+                        read=False)
+            self.vehicles.append(RunningVehicle(spec, sitl, tail))
+        for vehicle in self.vehicles:  # readers only after every fork
+            vehicle.sitl.start_reading()
 
-    def _read(self, vehicle: RunningVehicle) -> None:
-        assert vehicle.proc.stdout is not None
-        prefix = f"[{vehicle.spec.sysid}] "
-        for raw in vehicle.proc.stdout:
-            line = raw.rstrip("\n")
-            vehicle.tail.append(line)
-            if not vehicle.ready.is_set():
-                marker = _startup_marker(line)
-                if marker is not None:
-                    vehicle.seen.add(marker)
-                    m = _LISTENING.match(line)
-                    if m:
-                        vehicle.local_ports[m.group(1)] = int(m.group(2))
-                    if vehicle.expected <= vehicle.seen:
-                        vehicle.ready.set()
-                        self.changed.set()
-                    if not self.verbose:
-                        continue
-            self.say(prefix + line)
-        vehicle.proc.wait()
-        vehicle.ended.set()
-        self.changed.set()
+    def _line_printer(self, spec: VehicleSpec, tail: collections.deque):  # noqa: ANN202
+        """Prints a vehicle's lines with its system id (its start-up lines with ``-v`` only);
+        keeps the others in ``tail``."""
+        prefix = f"[{spec.sysid}] "
+
+        def on_line(line: str, banner: bool) -> None:
+            if not banner:
+                tail.append(line)
+            if self.verbose or not banner:
+                self.say(prefix + line)
+
+        return on_line
 
     @staticmethod
     def _ended_normally(v: RunningVehicle, duration_set: bool) -> bool:
         """Came up and then reached the end of its --duration (a short one, at --speed max,
         ends a vehicle before the slowest of the others is even up)."""
-        return duration_set and v.ready.is_set() and v.proc.returncode == 0
+        return duration_set and v.up and v.sitl.process.returncode == 0
+
+    def _pause(self, seconds: float) -> None:
+        self.changed.wait(seconds)
+        self.changed.clear()
 
     def wait_ready(self, timeout_s: float, stop: threading.Event, duration_set: bool = False
                    ) -> RunningVehicle | None:
@@ -339,60 +291,54 @@ class Swarm:
         deadline = time.monotonic() + timeout_s
         while not stop.is_set():
             for v in self.vehicles:
-                if v.ended.is_set() and not self._ended_normally(v, duration_set):
+                if v.ended and not self._ended_normally(v, duration_set):
                     return v
-            if all(v.ready.is_set() for v in self.vehicles):
+            if all(v.up for v in self.vehicles):
                 return None
             left = deadline - time.monotonic()
             if left <= 0:
-                slow = [v.spec.label for v in self.vehicles if not v.ready.is_set()]
+                slow = [v.spec.label for v in self.vehicles if not v.up]
                 raise SwarmError(f"{', '.join(slow)} not up after {timeout_s:g} s "
                                  "(--ready-timeout)")
-            self.changed.wait(min(left, 0.5))
-            self.changed.clear()
+            self._pause(min(left, WATCH_INTERVAL_S))
         return None
 
     def watch(self, stop: threading.Event, duration_set: bool) -> RunningVehicle | None:
         """Until ``stop`` is set or a vehicle ends: the vehicle that ended by itself, or None
         (stop requested, or with ``--duration`` every vehicle came to its end normally)."""
         while not stop.is_set():
-            ended = [v for v in self.vehicles if v.ended.is_set()]
+            ended = [v for v in self.vehicles if v.ended]
             for v in ended:
                 if not self._ended_normally(v, duration_set):
                     return v
             if len(ended) == len(self.vehicles):
                 return None
-            self.changed.wait(0.5)
-            self.changed.clear()
+            self._pause(WATCH_INTERVAL_S)
         return None
 
     def stop(self, timeout_s: float, force: threading.Event | None = None) -> None:
         """SIGTERM every vehicle still running, wait up to ``timeout_s`` for them all, then
         SIGKILL the rest (at once if ``force`` gets set: a second Ctrl-C)."""
         for v in self.vehicles:
-            if v.proc.poll() is None:
+            if v.sitl.process.poll() is None:
                 try:
-                    v.proc.send_signal(signal.SIGTERM)
+                    v.sitl.process.send_signal(signal.SIGTERM)
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + timeout_s
         for v in self.vehicles:
-            while v.proc.poll() is None and time.monotonic() < deadline:
+            while v.sitl.process.poll() is None and time.monotonic() < deadline:
                 if force is not None and force.is_set():
                     break
-                try:
-                    v.proc.wait(timeout=0.1)
-                except subprocess.TimeoutExpired:
-                    pass
+                v.sitl.ended.wait(0.1)
         for v in self.vehicles:
-            if v.proc.poll() is None:
+            if v.sitl.process.poll() is None:
                 self.say(f"morphquad swarm: {v.spec.label} (pid {v.pid}) did not stop within "
                          f"{timeout_s:g} s: SIGKILL")
-                v.proc.kill()
+                v.sitl.process.kill()
         for v in self.vehicles:
-            v.proc.wait()
-        for t in self._threads:
-            t.join(timeout=2.0)  # the last lines (each vehicle's summary) are printed
+            v.sitl.process.wait()
+            v.sitl.ended.wait(2.0)  # the last lines (each vehicle's summary) are printed
 
     # reports
 
@@ -404,11 +350,11 @@ class Swarm:
         parts = [f"{s.label}: system id {s.sysid}, pid {v.pid}",
                  f"home {lat:.7f},{lon:.7f},{alt:.1f} ({where})"]
         if s.api is not None:
-            local = v.local_ports.get("api")
+            local = v.sitl.local_port("api")
             parts.append(f"API udp {s.api[0]}:{s.api[1]}"
                          + (f" (vehicle listens on {local})" if local else ""))
-        if s.gcs is not None and "gcs" in v.local_ports:
-            parts.append(f"GCS link from udp port {v.local_ports['gcs']}")
+        if s.gcs is not None:
+            parts.append(f"GCS link from udp port {v.sitl.local_port('gcs')}")
         if s.zenoh is not None:
             parts.append(f"Zenoh {s.zenoh}")
         if "--no-zenoh" not in s.argv:
@@ -418,12 +364,10 @@ class Swarm:
     def report_end(self, v: RunningVehicle) -> None:
         """Say which vehicle ended, how, and what it printed last (after its start-up lines,
         which say nothing about why)."""
-        why = v.why_ended() if v.ready.is_set() else f"did not start: {v.why_ended()}"
-        if v.proc.returncode == -signal.SIGKILL:
+        why = v.why_ended() if v.up else f"did not start: {v.why_ended()}"
+        if v.sitl.process.returncode == -signal.SIGKILL:
             why += " (not by the swarm: out of memory, or killed from outside?)"
         lines = list(v.tail)
-        if v.ready.is_set():
-            lines = [line for line in lines if _startup_marker(line) is None]
         head = f"morphquad swarm: {v.spec.label} (system id {v.spec.sysid}, pid {v.pid}) {why}"
         if not lines:
             self.say(head + "; it printed nothing more")

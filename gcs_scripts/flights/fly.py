@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -29,10 +30,11 @@ from autopilot.wire import (
     CONFIG_BY_NAME,
     EVENT_ARMING,
     EVENT_MISSION_ITEM,
+    GCS_REMOTE_PORT,
     PX4_AUTO_LAND,
     PX4_MAIN_AUTO,
 )
-from gcs_scripts.fleet.spawn import SpawnedSitl, spawn_sitl
+from gcs_scripts.fleet.spawn import Sitl, SitlStartError, spawn_sitl
 from gcs_scripts.flights.missions import Mission, mission_for
 from gcs_scripts.link.vehicle_link import FlightError, M, VehicleLink
 from gcs_scripts.link.zenoh_config import ClientOptions
@@ -51,7 +53,8 @@ SLACK_S = 60.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE])
-    parser.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="ADDRESS",
+    parser.add_argument("--connect", default=f"udpin:127.0.0.1:{GCS_REMOTE_PORT}",
+                        metavar="ADDRESS",
                         help="pymavlink address of the vehicle (default %(default)s: listen "
                              "where a ground station listens)")
     parser.add_argument("--spawn", action="store_true",
@@ -197,8 +200,9 @@ def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: fl
 def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: Path) -> dict:
     """Fly one scenario; returns its metrics. Raises FlightError/CaptureError naming the step."""
     scen = scenario(scenario_name)
-    sitl: SpawnedSitl | None = spawn_sitl(args.speed) if args.spawn else None
-    address = sitl.address if sitl else args.connect
+    sitl: Sitl | None = spawn_sitl(args.speed) if args.spawn else None
+    # where the vehicle sends its ground-station telemetry: we listen there
+    address = f"udpin:127.0.0.1:{sitl.remote('gcs')[1]}" if sitl else args.connect
     link = VehicleLink(address)
     capture: Capture | None = None
     try:
@@ -210,7 +214,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         for name, value in (mission.params if mission else {}).items():
             link.set_param(name, value)
         zenoh = (ClientOptions(connect=tuple(args.zenoh_connect)) if args.zenoh_connect else
-                 ClientOptions(connect=(sitl.zenoh_endpoint,)) if sitl else
+                 ClientOptions(connect=tuple(sitl.zenoh_endpoints)) if sitl else
                  ClientOptions.for_sysid(link.sysid))
         capture = Capture(out, sysid=link.sysid, zenoh_options=zenoh,
                           mavlink_connection=link.conn, schema_timeout_s=args.timeout,
@@ -226,7 +230,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         print(file=sys.stderr)
         time.sleep(0.2)  # the last samples in flight on the bus
         if sitl is not None:  # ours: it goes first, so that no sample is left in flight
-            sitl.stop()
+            sitl.stop(signal.SIGINT)
         manifest = capture.stop("landed")
         capture = None
         lead_s = 10.0 if args.offboard and scen.initial.position[2] > 0 else 0.0
@@ -238,7 +242,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
             capture.stop("aborted")
         link.close()
         if sitl is not None:
-            sitl.stop()
+            sitl.stop(signal.SIGINT)
 
 
 def _line(scen: str, controller: str, metrics: dict, out: Path) -> str:
@@ -277,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
         if args.scenario == COMPARE:
             return _compare(args)
         metrics = fly_one(args, args.scenario, args.controller, args.out)
-    except (FlightError, CaptureError, RunDirError) as exc:
+    except (FlightError, CaptureError, RunDirError, SitlStartError) as exc:
         print(f"\nmorphquad fly: {exc}", file=sys.stderr)
         return 1
     print(_line(args.scenario, args.controller, metrics, args.out))
