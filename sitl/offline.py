@@ -9,37 +9,24 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
-from autopilot.params import ParamTable
 from autopilot.vehicle import Autopilot
 from autopilot.wire import (
     CONFIG_BY_NAME,
     EVENT_CRASH,
     EVENT_FOLD_FAILED,
-    PX4_AUTO_MISSION,
-    PX4_MAIN_AUTO,
     TOPICS,
 )
+from sitl.build import scenario_vehicle
 from sitl.config import SimConfig
-from sitl.loop import TICK_US, SimLoop
-from sitl.plant import Plant
+from sitl.loop import TICK_US
 from sitl.samples import SampleBuilder
 from sitl.scenarios import Scenario
 
 Sink = Callable[[str, bytes], None]
 #: Records are handed to the sink in batches of this many ticks.
 _BATCH_TICKS = 1000
-
-
-class ScenarioGuidance:
-    """The scenario's trajectory as the autopilot's reference."""
-
-    def __init__(self, scenario: Scenario) -> None:
-        self.scenario = scenario
-
-    def reference(self, t_us: int, sensors, ref) -> None:  # noqa: ANN001 (Guidance protocol)
-        self.scenario.reference(t_us * 1e-6, ref)
 
 
 class FoldSchedule:
@@ -119,13 +106,10 @@ def compile_kernels() -> float:
     from autopilot.allocation import hover_feasible
     from sitl.scenarios import SQUARE
 
-    plant = Plant(SimConfig(initial=SQUARE.initial))
-    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
-    autopilot.arm()
-    loop = SimLoop(plant, autopilot)
-    loop.tick()
-    hover_feasible(plant.state[16:20], autopilot.airframe)
-    SampleBuilder(plant, autopilot).state(0)
+    vehicle = scenario_vehicle(SQUARE)
+    vehicle.loop.tick()
+    hover_feasible(vehicle.plant.state[16:20], vehicle.autopilot.airframe)
+    vehicle.samples().state(0)
     return time.perf_counter() - t0
 
 
@@ -139,17 +123,11 @@ def run_offline(
 ) -> OfflineResult:
     """Fly ``scenario`` with ``controller``; ``params`` override on-board parameters by name
     (ValueError naming a refused one); ``progress(fraction)`` is called every simulated second."""
-    config = replace(config or SimConfig(), initial=scenario.initial)
-    plant = Plant(config)
-    table = ParamTable()
-    table.update(params or {})
-    autopilot = Autopilot(params=table, controller=controller, sigma0=plant.state[16:20].copy())
-    autopilot.guidance = ScenarioGuidance(scenario)
-    autopilot.mode = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
-    autopilot.arm()
+    vehicle = scenario_vehicle(scenario, controller, config, params)
+    plant, autopilot, loop = vehicle.plant, vehicle.autopilot, vehicle.loop
     schedule = FoldSchedule(scenario, autopilot)
-    loop = SimLoop(plant, autopilot, [schedule])
-    builder = SampleBuilder(plant, autopilot)
+    loop.attachments.append(schedule)
+    builder = vehicle.samples()
     recorder = Recorder(builder, sink) if sink is not None else None
     if recorder is not None:
         loop.attachments.append(recorder)

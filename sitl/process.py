@@ -9,35 +9,48 @@ MAVLink 2 over UDP: telemetry to 127.0.0.1:14550 (ground-station profile) and to
 127.0.0.1:14540+N (API profile), replies to whoever writes, system id N+1, as PX4 SITL. One line
 per link says where to connect. SIGINT / SIGTERM stop it cleanly (sockets and the Zenoh session
 closed, a summary of the pacing printed).
+
+``--status-file PATH`` is the same for programs: one JSON object, written (atomically) when
+the loop starts — ``"state": "running"``, the pid, system id, instance, speed (null: max),
+controller, home, the MAVLink sockets it bound (``mavlink.gcs`` / ``mavlink.api``: ``local``
+and ``remote`` [host, port]), its Zenoh session (mode, listen, connect; null without a bus)
+and the start-up lines it printed (``banner``) — and written again when it stops, with
+``"state": "stopped"`` and the run's ``summary``.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import math
+import os
 import signal
 import socket
 import sys
 import time
 import traceback
+from pathlib import Path
 
 from autopilot.controllers import controller_names
-from autopilot.frames import TangentPlane
 from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
 from autopilot.mavlink.params import identity_specs
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
 from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
-from autopilot.vehicle import Autopilot
 from autopilot.wire import (
     API_LOCAL_BASE,
     API_REMOTE_BASE,
     DEFAULT_HOME,
     GCS_LOCAL_BASE,
     GCS_REMOTE_PORT,
+    MAX_INSTANCE,
+    ZENOH_PORT_BASE,
+    sysid_of_instance,
 )
+from sitl import bus as state_bus
+from sitl.build import mavlink_vehicle
 from sitl.config import load_config
 from sitl.loop import SimLoop
 from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
@@ -81,8 +94,9 @@ class _Stop:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--instance", type=int, default=0, metavar="N",
-                        help="vehicle instance: system id N+1, API port 14540+N, local ports "
-                             "18570+N and 14580+N, Zenoh tcp/127.0.0.1:7447+N (default 0)")
+                        help=f"vehicle instance: system id N+1, API port {API_REMOTE_BASE}+N, "
+                             f"local ports {GCS_LOCAL_BASE}+N and {API_LOCAL_BASE}+N, Zenoh "
+                             f"tcp/127.0.0.1:{ZENOH_PORT_BASE}+N (default 0)")
     parser.add_argument("--speed", default="1", metavar="1|N|max",
                         help="simulated time per wall time: 1 (real time, default), N, or max "
                              "(as fast as possible)")
@@ -112,11 +126,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "only; 0.0.0.0 accepts other machines)")
     parser.add_argument("--duration", type=float, default=0.0, metavar="S",
                         help="stop after S simulated seconds (default 0: run until stopped)")
-    try:
-        from sitl.bus import add_bus_arguments
-    except ImportError:  # a build without the state bus
-        return
-    add_bus_arguments(parser)
+    parser.add_argument("--status-file", type=Path, default=None, metavar="PATH",
+                        help="write a JSON object to PATH when the loop starts (pid, system id, "
+                             "instance, speed, controller, home, the MAVLink and Zenoh "
+                             "endpoints bound) and again when it stops (with the run's summary)")
+    state_bus.add_bus_arguments(parser)
 
 
 class _Options:
@@ -131,25 +145,12 @@ class _Options:
 
     def _parse(self, args: argparse.Namespace) -> None:
         n = args.instance
-        if not 0 <= n <= 253:
-            raise ValueError(f"--instance {n} outside 0..253 (system id N+1 must be 1..254)")
-        self.instance, self.sysid = n, n + 1
+        if not 0 <= n <= MAX_INSTANCE:
+            raise ValueError(f"--instance {n} outside 0..{MAX_INSTANCE} (system id N+1 must be "
+                             f"1..{sysid_of_instance(MAX_INSTANCE)})")
+        self.instance, self.sysid = n, sysid_of_instance(n)
         self.speed = parse_speed(args.speed)
-        if args.home is None:
-            self.home = DEFAULT_HOME
-        else:
-            parts = args.home.split(",")
-            if len(parts) != 3:
-                raise ValueError(f"--home {args.home!r} is not LAT,LON,ALT")
-            try:
-                self.home = tuple(float(p) for p in parts)
-            except ValueError:
-                raise ValueError(f"--home {args.home!r}: not three numbers") from None
-            lat, lon, alt = self.home
-            if not (-85 <= lat <= 85 and -180 <= lon <= 180 and math.isfinite(alt)
-                    and -500 <= alt <= 9000):
-                raise ValueError(f"--home {args.home!r} out of range (lat +-85, lon +-180, "
-                                 "alt -500..9000 m)")
+        self.home = DEFAULT_HOME if args.home is None else parse_home(args.home)
         self.gcs = self._remote(args.gcs, GCS_REMOTE_PORT, "--gcs")
         self.api = self._remote(args.api, API_REMOTE_BASE + n, "--api")
         self.gcs_local = GCS_LOCAL_BASE + n if args.gcs_local is None else args.gcs_local
@@ -163,6 +164,7 @@ class _Options:
         self.duration_us = int(args.duration * 1e6)
         self.config = load_config(args.params)
         self.settings = [self._assignment(text) for text in args.set]
+        self.status_file = getattr(args, "status_file", None)
 
     @staticmethod
     def _remote(text: str | None, default_port: int, name: str) -> tuple[str, int] | None:
@@ -187,6 +189,28 @@ class _Options:
             return parse_assignment(text, (*PARAM_SPECS, *NAV_PARAM_SPECS, *identity_specs(1)))
         except ValueError as exc:
             raise ValueError(f"--set: {exc}") from None
+
+
+def parse_home(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,ALT`` (degrees, m AMSL) -> (lat, lon, alt); ValueError naming ``--home``."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise ValueError(f"--home {text!r} is not LAT,LON,ALT")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--home {text!r}: not three numbers") from None
+    if not (-85 <= lat <= 85 and -180 <= lon <= 180 and math.isfinite(alt)
+            and -500 <= alt <= 9000):
+        raise ValueError(f"--home {text!r} out of range (lat +-85, lon +-180, alt -500..9000 m)")
+    return lat, lon, alt
+
+
+def write_status(path: Path, status: dict) -> None:
+    """The status file, replaced atomically: a reader sees the old object or the new one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(status) + "\n")
+    os.replace(tmp, path)
 
 
 def _link_lines(gcs: UdpPort | None, api: UdpPort | None) -> list[str]:
@@ -214,28 +238,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"morphquad sitl: {opts.error}", file=sys.stderr)
         return 2
     try:
-        from sitl import bus as bus_module
-    except ImportError:
-        bus_module = None
-    bus = None
-    if bus_module is not None:
-        try:
-            bus = bus_module.bus_from_args(args, opts.sysid, opts.instance)
-        except bus_module.BusError as exc:
-            print(f"morphquad sitl: {exc}", file=sys.stderr)
-            return 2
+        bus = state_bus.bus_from_args(args, opts.sysid, opts.instance)
+    except state_bus.BusError as exc:
+        print(f"morphquad sitl: {exc}", file=sys.stderr)
+        return 2
 
     from sitl.offline import compile_kernels
 
     compile_kernels()  # load the compiled kernels before the clock starts
     warm_up_kernels()
 
-    plant = Plant(opts.config)
     params, nav = ParamTable(), nav_params()
-    autopilot = Autopilot(params=params, controller=args.controller,
-                          sigma0=plant.state[16:20].copy())
-    commander = Commander(autopilot, nav, TangentPlane(*opts.home))
-    vehicle = MavlinkVehicle(autopilot, commander, opts.sysid)
+    sim = mavlink_vehicle(opts.config, controller=args.controller, params=params, nav=nav,
+                          home=opts.home, sysid=opts.sysid)
+    plant, autopilot, commander, vehicle = sim.plant, sim.autopilot, sim.commander, sim.mavlink
+    assert commander is not None and vehicle is not None
     for name, value in opts.settings:
         table = next(t for t in (params, nav, vehicle.identity_params) if name in t)
         reason = table.set(name, value)
@@ -266,37 +283,51 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     pacer = Pacer(speed)
-    loop = SimLoop(plant, autopilot, [endpoint])
+    loop = sim.loop
+    loop.attachments.append(endpoint)
     stop = _Stop()
     old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
+    status: dict = {}
     try:
         if bus is not None:
             try:
                 bus.open()
-            except bus_module.BusError as exc:
+            except state_bus.BusError as exc:
                 print(f"morphquad sitl: {exc}", file=sys.stderr)
                 return 2
-            from sitl.samples import SampleBuilder
 
             def timing() -> tuple[int, int, float, float]:
                 return (int(pacer.last_lag_us), pacer.stats.overruns, pacer.last_step_us,
                         float(speed or 0.0))
 
-            bus.attach(bus_module.VehicleSamples(SampleBuilder(plant, autopilot),
-                                                 timing=timing, timing_every=10),
-                       t_us=loop.t_us)
-            loop.attachments.append(bus)
+            sim.publish_on(bus, timing)
         speed_text = "max" if speed is None else f"{speed:g}x"
-        print(f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
-              f"{speed_text}, controller {autopilot.controller_name}, home "
-              f"{opts.home[0]:.6f},{opts.home[1]:.6f},{opts.home[2]:.1f}", flush=True)
-        for line in _link_lines(gcs_port, api_port):
-            print(line, flush=True)
+        banner = [f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
+                  f"{speed_text}, controller {autopilot.controller_name}, home "
+                  f"{opts.home[0]:.6f},{opts.home[1]:.6f},{opts.home[2]:.1f}",
+                  *_link_lines(gcs_port, api_port)]
         if bus is not None:
             where = ", ".join(bus.options.listen or bus.options.connect)
-            print(f"Zenoh state bus: {bus.options.mode} on {where}, keys "
-                  f"morphquad/{opts.sysid}/<topic>", flush=True)
+            banner.append(f"Zenoh state bus: {bus.options.mode} on {where}, keys "
+                          f"morphquad/{opts.sysid}/<topic>")
+        for line in banner:
+            print(line, flush=True)
+        status = {
+            "state": "running", "pid": os.getpid(), "sysid": opts.sysid,
+            "instance": opts.instance, "speed": speed, "controller": autopilot.controller_name,
+            "home": list(opts.home),
+            "mavlink": {name: {"local": list(port.local),
+                               "remote": list(port.remote) if port.remote else None}
+                        for name, port in (("gcs", gcs_port), ("api", api_port))
+                        if port is not None},
+            "zenoh": None if bus is None else {"mode": bus.options.mode,
+                                               "listen": list(bus.options.listen),
+                                               "connect": list(bus.options.connect)},
+            "banner": banner,
+        }
+        if opts.status_file is not None:
+            write_status(opts.status_file, status)
         code = _fly(loop, plant, commander, vehicle, endpoint, pacer, stop, opts)
     finally:
         for s, h in old_handlers.items():
@@ -309,11 +340,18 @@ def run(args: argparse.Namespace) -> int:
     rtf = st.sim_s / st.wall_s if st.wall_s > 0 else 0.0
     why = f"signal {stop.signal}" if stop.signal else "end of --duration" if code == 0 else \
         "errors"
+    rx = sum(lk.stats.rx_messages for lk in vehicle.links)
+    dropped = sum(lk.stats.rx_dropped for lk in vehicle.links)
     print(f"morphquad sitl: stopped ({why}) after {st.sim_s:.1f} s simulated in "
           f"{st.wall_s:.1f} s ({rtf:.1f}x); lag p50 {p50:.0f} us, p99 {p99:.0f} us, max "
           f"{mx:.0f} us; overruns {st.overruns} ({st.ticks_lost} ticks lost); MAVLink in "
-          f"{sum(lk.stats.rx_messages for lk in vehicle.links)} messages, dropped "
-          f"{sum(lk.stats.rx_dropped for lk in vehicle.links)}", flush=True)
+          f"{rx} messages, dropped {dropped}", flush=True)
+    if opts.status_file is not None and status:
+        summary = {"why": why, "exit_code": code, "sim_s": st.sim_s, "wall_s": st.wall_s,
+                   "real_time_factor": rtf, "lag_p50_us": p50, "lag_p99_us": p99,
+                   "lag_max_us": mx, "overruns": st.overruns, "ticks_lost": st.ticks_lost,
+                   "mavlink_rx_messages": rx, "mavlink_rx_dropped": dropped}
+        write_status(opts.status_file, {**status, "state": "stopped", "summary": summary})
     return code
 
 

@@ -17,21 +17,17 @@ from __future__ import annotations
 
 import math
 import os
-import re
+import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass
 
-os.environ.setdefault("MAVLINK20", "1")
-
-Row = tuple[str, str, str]
-
-_SUMMARY = re.compile(
-    r"after ([\d.]+) s simulated in ([\d.]+) s \(([\d.]+)x\); lag p50 (-?\d+) us, p99 (-?\d+) "
-    r"us, max (-?\d+) us; overruns (\d+)")
+from gcs_scripts.bench import Row
+from gcs_scripts.fleet.spawn import Sitl
+from gcs_scripts.link import GCS_COMPONENT
+from gcs_scripts.link.ports import free_port
 
 
 @dataclass
@@ -46,14 +42,6 @@ class RunResult:
     cpu_share: float  #: of one core, over the steady part (NaN if not measured)
     flew: bool  #: the vehicle took off during the run
     telemetry_msgs: int  #: datagrams of telemetry the client received
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -73,8 +61,8 @@ class _Client:
     def __init__(self, gcs: int, api: int, parse: bool) -> None:
         from pymavlink.dialects.v20 import common
 
-        self.m = common
-        self.enc = common.MAVLink(None, 245, 190)
+        self.dialect = common
+        self.enc = common.MAVLink(None, 245, GCS_COMPONENT)
         self.parser = common.MAVLink(None)
         self.parser.robust_parsing = True
         self.parse = parse
@@ -117,7 +105,7 @@ class _Client:
             s.settimeout(0.005)
 
     def fly(self, offboard: bool, until: float) -> None:
-        m = self.m
+        m = self.dialect
         while self.vehicle is None and time.monotonic() < until and not self.stop.is_set():
             self._read()
         nan, sysid = math.nan, self.sysid
@@ -155,32 +143,22 @@ class _Client:
 
 def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
              instance: int = 90) -> RunResult:
-    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client."""
-    gcs, api = _free_port(), _free_port()
-    args = [sys.executable, "-m", "gcs_scripts.cli", "sitl", "--instance", str(instance),
-            "--speed", speed, "--duration", str(duration_s), "--gcs", f"127.0.0.1:{gcs}",
-            "--api", f"127.0.0.1:{api}", "--gcs-local", "0", "--api-local", "0"]
+    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client;
+    the figures are the ones its status file gives when it stops."""
+    gcs, api = free_port(), free_port()
+    args = ["--instance", str(instance), "--speed", speed, "--duration", str(duration_s),
+            "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local", "0",
+            "--api-local", "0"]
     if zenoh:
-        args += ["--zenoh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"]
+        args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(tcp=True)}"]
     else:
         args.append("--no-zenoh")
     client = _Client(gcs, api, parse=speed != "max")
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    ready = threading.Event()
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.append(line)
-            if line.startswith("MAVLink api link"):
-                ready.set()
-        ready.set()
-
-    threading.Thread(target=read, daemon=True).start()
+    sitl = Sitl(args, keep_lines=200)
     cpu = math.nan
+    flyer: threading.Thread | None = None
     try:
-        ready.wait(120)
+        sitl.wait_ready(120)
         speed_f = None if speed == "max" else float(speed)
         wall_expected = duration_s / speed_f if speed_f else duration_s / 20.0
         flyer = threading.Thread(target=client.fly, args=(offboard, time.monotonic() +
@@ -188,35 +166,23 @@ def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
         flyer.start()
         if speed_f is not None and wall_expected > 8:
             time.sleep(3.0)  # past the takeoff
-            c0, w0 = _cpu_seconds(proc.pid), time.monotonic()
+            c0, w0 = _cpu_seconds(sitl.pid), time.monotonic()
             time.sleep(max(1.0, wall_expected - 6.0))
-            if proc.poll() is None:
-                cpu = (_cpu_seconds(proc.pid) - c0) / (time.monotonic() - w0)
-        proc.wait(timeout=wall_expected * 5 + 120)
+            if sitl.process.poll() is None:
+                cpu = (_cpu_seconds(sitl.pid) - c0) / (time.monotonic() - w0)
+        sitl.process.wait(timeout=wall_expected * 5 + 120)
     finally:
         client.stop.set()
-        flyer_thread = locals().get("flyer")
-        if flyer_thread is not None:
-            flyer_thread.join(timeout=5)
+        if flyer is not None:
+            flyer.join(timeout=5)
         client.close()
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(timeout=20)
-    text = "".join(lines)
-    m = _SUMMARY.search(text)
-    if m is None:
-        raise RuntimeError(f"morphquad sitl did not report its run:\n{text}")
-    sim_s, wall_s, rtf, p50, p99, mx, overruns = m.groups()
-    return RunResult(float(sim_s), float(wall_s), float(rtf), float(p50), float(p99), float(mx),
-                     int(overruns), cpu, client.flying, client.datagrams)
-
-
-def _free_tcp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+        sitl.stop(signal.SIGTERM, 20.0)
+    summary = (sitl.status or {}).get("summary")
+    if summary is None:
+        raise RuntimeError(f"morphquad sitl did not report its run:\n{sitl.output()}")
+    return RunResult(summary["sim_s"], summary["wall_s"], summary["real_time_factor"],
+                     summary["lag_p50_us"], summary["lag_p99_us"], summary["lag_max_us"],
+                     summary["overruns"], cpu, client.flying, client.datagrams)
 
 
 def mavlink_us_per_tick(ticks: int = 20000) -> float:
@@ -224,19 +190,13 @@ def mavlink_us_per_tick(ticks: int = 20000) -> float:
     import numpy as np
 
     from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
-    from autopilot.mavlink.vehicle import MavlinkVehicle
-    from autopilot.modes import Commander
-    from autopilot.vehicle import Autopilot
-    from sitl.loop import SimLoop
-    from sitl.plant import Plant
+    from sitl.build import mavlink_vehicle
 
-    plant = Plant()
-    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
-    commander = Commander(autopilot)
-    vehicle = MavlinkVehicle(autopilot, commander)
+    sim = mavlink_vehicle()
+    commander, vehicle, loop = sim.commander, sim.mavlink, sim.loop
+    assert commander is not None and vehicle is not None
     for profile in (GCS_PROFILE, API_PROFILE):
         vehicle.add_link(profile, profile, lambda _data: None)
-    loop = SimLoop(plant, autopilot)
     loop.run_until(100_000)
     commander.takeoff(loop.t_us, None)
     commander.arm(loop.t_us)

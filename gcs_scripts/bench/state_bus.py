@@ -21,7 +21,6 @@ import gc
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,15 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from autopilot import wire
-
-Row = tuple[str, str, str]  #: (figure, value, note), as gcs_scripts.bench.bench prints them
-
-
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from gcs_scripts.bench import Row
+from gcs_scripts.link.ports import free_port
 
 
 class SyntheticSamples:
@@ -62,7 +54,7 @@ class SyntheticSamples:
         rec = self._rec[topic]
         rec["t_us"] = t_us
         rec["seq"] = self.seq[topic]
-        self.seq[topic] = (self.seq[topic] + 1) & 0xFFFFFFFF
+        self.seq[topic] = (self.seq[topic] + 1) % wire.SEQ_MODULUS
         if topic in ("state", "reference"):
             rec["pos"] = self.expected_pos(t_us)
         elif topic == "event":
@@ -110,24 +102,16 @@ WARM_UP_TICKS = 50
 
 
 def bench_vehicle():  # noqa: ANN201 (sitl types imported lazily: `bench` must start fast)
-    """The vehicle the bus benchmark flies: the circle scenario's plant and autopilot, armed,
+    """The vehicle the bus benchmark flies: the circle scenario's vehicle (``sitl.build``),
     after ``WARM_UP_TICKS`` unrecorded ticks (JIT and caches warm). Returns (loop, builder).
     Deterministic: a test rebuilds it to compare a capture with the offline recorder."""
-    from autopilot.vehicle import Autopilot
-    from sitl.config import SimConfig
-    from sitl.loop import TICK_US, SimLoop
-    from sitl.offline import ScenarioGuidance
-    from sitl.plant import Plant
-    from sitl.samples import SampleBuilder
+    from sitl.build import scenario_vehicle
+    from sitl.loop import TICK_US
     from sitl.scenarios import CIRCLE
 
-    plant = Plant(SimConfig(initial=CIRCLE.initial))
-    autopilot = Autopilot(sigma0=plant.state[16:20].copy())
-    autopilot.guidance = ScenarioGuidance(CIRCLE)
-    autopilot.arm()
-    loop = SimLoop(plant, autopilot)
-    loop.run_until(WARM_UP_TICKS * TICK_US)
-    return loop, SampleBuilder(plant, autopilot)
+    vehicle = scenario_vehicle(CIRCLE)
+    vehicle.loop.run_until(WARM_UP_TICKS * TICK_US)
+    return vehicle.loop, vehicle.samples()
 
 
 class _TimedSource:
@@ -136,7 +120,7 @@ class _TimedSource:
     def __init__(self, source: object, ticks: int) -> None:
         self.source = source
         self.cost = np.zeros(ticks + 1, np.int64)
-        self.k = 0
+        self.ticks = 0
 
     def initial(self, t_us: int) -> dict[str, bytes]:
         return self.source.initial(t_us)  # type: ignore[attr-defined]
@@ -144,8 +128,8 @@ class _TimedSource:
     def records(self, t_us: int) -> dict[str, bytes]:
         t0 = time.perf_counter_ns()
         out = self.source.records(t_us)  # type: ignore[attr-defined]
-        self.cost[min(self.k, self.cost.size - 1)] = time.perf_counter_ns() - t0
-        self.k += 1
+        self.cost[min(self.ticks, self.cost.size - 1)] = time.perf_counter_ns() - t0
+        self.ticks += 1
         return out
 
 
@@ -226,7 +210,7 @@ def _measure(duration_s: float, speed: float) -> dict:
     from gcs_scripts.link.zenoh_config import ClientOptions
     from gcs_scripts.runs.capture import Capture
 
-    port = free_tcp_port()
+    port = free_port(tcp=True)
     with tempfile.TemporaryDirectory(prefix="mq-bench-bus-") as tmp:
         npz = Path(tmp) / "child.npz"
         child = start_bench_vehicle(port, duration_s, speed, npz)

@@ -1,0 +1,89 @@
+"""The one place that puts a simulated vehicle together: the plant, its autopilot on the 1 ms
+loop and, for a vehicle flown over MAVLink, its commander (the flight modes, as the
+autopilot's guidance) and its MAVLink component; the Zenoh state bus rides on the loop.
+
+The SITL process, the offline run and the benches all build their vehicle here, so a bench
+measures the vehicle that flies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from autopilot.frames import TangentPlane
+from autopilot.mavlink.vehicle import MavlinkVehicle
+from autopilot.modes import Commander
+from autopilot.modes.settings import nav_params
+from autopilot.params import ParamTable
+from autopilot.vehicle import Autopilot
+from autopilot.wire import DEFAULT_HOME, PX4_AUTO_MISSION, PX4_MAIN_AUTO
+from sitl.bus import StateBus, TimingProbe, VehicleSamples
+from sitl.config import SimConfig
+from sitl.loop import SimLoop
+from sitl.plant import Plant
+from sitl.samples import SampleBuilder
+from sitl.scenarios import Scenario
+
+
+class ScenarioGuidance:
+    """The scenario's trajectory as the autopilot's reference."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+
+    def reference(self, t_us: int, sensors, ref) -> None:  # noqa: ANN001 (Guidance protocol)
+        self.scenario.reference(t_us * 1e-6, ref)
+
+
+@dataclass
+class SimVehicle:
+    """One simulated vehicle on its loop (no attachments yet)."""
+
+    plant: Plant
+    autopilot: Autopilot
+    loop: SimLoop
+    commander: Commander | None = None  #: flown over MAVLink: its flight modes
+    mavlink: MavlinkVehicle | None = None  #: flown over MAVLink: its MAVLink component
+
+    def samples(self) -> SampleBuilder:
+        """A builder of this vehicle's records (state, reference, control, ...)."""
+        return SampleBuilder(self.plant, self.autopilot)
+
+    def publish_on(self, bus: StateBus, timing: TimingProbe | None = None) -> None:
+        """Put the vehicle on the Zenoh state bus: its state now, its records after every tick
+        (and the pacer's ``timing`` every 10 ticks, if given)."""
+        bus.attach(VehicleSamples(self.samples(), timing=timing, timing_every=10),
+                   t_us=self.loop.t_us)
+        self.loop.attachments.append(bus)
+
+
+def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None = None,
+                    params: ParamTable | None = None, nav: ParamTable | None = None,
+                    home: tuple[float, float, float] = DEFAULT_HOME,
+                    sysid: int = 1) -> SimVehicle:
+    """A vehicle flown over MAVLink (``morphquad sitl``): on the ground, disarmed, its
+    commander as the autopilot's guidance, home (the origin of its local frame) at ``home``.
+    ``params`` (on-board) and ``nav`` (flight-mode) parameter tables default to fresh ones."""
+    plant = Plant(config or SimConfig())
+    autopilot = Autopilot(params=params if params is not None else ParamTable(),
+                          controller=controller, sigma0=plant.state[16:20].copy())
+    commander = Commander(autopilot, nav if nav is not None else nav_params(),
+                          TangentPlane(*home))
+    mavlink = MavlinkVehicle(autopilot, commander, sysid)
+    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot), commander, mavlink)
+
+
+def scenario_vehicle(scenario: Scenario, controller: str | None = "st",
+                     config: SimConfig | None = None,
+                     params: dict[str, float] | None = None) -> SimVehicle:
+    """A vehicle that flies ``scenario`` by itself (the offline run): the plant at the
+    scenario's start, its trajectory as the guidance (mode Mission), armed. ``params``
+    override on-board parameters by name (ValueError naming a refused one)."""
+    plant = Plant(replace(config or SimConfig(), initial=scenario.initial))
+    table = ParamTable()
+    table.update(params or {})
+    autopilot = Autopilot(params=table, controller=controller, sigma0=plant.state[16:20].copy())
+    autopilot.guidance = ScenarioGuidance(scenario)
+    autopilot.mode = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
+    autopilot.arm()
+    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot))
