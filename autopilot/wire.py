@@ -76,6 +76,10 @@ ZENOH_PORT_BASE = 7447  #: + instance: the vehicle's Zenoh session listens on tc
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 
+#: Highest vehicle instance: its system id N + 1 must stay a valid MAVLink one (1..254).
+MAX_INSTANCE = 253
+
+
 def sysid_of_instance(instance: int) -> int:
     """Vehicle instance N has MAVLink system id N + 1 (0 is not a valid system id)."""
     return instance + 1
@@ -96,6 +100,10 @@ RECORD_VERSION = 1
 def zenoh_key(sysid: int, topic: str) -> str:
     """Key expression of a topic of vehicle ``sysid``: morphquad/<sysid>/<topic>."""
     return f"{KEY_PREFIX}/{sysid}/{topic}"
+
+
+#: The per-topic sequence number is a uint32: it counts modulo this.
+SEQ_MODULUS = 1 << 32
 
 
 def _record(*fields: tuple) -> np.dtype:

@@ -3,7 +3,8 @@ the plant and the autopilot. One builder serves the Zenoh bus and the offline re
 capture and an offline run hold the same bytes.
 
 Filling a numpy structured record field by field costs about a microsecond a field; these run
-every tick, so each record is a preallocated byte buffer with float64 views onto its fields.
+every tick, so each record is a preallocated byte buffer with float64 views onto its fields and
+``struct`` packers for the rest, all derived from the layouts (no offset is written here).
 """
 
 from __future__ import annotations
@@ -13,13 +14,26 @@ import struct
 import numpy as np
 
 from autopilot.vehicle import Autopilot
-from autopilot.wire import RECORDS
+from autopilot.wire import RECORDS, SEQ_MODULUS
 from sitl.plant import Plant
 
-_HEADER = struct.Struct("<QI")  # t_us, seq: the start of every record
-
-
 RECORDS_OFFSETS = {t: {n: dt.fields[n][1] for n in dt.names} for t, dt in RECORDS.items()}
+#: struct codes of the little-endian field types the records use
+_CODES = {"<u8": "Q", "<u4": "I", "<u2": "H", "|u1": "B", "<i8": "q", "<f8": "d", "<f4": "f"}
+
+
+def packer(topic: str, *names: str) -> struct.Struct:
+    """A ``struct`` of the consecutive fields ``names`` of ``topic``'s record."""
+    dt, codes = RECORDS[topic], ["<"]
+    for name in names:
+        ft = dt.fields[name][0]
+        base = ft.base if ft.subdtype else ft
+        code = f"{base.itemsize}s" if base.kind == "S" else _CODES[base.str]
+        codes.append(code * int(np.prod(ft.shape)))
+    return struct.Struct("".join(codes))
+
+
+_HEADER = packer("state", "t_us", "seq")  # the start of every record
 
 
 class _Record:
@@ -30,14 +44,19 @@ class _Record:
         self.mem = memoryview(self.buf)  # type: ignore[arg-type]
         self.seq = 0
 
-    def floats(self, first_field: str, count: int) -> np.ndarray:
-        """A float64 view of ``count`` values starting at ``first_field``."""
-        offset = RECORDS_OFFSETS[self.topic][first_field]
-        return self.buf[offset: offset + 8 * count].view("<f8")
+    def floats(self, first_field: str, last_field: str) -> np.ndarray:
+        """A float64 view of the fields from ``first_field`` to ``last_field`` (all float64)."""
+        dt = RECORDS[self.topic]
+        start = RECORDS_OFFSETS[self.topic][first_field]
+        end = RECORDS_OFFSETS[self.topic][last_field] + dt.fields[last_field][0].itemsize
+        return self.buf[start:end].view("<f8")
+
+    def offset(self, field: str) -> int:
+        return RECORDS_OFFSETS[self.topic][field]
 
     def stamp(self, t_us: int) -> None:
         _HEADER.pack_into(self.mem, 0, t_us, self.seq)
-        self.seq = (self.seq + 1) & 0xFFFFFFFF
+        self.seq = (self.seq + 1) % SEQ_MODULUS
 
     def bytes(self) -> bytes:
         return self.buf.tobytes()
@@ -49,19 +68,22 @@ class SampleBuilder:
     def __init__(self, plant: Plant, autopilot: Autopilot) -> None:
         self.plant, self.autopilot = plant, autopilot
         self._state = _Record("state")
-        self._state_f = self._state.floats("pos", 20)
+        self._state_f = self._state.floats("pos", "omega")
         self._ref = _Record("reference")
-        self._ref_f = self._ref.floats("pos", 15)
-        self._ref_tail = RECORDS_OFFSETS["reference"]["config"]
+        self._ref_f = self._ref.floats("pos", "sigma")
+        self._ref_tail = self._ref.offset("config")  # config, mode, sub_mode: one byte each
         self._ctl = _Record("control")
-        self._ctl_f = self._ctl.floats("u", 17)
-        self._ctl_sat = RECORDS_OFFSETS["control"]["saturation"]
+        self._ctl_f = self._ctl.floats("u", "servo_v")
+        self._ctl_sat = self._ctl.offset("saturation")
         self._est = _Record("estimate")
-        self._est_f = self._est.floats("correction", 12)
+        self._est_f = self._est.floats("correction", "integral")
         self._timing = _Record("timing")
-        self._timing_tail = struct.Struct("<qIff")
+        self._timing_tail = packer("timing", "lag_us", "overruns", "step_us", "speed")
+        self._timing_at = self._timing.offset("lag_us")
         self._event = _Record("event")
-        self._event_tail = struct.Struct("<Hd64s")
+        self._event_tail = packer("event", "kind", "value", "text")
+        self._event_at = self._event.offset("kind")
+        self._text_len = RECORDS["event"].fields["text"][0].itemsize
 
     def state(self, t_us: int) -> bytes:
         """The plant's state, stamped ``t_us`` (the time it holds)."""
@@ -103,12 +125,13 @@ class SampleBuilder:
         return self._est.bytes()
 
     def timing(self, t_us: int, lag_us: int, overruns: int, step_us: float, speed: float) -> bytes:
-        self._timing_tail.pack_into(self._timing.mem, 12, lag_us, overruns, step_us, speed)
+        self._timing_tail.pack_into(self._timing.mem, self._timing_at, lag_us, overruns, step_us,
+                                    speed)
         self._timing.stamp(t_us)
         return self._timing.bytes()
 
     def event(self, t_us: int, kind: int, value: float, text: str) -> bytes:
-        raw = text.encode("ascii", "replace")[:64]
-        self._event_tail.pack_into(self._event.mem, 12, kind, value, raw)
+        raw = text.encode("ascii", "replace")[: self._text_len]
+        self._event_tail.pack_into(self._event.mem, self._event_at, kind, value, raw)
         self._event.stamp(t_us)
         return self._event.bytes()

@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-_WRAP = 1 << 32
-_HALF = 1 << 31
+from autopilot.wire import SEQ_MODULUS
+
+_HALF = SEQ_MODULUS // 2
 #: Gaps kept in detail (the totals are always complete).
 MAX_GAPS_KEPT = 100
 
@@ -53,7 +54,7 @@ class SequenceTally:
         prev = np.empty_like(s)
         prev[1:] = s[:-1]
         prev[0] = s[0] - 1 if self.last_seq is None else self.last_seq
-        step = (s - prev) % _WRAP  # uint32 sequences wrap after 2^32 samples
+        step = (s - prev) % SEQ_MODULUS  # uint32 sequences wrap
         lost_here = 0
         odd = np.flatnonzero(step != 1)
         for i in odd:
