@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 
 from autopilot import wire
-from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter
+from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter, check_schema
 from gcs_scripts.runs.stream_tally import SequenceTally
 from gcs_scripts.link.tlog import MavlinkRecorder, TlogTap, TlogWriter
 from gcs_scripts.link.zenoh_config import (
@@ -99,20 +99,6 @@ def fetch_schema(
                 return decode(reply.ok.payload.to_bytes())
         # No queryable reachable yet: get() returns at once, so do not spin.
         time.sleep(max(0.0, 0.1 - (time.monotonic() - t_try)))
-
-
-def _check_schema(schema: Any, sysid: int) -> dict[str, np.dtype]:
-    """The dtypes of the vehicle's schema, if it is the layout this capture writes."""
-    if not isinstance(schema, dict) or "topics" not in schema:
-        raise CaptureError(f"vehicle {sysid} sent something that is not a record schema")
-    ours = wire.schema()
-    if schema != ours:
-        raise CaptureError(
-            f"vehicle {sysid} publishes record version {schema.get('version')!r} with a layout "
-            f"that differs from this morphquad's (version {ours['version']}); capture with "
-            "the morphquad release the vehicle runs"
-        )
-    return {t: wire.dtype_from_schema(layout) for t, layout in schema["topics"].items()}
 
 
 class Capture:
@@ -177,6 +163,7 @@ class Capture:
         self._subscriber: zenoh.Subscriber | None = None  # kept: a dropped one may undeclare
         self._writer: RunWriter | None = None
         self._dtypes: dict[str, np.dtype] = {}
+        self._schema: dict = {}
         self._thread: threading.Thread | None = None
         self._recorder: MavlinkRecorder | None = None
         self._tap: TlogTap | None = None
@@ -228,12 +215,18 @@ class Capture:
         schema = fetch_schema(
             self._session, self.sysid, self.schema_timeout_s, self._stop, self._schema_box
         )
-        self._dtypes = _check_schema(schema, self.sysid)
+        try:
+            self._dtypes = check_schema(schema, f"the schema of vehicle {self.sysid}")
+        except RunDirError as exc:
+            raise CaptureError(f"{exc}; capture with the morphquad release the vehicle runs"
+                               ) from None
+        self._schema = schema
         self.tallies = {t: SequenceTally() for t in self._dtypes}
         self._started_wall = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
         self._t0 = time.monotonic()
         try:
-            self._writer = RunWriter(self.out, manifest=self._manifest("running"))
+            self._writer = RunWriter(self.out, manifest=self._manifest("running"),
+                                     schema=self._schema)
         except (RunDirError, OSError) as exc:
             raise CaptureError(f"cannot create the run directory: {exc}") from None
         if self.mavlink:
@@ -474,8 +467,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.sysid < 1 or args.sysid > 254:
-        print(f"morphquad capture: --sysid must be 1..254, got {args.sysid}", file=sys.stderr)
+    highest = wire.sysid_of_instance(wire.MAX_INSTANCE)
+    if not 1 <= args.sysid <= highest:
+        print(f"morphquad capture: --sysid must be 1..{highest}, got {args.sysid}",
+              file=sys.stderr)
         return 2
     if args.duration is not None and not args.duration > 0:
         print("morphquad capture: --duration must be > 0", file=sys.stderr)

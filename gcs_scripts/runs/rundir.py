@@ -1,5 +1,6 @@
-"""Run directories (docs/run-directory.md): the reader the report uses and the writer that the
-offline run and the capture share.
+"""Run directories (docs/run-directory.md): the reader the report uses, the writer that the
+offline run and the capture share, and the one check of a record schema (``check_schema``)
+that both apply, to a directory's ``schema.json`` and to the schema a vehicle serves.
 
 The reader decodes every stream with the directory's own ``schema.json``, never with the
 in-process ``autopilot.wire.RECORDS``: a capture made by an older or newer writer is read by the
@@ -56,8 +57,12 @@ def _read_json(path: Path, what: str) -> Any:
         raise RunDirError(f"{path}: {what} is not valid JSON ({exc})") from None
 
 
-def _dtypes_from_schema(schema: Any, path: Path) -> dict[str, np.dtype]:
-    """Validate a schema document and build one dtype per topic from it."""
+def check_schema(schema: Any, where: str | os.PathLike) -> dict[str, np.dtype]:
+    """The dtype of each topic of a record schema (``autopilot.wire.schema()``'s layout), if
+    it is one this reader decodes: a known record version, little-endian, every topic's layout
+    well formed and starting with ``t_us`` and ``seq``. ``RunDirError`` naming ``where`` and
+    the rule broken otherwise."""
+    path = where
     if not isinstance(schema, dict) or "version" not in schema or "topics" not in schema:
         raise RunDirError(f"{path}: not a record schema (needs 'version' and 'topics')")
     version = schema["version"]
@@ -77,8 +82,9 @@ def _dtypes_from_schema(schema: Any, path: Path) -> dict[str, np.dtype]:
             dt = wire.dtype_from_schema(layout)
         except (KeyError, TypeError, ValueError) as exc:
             raise RunDirError(f"{path}: bad layout of topic {topic!r}: {exc}") from None
-        if "t_us" not in (dt.names or ()):
-            raise RunDirError(f"{path}: topic {topic!r} has no 't_us' field")
+        for name in ("t_us", "seq"):
+            if name not in (dt.names or ()):
+                raise RunDirError(f"{path}: topic {topic!r} has no {name!r} field")
         dtypes[topic] = dt
     return dtypes
 
@@ -200,7 +206,7 @@ def open_run(path: str | os.PathLike, require: Iterable[str] = REPORT_TOPICS) ->
     if not isinstance(manifest, dict):
         raise RunDirError(f"{root / MANIFEST_NAME}: the manifest must be a JSON object")
     schema = _read_json(root / SCHEMA_NAME, "record schema")
-    run = Run(root, manifest, schema, _dtypes_from_schema(schema, root / SCHEMA_NAME))
+    run = Run(root, manifest, schema, check_schema(schema, root / SCHEMA_NAME))
     for topic in require:
         run.stream(topic)
     return run
@@ -256,7 +262,9 @@ class RunWriter:
     the manifest that makes the directory a run directory.
 
     ``manifest`` given at construction is written at once marked ``"complete": false`` so that
-    even a run killed before ``close`` can be reported.
+    even a run killed before ``close`` can be reported. ``schema`` is the layout of the records
+    written (default: this morphquad's, ``autopilot.wire.schema()``; a capture gives the one
+    the vehicle serves); it goes into ``schema.json``.
     """
 
     def __init__(
@@ -264,6 +272,7 @@ class RunWriter:
         path: str | os.PathLike,
         manifest: dict | None = None,
         *,
+        schema: dict | None = None,
         chunk_bytes: int = 1 << 20,
         flush_interval_s: float = 0.5,
     ) -> None:
@@ -274,14 +283,16 @@ class RunWriter:
             raise RunDirError(f"{self.path}: already holds a run; choose a new directory")
         (self.path / STREAMS_DIR).mkdir(parents=True, exist_ok=True)
         self._created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
-        write_json_atomic(self.path / SCHEMA_NAME, wire.schema())
-        self._size = {t: dt.itemsize for t, dt in wire.RECORDS.items()}
-        self._dtype = dict(wire.RECORDS)
+        schema = wire.schema() if schema is None else schema
+        self._dtype = check_schema(schema, self.path / SCHEMA_NAME)
+        self._version = schema["version"]
+        write_json_atomic(self.path / SCHEMA_NAME, schema)
+        self._size = {t: dt.itemsize for t, dt in self._dtype.items()}
         # Unbuffered files: our own chunks are the buffer, so each write() is whole records.
-        self._files = {t: open(stream_path(self.path, t), "ab", buffering=0) for t in wire.TOPICS}
-        self._pending: dict[str, list[bytes]] = {t: [] for t in wire.TOPICS}
+        self._files = {t: open(stream_path(self.path, t), "ab", buffering=0) for t in self._dtype}
+        self._pending: dict[str, list[bytes]] = {t: [] for t in self._dtype}
         self._pending_bytes = 0
-        self.counts: dict[str, int] = dict.fromkeys(wire.TOPICS, 0)
+        self.counts: dict[str, int] = dict.fromkeys(self._dtype, 0)
         self._chunk_bytes = chunk_bytes
         self._flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
@@ -298,12 +309,12 @@ class RunWriter:
             raise ValueError(f"{self.path}: writer is closed")
         size = self._size.get(topic)
         if size is None:
-            raise ValueError(f"unknown topic {topic!r} (topics: {', '.join(wire.TOPICS)})")
+            raise ValueError(f"unknown topic {topic!r} (topics: {', '.join(self._dtype)})")
         if isinstance(records, np.ndarray | np.void):
             if records.dtype != self._dtype[topic]:
                 raise ValueError(
                     f"topic {topic!r}: records have dtype {records.dtype}, "
-                    f"expected autopilot.wire.RECORDS[{topic!r}]"
+                    f"expected {self._dtype[topic]} (the schema's)"
                 )
             data = records.tobytes()
         else:
@@ -336,7 +347,7 @@ class RunWriter:
 
     def _write_manifest(self, manifest: dict, complete: bool) -> None:
         doc = dict(manifest)
-        doc.setdefault("record_version", wire.RECORD_VERSION)
+        doc.setdefault("record_version", self._version)
         doc.setdefault("created", self._created)
         doc["samples"] = {**dict(self.counts), **doc.get("samples", {})}
         doc["complete"] = complete
