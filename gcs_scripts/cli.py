@@ -56,13 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         top.error(f"unknown command {name!r} (choose from {', '.join(SUBCOMMANDS)})")
     module_name, text = SUBCOMMANDS[name]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name != module_name:
-            raise
-        print(f"morphquad {name}: not available in this build", file=sys.stderr)
-        return 2
+    module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"morphquad {name}", description=text)
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])

@@ -89,10 +89,6 @@ class Pacer:
         self._wall0 = self._start_wall = self._rate_wall = now
         self._sim0 = self._start_sim = self._rate_sim = t_us
 
-    def reanchor(self, t_us: int) -> None:
-        """Deadlines from here (e.g. after a pause that is not the loop's fault)."""
-        self._wall0, self._sim0 = time.perf_counter(), t_us
-
     def wait(self, t_us: int) -> None:
         """Called after the tick that brought simulated time to ``t_us``: wait for its
         deadline (or note how late it is)."""

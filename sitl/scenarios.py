@@ -88,21 +88,21 @@ class WaypointScenario:
     def fold_schedule(self) -> tuple[tuple[float, str], ...]:
         """(time, configuration) of every change of configuration."""
         out, t, current = [], 0.0, self.segments[0].config
-        for seg in self.segments:
-            if seg.config != current:
-                out.append((t, seg.config))
-                current = seg.config
-            t += seg.duration_s
+        for segment in self.segments:
+            if segment.config != current:
+                out.append((t, segment.config))
+                current = segment.config
+            t += segment.duration_s
         return tuple(out)
 
     @cached_property
     def legs(self) -> np.ndarray:
         """The legs as legs_reference's table."""
         rows, t0, begin = [], 0.0, self.start
-        for seg in self.segments:
-            delta = [e - b for e, b in zip(seg.end, begin, strict=True)]
-            rows.append([t0, seg.duration_s, *begin, *delta])
-            t0, begin = t0 + seg.duration_s, seg.end
+        for segment in self.segments:
+            delta = [e - b for e, b in zip(segment.end, begin, strict=True)]
+            rows.append([t0, segment.duration_s, *begin, *delta])
+            t0, begin = t0 + segment.duration_s, segment.end
         return np.array(rows, dtype=np.float64)
 
     def reference(self, t: float, ref: np.ndarray) -> None:

@@ -16,12 +16,13 @@ from autopilot.modes import Commander
 from autopilot.modes.settings import nav_params
 from autopilot.params import ParamTable
 from autopilot.vehicle import Autopilot
+from autopilot.wire import DEFAULT_HOME
 from sitl.config import SimConfig
 from sitl.loop import SimLoop
 from sitl.plant import Plant
 
 NAN = math.nan
-HOME = (47.397742, 8.545594, 488.0)
+HOME = DEFAULT_HOME
 
 
 class _Sink:

@@ -23,10 +23,10 @@ from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 
 from autopilot.frames import TangentPlane  # noqa: E402
-from autopilot.wire import MAV_CMD_FOLD  # noqa: E402
+from autopilot.wire import DEFAULT_HOME, MAV_CMD_FOLD  # noqa: E402
 
 TIMEOUT = 90.0
-HOME = TangentPlane(47.397742, 8.545594, 488.0)
+HOME = TangentPlane(*DEFAULT_HOME)
 
 
 async def _first(gen, pred=lambda _x: True):

@@ -17,6 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from autopilot import frames  # noqa: E402
 from autopilot.wire import (  # noqa: E402
+    DEFAULT_HOME,
     MAV_CMD_FOLD,
     PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,
@@ -166,7 +167,7 @@ def test_mission_with_a_fold_item_flown_to_the_end() -> None:
     with sitl() as s:
         c = Client(s.gcs)
         try:
-            origin = frames.TangentPlane(47.397742, 8.545594, 488.0)
+            origin = frames.TangentPlane(*DEFAULT_HOME)
 
             def wp(seq: int, command: int, east: float, north: float, up: float, p=(0, 0, 0, NAN)):
                 lat, lon, _ = origin.to_global(east, north, 0.0)

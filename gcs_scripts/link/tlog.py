@@ -22,16 +22,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-# MAVLink 2 for what we send (before pymavlink is imported; mavlink-interop.md §1.1).
-os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
 
-from pymavlink import mavutil  # noqa: E402
+from gcs_scripts.link import GCS_COMPONENT, GCS_SYSTEM
 
 _TIME = struct.Struct(">Q")
 _LINK_BITS = ~3
-#: MAV_COMP_ID_MISSIONPLANNER: the component id ground stations use.
-GCS_COMPONENT = 190
-GCS_SYSTEM = 255
 
 
 def tlog_time_us(t_unix_s: float | None = None) -> int:

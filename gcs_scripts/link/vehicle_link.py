@@ -10,22 +10,20 @@ Timeouts are in wall seconds; the vehicle's own time comes from its telemetry
 from __future__ import annotations
 
 import math
-import os
 import struct
 import threading
 import time
 
-os.environ.setdefault("MAVLINK20", "1")  # pymavlink speaks MAVLink 1 unless told
+from pymavlink import mavutil
 
-from pymavlink import mavutil  # noqa: E402
-
-from autopilot.wire import (  # noqa: E402
+from autopilot.wire import (
     MAV_CMD_FOLD,
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     px4_custom_mode,
     px4_mode_parts,
 )
+from gcs_scripts.link import GCS_COMPONENT, GCS_SYSTEM
 
 M = mavutil.mavlink
 #: SYS_STATUS bits a PX4 vehicle reports healthy when it may arm.
@@ -40,9 +38,9 @@ class FlightError(Exception):
 class VehicleLink:
     """One pymavlink connection to one vehicle (system id learnt from its heartbeat)."""
 
-    def __init__(self, address: str, source_system: int = 255) -> None:
+    def __init__(self, address: str, source_system: int = GCS_SYSTEM) -> None:
         self.conn = mavutil.mavlink_connection(address, source_system=source_system,
-                                               source_component=M.MAV_COMP_ID_MISSIONPLANNER)
+                                               source_component=GCS_COMPONENT)
         self.sysid = 0
         self.time_boot_ms = 0  #: the vehicle's simulation time, from its telemetry
         self.last: dict[str, object] = {}  #: the latest message of each type
