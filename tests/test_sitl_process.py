@@ -17,7 +17,8 @@ from _sitl_process import sitl
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from gcs_scripts.link.ports import free_port  # noqa: E402
+from gcs_scripts.fleet.spawn import Sitl, SitlStartError  # noqa: E402
+from gcs_scripts.link.ports import free_port, port_is_free  # noqa: E402
 from sitl import pacing, process  # noqa: E402
 
 
@@ -165,3 +166,34 @@ def test_bench_sitl_measures_a_real_flight() -> None:
     assert 0 < bench_sitl.mavlink_us_per_tick(500) < 1e4
     r = bench_sitl.run_sitl("max", 8.0, zenoh=False, offboard=False, instance=95)
     assert r.flew and r.sim_s == 8.0 and r.rtf > 1.0 and r.telemetry_msgs > 0
+
+
+def test_status_file_says_what_it_bound_and_how_it_ended() -> None:
+    """The spawner's readiness signal: the status object names the ports the vehicle really
+    bound (here any free ones) and, once stopped, the run's summary."""
+    with sitl(instance=2) as s:
+        status = s.vehicle.wait_ready()
+        assert status["state"] == "running" and status["pid"] == s.process.pid
+        assert (status["sysid"], status["instance"], status["speed"]) == (3, 2, None)
+        assert status["mavlink"]["gcs"]["remote"] == ["127.0.0.1", s.gcs]
+        assert status["mavlink"]["api"]["remote"] == ["127.0.0.1", s.api]
+        assert status["zenoh"] is None  # --no-zenoh
+        for link in ("gcs", "api"):  # the ports it listens on are taken: by the vehicle
+            assert not port_is_free(status["mavlink"][link]["local"][1])
+        assert status["banner"][0].startswith("morphquad sitl: instance 2, system id 3")
+        hb = _heartbeat(s.api)
+        assert hb is not None and hb.get_srcSystem() == 3
+        s.stop(signal.SIGTERM)
+    final = s.vehicle.status
+    assert final["state"] == "stopped" and final["pid"] == status["pid"]
+    assert final["summary"]["why"] == "signal 15" and final["summary"]["exit_code"] == 0
+    assert final["summary"]["sim_s"] > 0
+    assert not s.vehicle.status_path.exists()  # the spawner's temporary directory is gone
+
+
+def test_a_sitl_that_cannot_start_is_reported_with_its_last_lines() -> None:
+    vehicle = Sitl(["--instance", "300", "--no-zenoh"])
+    refused = r"(?s)did not start \(exited with code 2\).*--instance 300"
+    with pytest.raises(SitlStartError, match=refused):
+        vehicle.wait_ready(60)
+    assert vehicle.status == {} and vehicle.process.returncode == 2
