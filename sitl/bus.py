@@ -118,13 +118,14 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="ENDPOINT",
         help=f"endpoint to listen on, repeatable (default tcp/127.0.0.1:{ZENOH_PORT_BASE}+N "
-        "for instance N; e.g. tcp/0.0.0.0:7447 to accept other machines)",
+        f"for instance N; e.g. tcp/0.0.0.0:{ZENOH_PORT_BASE} to accept other machines)",
     )
     g.add_argument(
         "--zenoh-connect",
         action="append",
         metavar="ENDPOINT",
-        help="endpoint of a router or peer to join, repeatable (e.g. tcp/192.168.1.10:7447)",
+        help="endpoint of a router or peer to join, repeatable (e.g. "
+        f"tcp/192.168.1.10:{ZENOH_PORT_BASE})",
     )
     g.add_argument("--no-zenoh", action="store_true", help="no Zenoh session at all (no state bus)")
 

@@ -383,8 +383,8 @@ class Swarm:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Start K vehicles (morphquad sitl, instances N..N+K-1, system ids N+1..N+K) in a "
-        "formation of start positions; one QGroundControl on udp 14550 shows them all. "
-        "Ctrl-C stops them all.")
+        f"formation of start positions; one QGroundControl on udp {GCS_REMOTE_PORT} shows them "
+        "all. Ctrl-C stops them all.")
     parser.add_argument("--count", type=int, required=True, metavar="K",
                         help="number of vehicles")
     parser.add_argument("--formation", choices=FORMATIONS, default="line",
@@ -422,10 +422,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="address the vehicles' MAVLink sockets bind to (default loopback)")
     z = parser.add_argument_group("Zenoh state bus")
     z.add_argument("--zenoh-port", type=int, default=None, metavar="PORT",
-                   help="vehicle i listens on tcp/127.0.0.1:PORT+i (default 7447+instance)")
+                   help="vehicle i listens on tcp/127.0.0.1:PORT+i (default "
+                        f"{ZENOH_PORT_BASE}+instance)")
     z.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
                    help="a router (or peer) every vehicle joins, repeatable, e.g. "
-                        "tcp/192.168.1.10:7447")
+                        f"tcp/192.168.1.10:{ZENOH_PORT_BASE}")
     z.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer",
                    help="session mode of every vehicle (default peer; client: through the "
                         "router only, no endpoint of its own)")

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from autopilot.wire import instance_of_sysid
+from autopilot.wire import ZENOH_PORT_BASE, instance_of_sysid
 from sitl.bus import BusError, default_endpoint, session_config, zenoh_error_text
 
 CLIENT_MODES = ("peer", "client")
@@ -50,7 +50,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         metavar="ENDPOINT",
         help="endpoint of the vehicle (or router) to join, repeatable "
-        "(default tcp/127.0.0.1:7447+sysid-1, the vehicle's default)",
+        f"(default tcp/127.0.0.1:{ZENOH_PORT_BASE}+sysid-1, the vehicle's default)",
     )
     g.add_argument(
         "--zenoh-listen",

@@ -37,8 +37,6 @@ import numpy as np
 import zenoh
 
 from autopilot import wire
-from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter, check_schema
-from gcs_scripts.runs.stream_tally import SequenceTally
 from gcs_scripts.link.tlog import MavlinkRecorder, TlogTap, TlogWriter
 from gcs_scripts.link.zenoh_config import (
     ClientOptions,
@@ -46,6 +44,8 @@ from gcs_scripts.link.zenoh_config import (
     open_session,
     options_from_args,
 )
+from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter, check_schema
+from gcs_scripts.runs.stream_tally import SequenceTally
 from sitl.bus import BusError
 
 TLOG_NAME = "telemetry.tlog"
@@ -447,7 +447,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink",
         metavar="ADDRESS",
         help="also record this MAVLink link into telemetry.tlog: a pymavlink connection "
-        "string, e.g. udpin:127.0.0.1:14550 (the vehicle's GCS stream)",
+        f"string, e.g. udpin:127.0.0.1:{wire.GCS_REMOTE_PORT} (the vehicle's GCS stream)",
     )
     parser.add_argument(
         "--mavlink-heartbeat",
