@@ -213,22 +213,22 @@ def write_status(path: Path, status: dict) -> None:
     os.replace(tmp, path)
 
 
-def _link_lines(gcs: UdpPort | None, api: UdpPort | None) -> list[str]:
+#: What each link's start-up line tells a user to connect with, given (host, port) of its
+#: telemetry.
+_HOW_TO_CONNECT = {
+    "gcs": "QGroundControl connects by itself; MAVProxy: mavproxy.py --master=udpin:{0}:{1}",
+    "api": 'MAVSDK: add_any_connection("udpin://0.0.0.0:{1}"); pymavlink: '
+           'mavutil.mavlink_connection("udpin:{0}:{1}")',
+}
+
+
+def _link_lines(ports: dict[str, UdpPort]) -> list[str]:
     lines = []
-    if gcs is not None:
-        host, port = gcs.remote or ("-", 0)
-        lhost, lport = gcs.local
-        lines.append(
-            f"MAVLink gcs link: telemetry to udp {host}:{port}, listening on udp {lhost}:{lport}"
-            f" -- QGroundControl connects by itself; MAVProxy: mavproxy.py "
-            f"--master=udpin:{host}:{port}")
-    if api is not None:
-        host, port = api.remote or ("-", 0)
-        lhost, lport = api.local
-        lines.append(
-            f"MAVLink api link: telemetry to udp {host}:{port}, listening on udp {lhost}:{lport}"
-            f" -- MAVSDK: add_any_connection(\"udpin://0.0.0.0:{port}\"); pymavlink: "
-            f"mavutil.mavlink_connection(\"udpin:{host}:{port}\")")
+    for name, port in ports.items():
+        host, remote = port.remote or ("-", 0)
+        lhost, lport = port.local
+        lines.append(f"MAVLink {name} link: telemetry to udp {host}:{remote}, listening on udp "
+                     f"{lhost}:{lport} -- {_HOW_TO_CONNECT[name].format(host, remote)}")
     return lines
 
 
@@ -263,20 +263,16 @@ def run(args: argparse.Namespace) -> int:
     endpoint = MavlinkEndpoint(vehicle, poll_every=1 if speed is not None and speed <= 4 else 4)
     if speed is not None:  # the wall-clock heartbeat check at least every 64 ms of wall time
         endpoint.wall_check_every = max(1, min(64, int(64 * speed)))
-    ports: list[UdpPort] = []
-    gcs_port = api_port = None
+    links: dict[str, UdpPort] = {}  #: link name -> its socket
     try:
-        if opts.gcs is not None:
-            gcs_port = UdpPort((opts.bind, opts.gcs_local), opts.gcs)
-            ports.append(gcs_port)
-            endpoint.add("gcs", GCS_PROFILE, gcs_port)
-        if opts.api is not None:
-            api_port = UdpPort((opts.bind, opts.api_local), opts.api)
-            ports.append(api_port)
-            endpoint.add("api", API_PROFILE, api_port)
+        for name, profile, local, remote in (("gcs", GCS_PROFILE, opts.gcs_local, opts.gcs),
+                                             ("api", API_PROFILE, opts.api_local, opts.api)):
+            if remote is not None:
+                links[name] = UdpPort((opts.bind, local), remote)
+                endpoint.add(name, profile, links[name])
     except OSError as exc:
-        for p in ports:
-            p.close()
+        for port in links.values():
+            port.close()
         print(f"morphquad sitl: cannot bind the MAVLink sockets on {opts.bind}: {exc.strerror}"
               " (another instance? choose --instance, --gcs-local / --api-local)",
               file=sys.stderr)
@@ -306,7 +302,7 @@ def run(args: argparse.Namespace) -> int:
         banner = [f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
                   f"{speed_text}, controller {autopilot.controller_name}, home "
                   f"{opts.home[0]:.6f},{opts.home[1]:.6f},{opts.home[2]:.1f}",
-                  *_link_lines(gcs_port, api_port)]
+                  *_link_lines(links)]
         if bus is not None:
             where = ", ".join(bus.options.listen or bus.options.connect)
             banner.append(f"Zenoh state bus: {bus.options.mode} on {where}, keys "
@@ -319,8 +315,7 @@ def run(args: argparse.Namespace) -> int:
             "home": list(opts.home),
             "mavlink": {name: {"local": list(port.local),
                                "remote": list(port.remote) if port.remote else None}
-                        for name, port in (("gcs", gcs_port), ("api", api_port))
-                        if port is not None},
+                        for name, port in links.items()},
             "zenoh": None if bus is None else {"mode": bus.options.mode,
                                                "listen": list(bus.options.listen),
                                                "connect": list(bus.options.connect)},

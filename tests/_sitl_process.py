@@ -11,6 +11,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+from pymavlink import mavutil
+
 from gcs_scripts.fleet.spawn import Sitl
 from gcs_scripts.link.ports import free_port
 
@@ -57,3 +59,13 @@ def sitl(*extra: str, speed: str = "max", instance: int = 0, zenoh: bool = False
                        vehicle.sysid)
     finally:
         vehicle.stop(signal.SIGTERM, 20.0)
+
+
+def heartbeat_on(port: int, timeout_s: float = 60.0):  # noqa: ANN201 (a HEARTBEAT or None)
+    """The first heartbeat that arrives on UDP ``port`` of 127.0.0.1, listening there as a
+    ground station does."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    try:
+        return conn.wait_heartbeat(timeout=timeout_s)
+    finally:
+        conn.close()

@@ -16,7 +16,7 @@ from contextlib import ExitStack
 import numpy as np
 import pytest
 import zenoh
-from _sitl_process import sitl
+from _sitl_process import heartbeat_on, sitl
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -60,12 +60,8 @@ class StateWatch:
 
 
 def _heartbeat_sysid(port: int) -> int | None:
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
-    try:
-        hb = conn.wait_heartbeat(timeout=WALL)
-        return None if hb is None else hb.get_srcSystem()
-    finally:
-        conn.close()
+    hb = heartbeat_on(port, WALL)
+    return None if hb is None else hb.get_srcSystem()
 
 
 class SharedGcsPort:

@@ -12,27 +12,18 @@ import sys
 import time
 
 import pytest
-from _sitl_process import sitl
+from _sitl_process import heartbeat_on, sitl
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink import mavutil  # noqa: E402
 
 from gcs_scripts.fleet.spawn import Sitl, SitlStartError  # noqa: E402
 from gcs_scripts.link.ports import free_port, port_is_free  # noqa: E402
 from sitl import pacing, process  # noqa: E402
 
 
-def _heartbeat(port: int, timeout: float = 60.0):
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
-    try:
-        return conn.wait_heartbeat(timeout=timeout)
-    finally:
-        conn.close()
-
-
 def test_prints_where_to_connect_and_uses_instance_ids() -> None:
     with sitl(instance=3) as s:
-        hb = _heartbeat(s.api)
+        hb = heartbeat_on(s.api)
         assert hb is not None and hb.get_srcSystem() == 4 and hb.get_srcComponent() == 1
     out = s.output()
     assert "system id 4" in out
@@ -44,7 +35,7 @@ def test_prints_where_to_connect_and_uses_instance_ids() -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_clean_shutdown_on_signals(sig: int) -> None:
     with sitl(speed="1") as s:
-        assert _heartbeat(s.gcs) is not None
+        assert heartbeat_on(s.gcs) is not None
         code = s.stop(sig)
     assert code == 0
     out = s.output()
@@ -181,7 +172,7 @@ def test_status_file_says_what_it_bound_and_how_it_ended() -> None:
         for link in ("gcs", "api"):  # the ports it listens on are taken: by the vehicle
             assert not port_is_free(status["mavlink"][link]["local"][1])
         assert status["banner"][0].startswith("morphquad sitl: instance 2, system id 3")
-        hb = _heartbeat(s.api)
+        hb = heartbeat_on(s.api)
         assert hb is not None and hb.get_srcSystem() == 3
         s.stop(signal.SIGTERM)
     final = s.vehicle.status

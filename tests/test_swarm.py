@@ -15,6 +15,7 @@ import time
 
 import pytest
 from _guides_spawn import ROOT, pid_alive, swarm, wait_gone
+from _sitl_process import heartbeat_on
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -129,12 +130,8 @@ def _positions_on(port: int, count: int) -> tuple[dict[int, tuple[float, float]]
 
 
 def _heartbeat_sysid(port: int) -> int | None:
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
-    try:
-        hb = conn.wait_heartbeat(timeout=WALL)
-        return None if hb is None else hb.get_srcSystem()
-    finally:
-        conn.close()
+    hb = heartbeat_on(port, WALL)
+    return None if hb is None else hb.get_srcSystem()
 
 
 def test_swarm_flies_a_formation_on_one_gcs_port_and_stops_all() -> None:
