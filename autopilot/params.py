@@ -1,5 +1,7 @@
 """On-board parameters: controller gains and morphing settings, each with a name of at most 16
-characters (the MAVLink PARAM protocol's limit), a unit, a default and a range.
+characters (the MAVLink PARAM protocol's limit), a unit, a default and a range. The vehicle's
+table (``autopilot.vehicle.onboard_specs``) is CTL_TYPE and the registered controllers'
+parameters, then the morphing manager's and the servos' below.
 
 A refused value keeps the old one and says why; a change reaches its users (the controller,
 the morphing manager) through the listeners, so that tuning from a ground station is live.
@@ -10,9 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-
-#: Channel suffixes of the six controlled degrees of freedom, in the controller's order.
-CHANNELS = ("X", "Y", "Z", "RLL", "PIT", "YAW")
 
 
 @dataclass(frozen=True)
@@ -42,47 +41,9 @@ class ParamSpec:
         return None
 
 
-def _gains() -> list[ParamSpec]:
-    # Table 4 of the paper; kappa_psi = 8000 there (see model-spec §9), 1 here.
-    kappa = dict(X=0.25, Y=0.25, Z=1.0, RLL=0.3, PIT=0.3, YAW=1.0)
-    lam1 = dict(X=3.0, Y=3.0, Z=2.0, RLL=3.0, PIT=3.0, YAW=40.0)
-    lam2 = dict(X=0.2, Y=0.2, Z=0.1, RLL=0.2, PIT=0.2, YAW=0.01)
-    specs = []
-    for ch in CHANNELS:
-        specs.append(
-            ParamSpec(f"CTL_KAP_{ch}", kappa[ch], 0.0, 1.0e4, "1/s",
-                      f"backstepping kappa, {ch} channel (both controllers)")
-        )
-    for ch in CHANNELS:
-        specs.append(
-            ParamSpec(f"ST_LAM1_{ch}", lam1[ch], 0.0, 1.0e3, "",
-                      f"super-twisting lambda1 (square-root term), {ch} channel")
-        )
-    for ch in CHANNELS:
-        specs.append(
-            ParamSpec(f"ST_LAM2_{ch}", lam2[ch], 0.0, 1.0e3, "",
-                      f"super-twisting lambda2 (integral term), {ch} channel")
-        )
-    for ch in CHANNELS:
-        specs.append(
-            ParamSpec(f"BS_C_{ch}", lam1[ch], 0.0, 1.0e3, "1/s",
-                      f"classical backstepping damping c (= ST lambda1), {ch} channel")
-        )
-    return specs
-
-
-PARAM_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("CTL_TYPE", 0, 0, 1, "", "controller: 0 st (paper), 1 classical backstepping",
-              integer=True),
-    *_gains(),
-    ParamSpec("CTL_TILT_MAX", 30.0, 1.0, 60.0, "deg", "limit of the desired roll and pitch"),
-    ParamSpec("CTL_FILT_W", 40.0, 1.0, 400.0, "rad/s",
-              "natural frequency of the desired-angle command filter"),
-    ParamSpec("CTL_FILT_Z", 1.0, 0.3, 3.0, "", "damping ratio of the command filter"),
-    ParamSpec("CTL_ATT_RMAX", 180.0, 1.0, 2000.0, "deg/s",
-              "rate limit of the command-filtered desired roll and pitch"),
-    ParamSpec("CTL_ATT_AMAX", 2000.0, 10.0, 1.0e5, "deg/s^2",
-              "acceleration limit of the command-filtered desired roll and pitch"),
+#: The autopilot's own parameters (the controllers declare theirs, controllers.registry):
+#: the morphing manager's and the servo PIDs'.
+MORPHING_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MORPH_TIME", 0.0, 0.0, 30.0, "s",
               "default transition time of a fold (0: step set point, as fast as the servos)"),
     ParamSpec("MORPH_HOV_MRG", 0.95, 0.5, 1.0, "",
@@ -118,7 +79,7 @@ def parse_assignment(text: str, specs: Iterable[ParamSpec]) -> tuple[str, float]
 class ParamTable:
     """An ordered, fixed table of parameters (index 0..N-1 never changes)."""
 
-    def __init__(self, specs: Iterable[ParamSpec] = PARAM_SPECS) -> None:
+    def __init__(self, specs: Iterable[ParamSpec]) -> None:
         self.specs: tuple[ParamSpec, ...] = tuple(specs)
         self._index = {s.name: i for i, s in enumerate(self.specs)}
         if len(self._index) != len(self.specs):
@@ -166,7 +127,3 @@ class ParamTable:
             reason = self.set(name, value)
             if reason is not None:
                 raise ValueError(reason)
-
-    def channel(self, prefix: str) -> list[float]:
-        """The six per-channel values of a gain family, e.g. ``channel("ST_LAM1")``."""
-        return [self[f"{prefix}_{ch}"] for ch in CHANNELS]

@@ -1,25 +1,35 @@
 """The on-board autopilot: one ``step`` per millisecond from sensors to actuator commands.
 
 Per tick: the guidance gives the reference; the morphing manager moves the arm set points;
-then one compiled call runs the servo PIDs, re-evaluates the believed inertia and allocation at
-the measured arm angles, detects ground contact, runs the controller and the mixer. A
-controller written in Python (not a law of the compiled kernel) is called between the two
-halves of that call instead.
+then one compiled call, the controller's ``tick``, runs the servo PIDs, re-evaluates the
+believed inertia and allocation at the measured arm angles, detects ground contact, runs the
+controller and the mixer (``autopilot.onboard``). A controller written in Python (no ``tick``)
+is called between the two halves of that call instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from autopilot.airframe import Airframe
-from autopilot.allocation import allocate, refresh_model
-from autopilot.controllers import Controller, controller_names, make_controller
-from autopilot.controllers.kernel import backstepping_step
-from autopilot.controllers.structured import KernelController
+from autopilot.controllers import Controller, controller_names, controller_specs, make_controller
 from autopilot.io import CMD_LEN
-from autopilot.morphing import MorphingManager, servo_pid
-from autopilot.params import ParamTable
+from autopilot.morphing import MorphingManager
+from autopilot.onboard import (
+    MD_COG,
+    MD_J,
+    MD_LEN,
+    MD_R,
+    MD_SIGMA,
+    OUT_GROUNDED,
+    OUT_LEN,
+    OUT_OMEGA,
+    OUT_SAT,
+    OUT_U,
+    finish,
+    prepare,
+)
+from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
 from autopilot.reference import REF_LEN, Guidance, HoldHere
 from autopilot.wire import (
     CONFIG_BY_ID,
@@ -32,47 +42,11 @@ from autopilot.wire import (
 
 Event = tuple[int, int, float, str]  #: (t_us, wire.EVENT_* kind, value, text)
 
-#: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
-#: reference is below GROUND_REF [m] and not rising) and not moving vertically faster than
-#: GROUND_VZ [m/s].
-GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
-# The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1.
-MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_LEN = 0, 4, 7, 16, 28, 44, 60
-# The output block: U, rotor speed commands, saturation flags, grounded.
-OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_LEN = 0, 4, 8, 9, 10
-#: ``law`` of a controller that is not part of the compiled kernel.
-LAW_PYTHON = -1
-
-
-@njit(cache=True)
-def onboard_step(
-    law: int, dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray,
-    ctl: np.ndarray, servo: np.ndarray, model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
-) -> None:
-    """Servo PIDs, model refresh, land detector and, for a kernel ``law``, controller and
-    mixer: everything numeric of one tick in one compiled call (one call costs about a
-    microsecond of argument unboxing; five of them cost more than the arithmetic)."""
-    servo_pid(dt, x, servo)
-    J = model[MD_J:MD_R].reshape((3, 3))
-    Minv = model[MD_MINV:MD_LEN].reshape((4, 4))
-    refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
-                  model[MD_R:MD_M].reshape((4, 3)), model[MD_M:MD_MINV].reshape((4, 4)), Minv)
-    grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
-                and abs(x[5]) < GROUND_VZ)
-    out[OUT_GROUNDED] = 1.0 if grounded else 0.0
-    u, w = out[OUT_U:OUT_OMEGA], out[OUT_OMEGA:OUT_SAT]
-    if not armed:
-        u[:] = 0.0
-        w[:] = 0.0
-        out[OUT_SAT] = 0.0
-    elif law >= 0:
-        omega_r = w[0] - w[1] + w[2] - w[3]
-        backstepping_step(law, dt, x, ref, J, af, omega_r, grounded, ctl, u)
-        out[OUT_SAT] = allocate(Minv, u, af, w)
-    for i in range(4):
-        cmd[i] = w[i]
-        cmd[4 + i] = servo[12 + i]
+def onboard_specs() -> tuple[ParamSpec, ...]:
+    """The vehicle's parameter table: CTL_TYPE and the registered controllers' parameters,
+    then the morphing manager's and the servos'."""
+    return (*controller_specs(), *MORPHING_SPECS)
 
 
 class StepRecord:
@@ -106,14 +80,13 @@ class Autopilot:
         sigma0: np.ndarray | None = None,
     ) -> None:
         self.airframe = airframe or Airframe()
-        self.params = params or ParamTable()
+        self.params = params or ParamTable(onboard_specs())
         self._af = self.airframe.packed()
         start = np.array(CONFIG_BY_NAME["X"].sigma) if sigma0 is None else np.asarray(sigma0)
         self.morphing = MorphingManager(self.airframe, self.params, start)
         self.guidance: Guidance = HoldHere()
         self._armed = False
-        # CTL_TYPE selects between the first two registered controllers (st, backstepping).
-        self._by_type = controller_names()[:2]
+        self._by_type = controller_names()  #: CTL_TYPE -> name
         self.controller: Controller = self._make(
             self._by_type[int(self.params["CTL_TYPE"])] if controller is None else controller
         )
@@ -121,7 +94,6 @@ class Autopilot:
         self._model = np.zeros(MD_LEN)
         self._model[MD_SIGMA:MD_COG] = np.nan  # forces the first evaluation
         self._J = self._model[MD_J:MD_R].reshape(3, 3)
-        self._Minv = self._model[MD_MINV:MD_LEN].reshape(4, 4)
         self._out = np.zeros(OUT_LEN)
         self.last = StepRecord(self._out, self.morphing.servo_v)
         self._cmd = np.zeros(CMD_LEN)
@@ -166,7 +138,7 @@ class Autopilot:
         if name == self.controller.name:
             return
         self.controller = self._make(name)
-        if name in self._by_type:
+        if name in self._by_type:  # a controller registered after this table was made has none
             self.params.set("CTL_TYPE", self._by_type.index(name))
 
     def reset_controller(self) -> None:
@@ -206,14 +178,16 @@ class Autopilot:
             morphing.update(t_us, sensors)
         if morphing.status != self._morph_status:
             self._morphing_event()
-        fused = isinstance(ctl, KernelController)
-        onboard_step(ctl.law if fused else LAW_PYTHON, dt, self._armed, sensors, rec.ref,
-                     self._af, ctl.block if fused else self._out, morphing.servo, self._model,
-                     self._out, self._cmd)
-        if self._armed and not fused:
-            w = rec.omega_cmd
-            ctl.compute(dt, sensors, rec.ref, self._J, float(w[0] - w[1] + w[2] - w[3]),
-                        rec.grounded, rec.u)
-            self._out[OUT_SAT] = allocate(self._Minv, rec.u, self._af, w)
-            self._cmd[0:4] = w
+        tick = ctl.tick
+        if tick is not None:
+            tick(dt, self._armed, sensors, rec.ref, self._af, ctl.block, morphing.servo,
+                 self._model, self._out, self._cmd)
+        else:
+            grounded = prepare(dt, self._armed, sensors, rec.ref, self._af, morphing.servo,
+                               self._model, self._out, self._cmd)
+            if self._armed:
+                w = rec.omega_cmd
+                ctl.compute(dt, sensors, rec.ref, self._J, float(w[0] - w[1] + w[2] - w[3]),
+                            grounded, rec.u)
+                finish(True, self._af, self._model, self._out, morphing.servo, self._cmd)
         return self._cmd

@@ -15,7 +15,7 @@ from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import nav_params
 from autopilot.params import ParamTable
-from autopilot.vehicle import Autopilot
+from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import DEFAULT_HOME, PX4_AUTO_MISSION, PX4_MAIN_AUTO
 from sitl.bus import StateBus, TimingProbe, VehicleSamples
 from sitl.config import SimConfig
@@ -65,7 +65,7 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     commander as the autopilot's guidance, home (the origin of its local frame) at ``home``.
     ``params`` (on-board) and ``nav`` (flight-mode) parameter tables default to fresh ones."""
     plant = Plant(config or SimConfig())
-    autopilot = Autopilot(params=params if params is not None else ParamTable(),
+    autopilot = Autopilot(params=params if params is not None else ParamTable(onboard_specs()),
                           controller=controller, sigma0=plant.state[16:20].copy())
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
@@ -73,14 +73,14 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     return SimVehicle(plant, autopilot, SimLoop(plant, autopilot), commander, mavlink)
 
 
-def scenario_vehicle(scenario: Scenario, controller: str | None = "st",
+def scenario_vehicle(scenario: Scenario, controller: str | None = None,
                      config: SimConfig | None = None,
                      params: dict[str, float] | None = None) -> SimVehicle:
     """A vehicle that flies ``scenario`` by itself (the offline run): the plant at the
     scenario's start, its trajectory as the guidance (mode Mission), armed. ``params``
     override on-board parameters by name (ValueError naming a refused one)."""
     plant = Plant(replace(config or SimConfig(), initial=scenario.initial))
-    table = ParamTable()
+    table = ParamTable(onboard_specs())
     table.update(params or {})
     autopilot = Autopilot(params=table, controller=controller, sigma0=plant.state[16:20].copy())
     autopilot.guidance = ScenarioGuidance(scenario)

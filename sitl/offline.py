@@ -7,6 +7,7 @@ to a ``sink(topic, bytes)`` (the ground side writes them into a run directory).
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -100,14 +101,23 @@ class OfflineResult:
 
 
 def compile_kernels() -> float:
-    """Compile (or load from numba's cache) every kernel a flight uses, so that a flight's
+    """Compile (or load from numba's cache) every kernel a flight uses, every registered
+    controller's tick among them (the SITL may switch to any in flight), so that a flight's
     timing measures flying; returns the seconds it took (about 30 s the very first time)."""
     t0 = time.perf_counter()
     from autopilot.allocation import hover_feasible
+    from autopilot.controllers import controller_names
     from sitl.scenarios import SQUARE
 
     vehicle = scenario_vehicle(SQUARE)
-    vehicle.loop.tick()
+    for name in controller_names():
+        vehicle.autopilot.select_controller(name)
+        try:
+            vehicle.loop.tick()
+        except Exception as exc:  # noqa: BLE001 - a plug-in's bug must not stop the others
+            logging.getLogger("morphquad.controllers").warning(
+                "morphquad: controller %r fails its first step: %s: %s", name,
+                type(exc).__name__, exc)
     hover_feasible(vehicle.plant.state[16:20], vehicle.autopilot.airframe)
     vehicle.samples().state(0)
     return time.perf_counter() - t0

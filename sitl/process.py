@@ -1,6 +1,6 @@
 """``morphquad sitl``: the vehicle as a process, flown over MAVLink (and watched over Zenoh).
 
-    morphquad sitl [--instance N] [--speed 1|N|max] [--controller st|backstepping]
+    morphquad sitl [--instance N] [--speed 1|N|max] [--controller NAME]
                    [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
                    [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST] ...
 
@@ -32,13 +32,14 @@ import time
 import traceback
 from pathlib import Path
 
-from autopilot.controllers import controller_names
+from autopilot.controllers import controller_names, describe
 from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
 from autopilot.mavlink.params import identity_specs
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
-from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
+from autopilot.params import ParamTable, parse_assignment
+from autopilot.vehicle import onboard_specs
 from autopilot.wire import (
     API_LOCAL_BASE,
     API_REMOTE_BASE,
@@ -101,8 +102,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated time per wall time: 1 (real time, default), N, or max "
                              "(as fast as possible)")
     parser.add_argument("--controller", choices=controller_names(), default=None,
-                        help="st (backstepping + super-twisting, the paper's) or backstepping "
-                             "(default: the CTL_TYPE parameter, st)")
+                        help=f"{describe()} (default: the CTL_TYPE parameter)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="TOML file overriding the simulated world (sitl/default.toml)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -186,7 +186,7 @@ class _Options:
     @staticmethod
     def _assignment(text: str) -> tuple[str, float]:
         try:
-            return parse_assignment(text, (*PARAM_SPECS, *NAV_PARAM_SPECS, *identity_specs(1)))
+            return parse_assignment(text, (*onboard_specs(), *NAV_PARAM_SPECS, *identity_specs(1)))
         except ValueError as exc:
             raise ValueError(f"--set: {exc}") from None
 
@@ -248,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     compile_kernels()  # load the compiled kernels before the clock starts
     warm_up_kernels()
 
-    params, nav = ParamTable(), nav_params()
+    params, nav = ParamTable(onboard_specs()), nav_params()
     sim = mavlink_vehicle(opts.config, controller=args.controller, params=params, nav=nav,
                           home=opts.home, sysid=opts.sysid)
     plant, autopilot, commander, vehicle = sim.plant, sim.autopilot, sim.commander, sim.mavlink

@@ -14,7 +14,6 @@ from autopilot.frames import TangentPlane
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import nav_params
-from autopilot.params import ParamTable
 from autopilot.vehicle import Autopilot
 from autopilot.wire import DEFAULT_HOME
 from sitl.config import SimConfig
@@ -47,7 +46,7 @@ class Harness:
     def __init__(self, profile: str = "gcs", sysid: int = 1, config: SimConfig | None = None,
                  nav: dict[str, float] | None = None, wall_clock=None) -> None:
         self.plant = Plant(config or SimConfig())
-        self.autopilot = Autopilot(params=ParamTable(), sigma0=self.plant.state[16:20].copy())
+        self.autopilot = Autopilot(sigma0=self.plant.state[16:20].copy())
         table = nav_params()
         table.update(nav or {})
         self.commander = Commander(self.autopilot, table, TangentPlane(*HOME))

@@ -45,11 +45,26 @@ def offline_flyer():
 
 @pytest.fixture(scope="session")
 def offline_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Flight]:
-    """The four paper runs (square/circle x st/backstepping), flown once per test session
-    (about 2 s each): {(scenario, controller): Flight}."""
+    """The paper's scenarios flown by the controllers of the tree (square/circle x st,
+    backstepping, pid), once per test session (about 2 s each): {(scenario, controller):
+    Flight}."""
     root = tmp_path_factory.mktemp("offline")
     return {
         (s, c): fly_offline(s, c, root / f"{s}-{c}")
         for s in ("square", "circle")
-        for c in ("st", "backstepping")
+        for c in ("st", "backstepping", "pid")
     }
+
+
+# --- a registry of controllers to add to (test_controllers.py, test_controller_registry.py) ------
+
+
+@pytest.fixture
+def scratch_registry(monkeypatch: pytest.MonkeyPatch):
+    """The controller registry, found as usual, that a test may register more controllers
+    into; the real one is back afterwards. Yields the registry module."""
+    from autopilot.controllers import controller_names, registry
+
+    controller_names()  # discovered first, so that the copy holds everything
+    monkeypatch.setattr(registry, "_registered", dict(registry._registered))
+    return registry

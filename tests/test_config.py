@@ -11,7 +11,10 @@ import pytest
 
 import sitl
 from autopilot.airframe import Airframe
-from autopilot.params import CHANNELS, PARAM_SPECS, ParamSpec, ParamTable
+from autopilot.controllers import controller_names
+from autopilot.controllers.kernel import CHANNELS, channel
+from autopilot.params import ParamSpec, ParamTable
+from autopilot.vehicle import onboard_specs
 from sitl.config import (
     DISTURBANCE_KINDS,
     Actuators,
@@ -25,6 +28,8 @@ from sitl.config import (
 
 # --- on-board parameters -------------------------------------------------------------------------
 
+PARAM_SPECS = onboard_specs()
+
 
 def test_names_fit_mavlink_and_are_unique() -> None:
     names = [s.name for s in PARAM_SPECS]
@@ -35,7 +40,7 @@ def test_names_fit_mavlink_and_are_unique() -> None:
 
 
 def test_defaults_are_in_range_and_documented() -> None:
-    table = ParamTable()
+    table = ParamTable(PARAM_SPECS)
     for spec in PARAM_SPECS:
         assert spec.lo <= spec.default <= spec.hi
         assert spec.check(spec.default) is None
@@ -45,11 +50,11 @@ def test_defaults_are_in_range_and_documented() -> None:
 
 def test_table_4_gains_and_table_3_servo_pid_are_the_defaults() -> None:
     """Table 4 (with kappa_psi = 1, model-spec §9) and Table 3."""
-    table = ParamTable()
-    assert table.channel("CTL_KAP") == [0.25, 0.25, 1.0, 0.3, 0.3, 1.0]
-    assert table.channel("ST_LAM1") == [3.0, 3.0, 2.0, 3.0, 3.0, 40.0]
-    assert table.channel("ST_LAM2") == [0.2, 0.2, 0.1, 0.2, 0.2, 0.01]
-    assert table.channel("BS_C") == table.channel("ST_LAM1")  # c = lambda1 (model-spec §9)
+    table = ParamTable(PARAM_SPECS)
+    assert channel(table, "CTL_KAP") == [0.25, 0.25, 1.0, 0.3, 0.3, 1.0]
+    assert channel(table, "ST_LAM1") == [3.0, 3.0, 2.0, 3.0, 3.0, 40.0]
+    assert channel(table, "ST_LAM2") == [0.2, 0.2, 0.1, 0.2, 0.2, 0.01]
+    assert channel(table, "BS_C") == channel(table, "ST_LAM1")  # c = lambda1 (model-spec §9)
     assert (table["SRV_KP"], table["SRV_KI"], table["SRV_KD"]) == (33.06079, 10.0, 0.2)
     assert len(CHANNELS) == 6
     # the paper-literal kappa_psi = 8000 is allowed
@@ -67,12 +72,12 @@ def test_table_4_gains_and_table_3_servo_pid_are_the_defaults() -> None:
         ("ST_LAM2_X", float("inf"), "not a finite number"),
         ("SRV_KP", float("-inf"), "not a finite number"),
         ("CTL_TYPE", 0.5, "not an integer"),
-        ("CTL_TYPE", 2, "outside"),
+        ("CTL_TYPE", len(controller_names()), "outside"),
         ("MORPH_HOV_MRG", "0.9", "not a finite number"),
     ],
 )
 def test_refused_value_keeps_the_old_one_and_says_why(name: str, value, words: str) -> None:
-    table = ParamTable()
+    table = ParamTable(PARAM_SPECS)
     heard: list[tuple[str, float]] = []
     table.subscribe(lambda n, v: heard.append((n, v)))
     old = table[name]
@@ -83,7 +88,7 @@ def test_refused_value_keeps_the_old_one_and_says_why(name: str, value, words: s
 
 
 def test_accepted_value_reaches_every_listener() -> None:
-    table = ParamTable()
+    table = ParamTable(PARAM_SPECS)
     heard_a: list[tuple[str, float]] = []
     heard_b: list[tuple[str, float]] = []
     table.subscribe(lambda n, v: heard_a.append((n, v)))
@@ -94,13 +99,13 @@ def test_accepted_value_reaches_every_listener() -> None:
 
 
 def test_unknown_parameter_is_refused() -> None:
-    table = ParamTable()
+    table = ParamTable(PARAM_SPECS)
     assert "unknown parameter" in table.set("NO_SUCH_PARAM", 1.0)
     assert "NO_SUCH_PARAM" not in table
 
 
 def test_update_raises_naming_the_first_refused_parameter() -> None:
-    table = ParamTable()
+    table = ParamTable(PARAM_SPECS)
     with pytest.raises(ValueError, match="CTL_KAP_Z"):
         table.update({"CTL_KAP_X": 0.5, "CTL_KAP_Z": -1.0, "CTL_KAP_Y": 0.7})
     assert table["CTL_KAP_X"] == 0.5  # the ones before it were applied
@@ -109,7 +114,7 @@ def test_update_raises_naming_the_first_refused_parameter() -> None:
 
 def test_index_order_is_fixed() -> None:
     """MAVLink addresses parameters by index too: the order is the spec order, every time."""
-    a, b = ParamTable(), ParamTable()
+    a, b = ParamTable(PARAM_SPECS), ParamTable(PARAM_SPECS)
     assert [n for n, _ in a.items()] == [n for n, _ in b.items()] == [s.name for s in PARAM_SPECS]
     for i, spec in enumerate(PARAM_SPECS):
         assert a.index(spec.name) == i

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from autopilot.airframe import Airframe, frame_at
-from autopilot.controllers import Controller, base, controller_names, make_controller, register
-from autopilot.controllers.kernel import D_ATT
+from autopilot.controllers import Controller, controller_names, make_controller, register
+from autopilot.controllers.base import D_ATT
 from autopilot.params import ParamTable
-from autopilot.vehicle import Autopilot
+from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE, RECORDS
 from gcs_scripts.runs.rundir import stream_path
 from sitl.config import Disturbance, Initial, SimConfig
@@ -71,7 +71,7 @@ def test_classical_backstepping_keeps_the_predicted_steady_error(axis: str) -> N
     k = AXES[axis]
     amplitude = [0.0, 0.0, 0.0]
     amplitude[k] = 0.5
-    params = ParamTable()
+    params = ParamTable(onboard_specs())
     ch = {"x": "X", "z": "Z"}[axis]
     kappa, c = params[f"CTL_KAP_{ch}"], params[f"BS_C_{ch}"]
     expected = 0.5 / (1.0 + c * kappa)
@@ -119,7 +119,7 @@ def test_switching_controllers_live_changes_the_disturbance_response() -> None:
 
 
 @pytest.mark.parametrize("scenario", ["square", "circle"])
-@pytest.mark.parametrize("controller", ["st", "backstepping"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_paper_flights_do_not_saturate_persistently(offline_flights, scenario,
                                                     controller) -> None:
     """At most 1 % of the ticks saturated, never more than 50 consecutive ticks (50 ms), and
@@ -143,22 +143,23 @@ def test_paper_flights_do_not_saturate_persistently(offline_flights, scenario,
 # --- selection by name ----------------------------------------------------------------------------
 
 
-def test_both_controllers_are_registered_by_name() -> None:
+def test_the_controllers_of_the_tree_are_registered_at_their_ctl_type() -> None:
+    """0 st and 1 backstepping as before the registry (saved parameter files), 2 pid."""
     names = controller_names()
-    assert names[:2] == ["st", "backstepping"]
+    assert names[:3] == ["st", "backstepping", "pid"]
     af = Airframe().packed()
-    for name in ("st", "backstepping"):
-        ctl = make_controller(name, ParamTable(), af)
+    for name in ("st", "backstepping", "pid"):
+        ctl = make_controller(name, ParamTable(onboard_specs()), af)
         assert isinstance(ctl, Controller) and ctl.name == name
-    assert type(make_controller("st", ParamTable(), af)) is not type(
-        make_controller("backstepping", ParamTable(), af))
+    assert type(make_controller("st", ParamTable(onboard_specs()), af)) is not type(
+        make_controller("backstepping", ParamTable(onboard_specs()), af))
 
 
-@pytest.mark.parametrize("bad", ["pid", "ST", "super-twisting", "st "])
+@pytest.mark.parametrize("bad", ["lqr", "ST", "super-twisting", "st "])
 def test_unknown_controller_name_is_refused_listing_the_valid_names(bad: str) -> None:
     with pytest.raises(ValueError) as err:
-        make_controller(bad, ParamTable(), Airframe().packed())
-    for name in ("st", "backstepping"):
+        make_controller(bad, ParamTable(onboard_specs()), Airframe().packed())
+    for name in ("st", "backstepping", "pid"):
         assert name in str(err.value)
     with pytest.raises(ValueError, match="backstepping"):
         Autopilot(controller=bad)
@@ -181,7 +182,7 @@ def test_the_two_laws_differ_on_the_same_input() -> None:
     _, J, _ = frame_at(x[16:20], af)
     out = {}
     for name in ("st", "backstepping"):
-        ctl = make_controller(name, ParamTable(), af.packed())
+        ctl = make_controller(name, ParamTable(onboard_specs()), af.packed())
         u = np.zeros(4)
         ctl.compute(1e-3, x, ref, J, 0.0, False, u)
         out[name] = (u.copy(), ctl.diag.copy())
@@ -202,7 +203,7 @@ def test_tilt_limit_parameter_takes_effect_live_in_the_controller() -> None:
     """A 50 m position error asks for more than any limit: the desired pitch sits at
     CTL_TILT_MAX, and a change of the parameter reaches the running controller at once."""
     af = Airframe()
-    params = ParamTable()
+    params = ParamTable(onboard_specs())
     ctl = make_controller("st", params, af.packed())
     x = np.zeros(24)
     x[2] = 2.0
@@ -285,15 +286,17 @@ def test_gain_parameter_takes_effect_in_flight() -> None:
 # --- the interface a researcher implements --------------------------------------------------------
 
 
-def test_a_third_controller_plugs_in_by_registering_one_class(monkeypatch) -> None:
-    """A controller is a Controller subclass with @register: the autopilot gives it the
-    believed inertia at the measured arm angles and mixes its [U1..U4] to rotor speeds."""
-    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # keep the real one clean
+def test_a_controller_in_python_runs_on_the_per_tick_path(scratch_registry) -> None:
+    """A controller is a Controller subclass with @register; one without a compiled tick
+    runs from Python every tick: the autopilot gives it the believed inertia at the measured
+    arm angles and mixes its [U1..U4] to rotor speeds."""
     seen: list[tuple[float, np.ndarray]] = []
 
-    @register("hover-only")
+    @register
     class HoverOnly(Controller):
         """Hover thrust, no torques."""
+
+        name = "hover-only"
 
         def reset(self) -> None:
             seen.clear()
@@ -314,3 +317,29 @@ def test_a_third_controller_plugs_in_by_registering_one_class(monkeypatch) -> No
     # U = [mg, 0, 0, 0] in T is T's hover speeds (model-spec §4)
     assert autopilot.last.omega_cmd == pytest.approx([369.4, 369.4, 210.7, 210.7], abs=0.06)
     assert np.max(np.abs(plant.state[0:3] - np.array(HOVER_AT))) < 1e-6
+
+
+@pytest.mark.parametrize("compiled", ["st", "pid"])
+def test_a_compiled_controller_flies_the_same_from_python(scratch_registry, compiled) -> None:
+    """The same controller without its tick (compute called from Python between the compiled
+    halves) flies 12 s of the square, through the fold to Y, bit for bit as the fused tick."""
+    from autopilot.controllers import controllers
+    from sitl.offline import FoldSchedule, ScenarioGuidance
+    from sitl.scenarios import SQUARE
+
+    cls = next(c for c in controllers() if c.name == compiled)
+    register(type("FromPython", (cls,), {"name": f"{compiled}-python", "ctl_type": None,
+                                         "tick": None, "__module__": __name__}))
+    states = {}
+    for name in (compiled, f"{compiled}-python"):
+        plant = Plant(SimConfig(initial=SQUARE.initial))
+        autopilot = Autopilot(controller=name, sigma0=plant.state[16:20].copy())
+        autopilot.guidance = ScenarioGuidance(SQUARE)
+        autopilot.arm()
+        loop = SimLoop(plant, autopilot, [FoldSchedule(SQUARE, autopilot)])
+        loop.run_until(12_000_000)
+        assert autopilot.controller.tick is (None if name.endswith("python") else cls.tick)
+        states[name] = plant.state.copy()
+    assert np.array_equal(states[compiled], states[f"{compiled}-python"])
+    assert states[compiled][2] == pytest.approx(2.0, abs=0.05)  # flying the first side,
+    assert states[compiled][16:20] == pytest.approx(CONFIG_BY_NAME["Y"].sigma, abs=0.01)  # Y

@@ -141,3 +141,41 @@ def test_not_for_us_is_ignored(harness: Harness) -> None:
     harness.run(0.1)
     assert not harness.new("PARAM_VALUE")
     assert harness.commander.p["MIS_TAKEOFF_ALT"] != 9.0
+
+
+def test_ctl_type_switches_among_every_controller_and_refuses_the_rest(harness: Harness
+                                                                       ) -> None:
+    """Each registered controller by its CTL_TYPE value; one past the last is refused with a
+    reason, and the vehicle keeps flying the one it had."""
+    from autopilot.controllers import controller_names
+
+    def set_ctl_type(value: int) -> tuple[list, list]:
+        harness.new()
+        harness.send(mavlink.MAVLink_param_set_message(
+            harness.sysid, 1, b"CTL_TYPE", _float_bits(value), mavlink.MAV_PARAM_TYPE_INT32))
+        msgs = harness.new("PARAM_VALUE", "STATUSTEXT")
+        return ([_int_of(m.param_value) for m in msgs if m.get_type() == "PARAM_VALUE"],
+                [m.text for m in msgs if m.get_type() == "STATUSTEXT"])
+
+    names = controller_names()
+    assert len(names) >= 3
+    for value in [*range(1, len(names)), 0]:
+        echoed, _ = set_ctl_type(value)
+        assert echoed == [value]
+        assert harness.autopilot.controller_name == names[value]
+    set_ctl_type(2)
+    for bad in (len(names), -1):
+        echoed, texts = set_ctl_type(bad)
+        assert echoed == [2]  # the old value, reported back
+        assert any("CTL_TYPE" in t for t in texts)
+        assert harness.autopilot.controller_name == names[2]
+    set_ctl_type(0)
+
+
+def test_every_controllers_parameters_are_in_the_list(harness: Harness) -> None:
+    from autopilot.controllers import controllers
+
+    names = {m.param_id for m in _full_list(harness).values()}
+    for cls in controllers():
+        for spec in cls.params:
+            assert spec.name in names, (cls.name, spec.name)

@@ -11,8 +11,8 @@ import pytest
 
 from autopilot.airframe import Airframe
 from autopilot.morphing import MorphingManager, config_of
-from autopilot.params import ParamTable
-from autopilot.vehicle import Autopilot
+from autopilot.params import MORPHING_SPECS, ParamTable
+from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import (
     CONFIG_BY_NAME,
     CONFIG_NONE,
@@ -50,14 +50,15 @@ class Bench:
 
 
 def manager() -> MorphingManager:
-    return MorphingManager(Airframe(), ParamTable(), X.copy())
+    return MorphingManager(Airframe(), ParamTable(MORPHING_SPECS), X.copy())
 
 
 def test_starts_idle_in_its_configuration() -> None:
     m = manager()
     assert m.status == "idle" and m.progress == 1.0
     assert m.current_config == m.target_config == CONFIG_BY_NAME["X"].id
-    assert MorphingManager(Airframe(), ParamTable(), X + 0.1).current_config == CONFIG_NONE
+    off_by_a_little = MorphingManager(Airframe(), ParamTable(MORPHING_SPECS), X + 0.1)
+    assert off_by_a_little.current_config == CONFIG_NONE
 
 
 def test_config_of_names_each_configuration_and_nothing_between() -> None:
@@ -121,7 +122,7 @@ def test_a_target_the_allocation_cannot_hover_is_refused_before_anything_moves()
 
 def test_the_hover_margin_parameter_refuses_configurations_too_close_to_omega_max() -> None:
     """T hovers its front rotors at 74 % of w_max (model-spec §4)."""
-    params = ParamTable()
+    params = ParamTable(MORPHING_SPECS)
     m = MorphingManager(Airframe(), params, X.copy())
     assert params.set("MORPH_HOV_MRG", 0.7) is None
     reason = m.request(0, CONFIG_BY_NAME["T"].id)
@@ -166,7 +167,7 @@ def test_ramped_transition_moves_the_set_points_linearly() -> None:
 
 
 def test_default_transition_time_comes_from_morph_time() -> None:
-    params = ParamTable()
+    params = ParamTable(onboard_specs())
     assert params.set("MORPH_TIME", 4.0) is None
     bench = Bench(params=params)
     h = np.array(CONFIG_BY_NAME["H"].sigma)
@@ -245,7 +246,7 @@ def test_autopilot_emits_start_and_done_events_with_the_configuration() -> None:
 
 def test_servo_gains_are_live_parameters() -> None:
     """SRV_V_MAX = 1 V caps the arm rate at 1 rad/s: pi/4 takes at least 0.78 s."""
-    params = ParamTable()
+    params = ParamTable(onboard_specs())
     bench = Bench(params=params)
     assert params.set("SRV_V_MAX", 1.0) is None
     assert bench.manager.request(0, CONFIG_BY_NAME["H"].id, 0.0) is None

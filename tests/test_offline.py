@@ -1,7 +1,8 @@
 """The result that matters (issue 2): the paper's two scenarios flown offline by the 1 ms loop,
 written as run directories and measured by the report's own eq. (84) code.
 
-The four flights are flown once per session (``offline_flights`` in conftest.py).
+The flights are flown once per session (``offline_flights`` in conftest.py): the paper's two
+controllers, and the PX4-style PID where the check is not about the paper's numbers.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def test_the_papers_numbers_in_the_report_are_the_papers() -> None:
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_every_flight_completes_without_crash_or_refused_fold(offline_flights, scenario,
                                                               controller) -> None:
     f = offline_flights[scenario, controller]
@@ -79,7 +80,7 @@ def test_classical_over_st_ratio_at_least_the_papers(offline_flights, scenario) 
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_msi_is_dominated_by_hover_thrust(offline_flights, scenario, controller) -> None:
     """model-spec §11: MSI ~ (mg)^2 = 116.4 and U2..U4 add well under 0.1 %; a gentle
     flight stays within 2 % of it."""
@@ -91,7 +92,7 @@ def test_msi_is_dominated_by_hover_thrust(offline_flights, scenario, controller)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_metrics_agree_with_an_independent_computation_from_the_raw_streams(
     offline_flights, scenario, controller
 ) -> None:

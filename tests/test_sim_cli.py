@@ -75,7 +75,7 @@ def test_sim_refuses_to_overwrite_a_run(circle_st, capsys) -> None:
     ("args", "words"),
     [
         (["triangle"], ["triangle", "square", "circle", "compare"]),
-        (["square", "--controller", "pid"], ["pid", "st", "backstepping"]),
+        (["square", "--controller", "lqr"], ["lqr", "st", "backstepping", "pid"]),
         (["square", "--bogus"], ["--bogus"]),
         ([], ["scenario"]),
         (["square", "--seed", "one"], ["--seed", "one"]),

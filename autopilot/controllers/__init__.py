@@ -1,6 +1,17 @@
-"""Controllers, selected by name: ``make_controller("st" | "backstepping", ...)``."""
+"""Controllers, one module each, found by the registry (``registry.py``) with any installed
+plug-in of the entry-point group ``morphquad.controllers``; ``base.py`` says what a controller
+declares, ``kernel.py`` is the backstepping structure the paper's two share."""
 
-from autopilot.controllers import structured  # noqa: F401  (registers "st" and "backstepping")
-from autopilot.controllers.base import Controller, controller_names, make_controller, register
+from autopilot.controllers.base import Controller
+from autopilot.controllers.registry import (
+    ENTRY_POINT_GROUP,
+    controller_names,
+    controller_specs,
+    controllers,
+    describe,
+    make_controller,
+    register,
+)
 
-__all__ = ["Controller", "controller_names", "make_controller", "register"]
+__all__ = ["ENTRY_POINT_GROUP", "Controller", "controller_names", "controller_specs",
+           "controllers", "describe", "make_controller", "register"]

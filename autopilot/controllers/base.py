@@ -1,33 +1,60 @@
-"""The controller interface and the registry that selects a controller by name.
+"""The controller interface: what a controller declares and what the autopilot gives it.
 
 A controller turns the sensor vector and the reference into [U1, U2, U3, U4] (thrust and body
 torques about the CoG). Mixing to rotor speeds, the arms and the flight modes are not its
-business. To try your own, write one module in this package with a ``Controller`` subclass
-decorated with ``@register("name")`` and add the module to ``controllers/__init__.py``.
+business. A controller is one class, in one module, that declares
+
+- ``name``: how ``--controller``, the run directories and the tables call it;
+- ``params``: its on-board parameters (``ParamSpec``: name of at most 16 characters, default,
+  range, unit, one line of doc), which join the vehicle's parameter table, live-tunable over
+  MAVLink; a spec shared by several controllers is declared once and listed by each;
+- ``ctl_type`` (controllers of this package only): its fixed value of CTL_TYPE, so that saved
+  parameter files keep meaning the same controller; installed plug-ins are numbered after
+  them, by name;
+- ``tick`` (optional): a compiled function that runs the whole numeric tick with the
+  controller's step inside (``autopilot.onboard``); without one the controller's ``compute``
+  runs from Python every tick, which is slower but needs no numba;
+
+and registers itself with ``@register`` (``controllers.registry``). Nothing else in the tree
+names a controller: the registry finds every module of this package, and every installed
+distribution that declares a controller class under the entry-point group
+``morphquad.controllers``.
 """
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from typing import ClassVar
 
 import numpy as np
 
-from autopilot.controllers.kernel import D_LEN
-from autopilot.params import ParamTable
+from autopilot.params import ParamSpec, ParamTable
+
+# What every controller reports in ``diag`` (telemetry, the state bus's control and estimate
+# records): the horizontal virtual controls ux, uy (the thrust direction's horizontal
+# components), the desired roll, pitch and yaw, a correction per channel x, y, z, roll, pitch,
+# yaw (the term that rejects disturbances), its integral state per channel (0 where there is
+# none), and the desired roll and pitch before any command filter.
+D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
+D_LEN = 19
 
 
 class Controller(ABC):
-    """Base of every controller. ``diag`` (kernel.D_LEN) carries what the telemetry reports:
-    the virtual controls ux, uy, the desired attitude and the robust correction per channel."""
+    """Base of every controller; see the module's doc for what a subclass declares."""
 
-    name: str = ""
+    name: ClassVar[str] = ""
+    params: ClassVar[tuple[ParamSpec, ...]] = ()
+    ctl_type: ClassVar[int | None] = None
+    #: tick(dt, armed, x, ref, af, block, servo, model, out, cmd), compiled, or None.
+    tick: ClassVar[Callable[..., None] | None] = None
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         self.params = params
         self.af = airframe_packed
         self.diag = np.zeros(D_LEN)
+        #: The array ``tick`` receives as the controller's own state (gains, integrals...).
+        self.block = self.diag
 
     @abstractmethod
     def reset(self) -> None:
@@ -41,34 +68,3 @@ class Controller(ABC):
         """Fill ``u`` for one step of ``dt`` seconds; ``J`` is the believed inertia tensor at
         the measured arm angles, ``omega_r`` the last commanded w1 - w2 + w3 - w4; while
         ``grounded`` (on the ground and not asked to climb) the vehicle must not tilt."""
-
-
-_REGISTRY: dict[str, Callable[[ParamTable, np.ndarray], Controller]] = {}
-
-
-def register(name: str) -> Callable[[type[Controller]], type[Controller]]:
-    def decorate(cls: type[Controller]) -> type[Controller]:
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return decorate
-
-
-def controller_names() -> list[str]:
-    return list(_REGISTRY)
-
-
-def make_controller(name: str, params: ParamTable, airframe_packed: np.ndarray) -> Controller:
-    """The controller registered under ``name``; ValueError listing the valid names."""
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown controller {name!r} (choose from {', '.join(_REGISTRY)})"
-        ) from None
-    return factory(params, airframe_packed)
-
-
-def tilt_limit_rad(params: ParamTable) -> float:
-    return math.radians(params["CTL_TILT_MAX"])

@@ -18,6 +18,10 @@ so that rho2' = upsilon2 (+ disturbance). The two controllers differ only in ups
 
 The desired roll and pitch come from eq. (60), limited to the tilt limit, and pass through a
 second-order command filter that supplies their first and second derivatives (model-spec §9).
+
+Here too are what the two controllers share: kappa and the command filter (their parameters),
+and ``KernelController``, the base of both (``st.py``, ``backstepping.py``), which runs the
+kernel fused with the rest of the tick in one compiled call (``kernel_tick``).
 """
 
 from __future__ import annotations
@@ -40,6 +44,9 @@ from autopilot.airframe import (
     OMEGA_MAX,
     total_mass,
 )
+from autopilot.controllers.base import D_ATT, D_CORR, D_INT, D_LEN, D_RAW, D_UX, D_UY, Controller
+from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
+from autopilot.params import ParamSpec, ParamTable
 
 LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
 
@@ -49,12 +56,11 @@ G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
 S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX = 0, 1, 2, 3, 4
 # Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
 F_LEN = 5
-# Diagnostics vector: ux, uy, phi_d, theta_d, psi_d, v2 (6), I (6), phi_d raw, theta_d raw.
-D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
-D_LEN = 19
-# The controller's block: everything it keeps, one array so that one argument carries it.
+# The controller's block: everything it keeps, one array so that one argument carries it;
+# the diagnostics (controllers.base D_* layout) and last the law.
 C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 29, 34, 40
-C_LEN = C_DIAG + D_LEN
+C_LAW = C_DIAG + D_LEN
+C_LEN = C_LAW + 1
 
 
 @njit(cache=True, inline="always")
@@ -130,7 +136,7 @@ def backstepping_step(
     settings = ctl[C_SET:C_FILT]
     filt = ctl[C_FILT:C_INT]
     integral = ctl[C_INT:C_DIAG]
-    diag = ctl[C_DIAG:C_LEN]
+    diag = ctl[C_DIAG:C_LAW]
     if grounded:
         for k in (0, 1, 3, 4, 5):
             integral[k] = 0.0
@@ -198,3 +204,93 @@ def backstepping_step(
     diag[D_UX], diag[D_UY] = ux, uy
     diag[D_ATT], diag[D_ATT + 1], diag[D_ATT + 2] = phi_f, th_f, psi_d
     diag[D_RAW], diag[D_RAW + 1] = phi_d, theta_d
+
+
+@njit(cache=True)
+def kernel_tick(
+    dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, ctl: np.ndarray,
+    servo: np.ndarray, model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
+) -> None:
+    """The whole tick of a kernel controller (autopilot.onboard's halves around the step)."""
+    grounded = begin(dt, armed, x, ref, af, servo, model, out)
+    if armed:
+        backstepping_step(int(ctl[C_LAW]), dt, x, ref, believed_inertia(model), af,
+                          last_omega_r(out), grounded, ctl, out[0:4])
+    finish(armed, af, model, out, servo, cmd)
+
+
+#: Channel suffixes of the six controlled degrees of freedom, in the kernel's order.
+CHANNELS = ("X", "Y", "Z", "RLL", "PIT", "YAW")
+
+
+def per_channel(prefix: str, values: dict[str, float], lo: float, hi: float, unit: str,
+                doc: str) -> tuple[ParamSpec, ...]:
+    """One parameter per channel, ``<prefix>_<channel>`` (``doc`` ends with the channel)."""
+    return tuple(ParamSpec(f"{prefix}_{ch}", values[ch], lo, hi, unit, f"{doc}, {ch} channel")
+                 for ch in CHANNELS)
+
+
+def channel(params: ParamTable, prefix: str) -> list[float]:
+    """The six per-channel values of a gain family, e.g. ``channel(params, "ST_LAM1")``."""
+    return [params[f"{prefix}_{ch}"] for ch in CHANNELS]
+
+
+#: Table 4 of the paper; its lambda1 is also the classical controller's c (model-spec §9).
+TABLE4_LAMBDA1 = dict(X=3.0, Y=3.0, Z=2.0, RLL=3.0, PIT=3.0, YAW=40.0)
+
+#: What the two controllers share: kappa (Table 4; kappa_psi = 8000 there, see model-spec §9,
+#: 1 here), the tilt limit and the command filter of the desired roll and pitch.
+SHARED_SPECS: tuple[ParamSpec, ...] = (
+    *per_channel("CTL_KAP", dict(X=0.25, Y=0.25, Z=1.0, RLL=0.3, PIT=0.3, YAW=1.0), 0.0, 1.0e4,
+                 "1/s", "backstepping kappa (both kernel controllers)"),
+    ParamSpec("CTL_TILT_MAX", 30.0, 1.0, 60.0, "deg", "limit of the desired roll and pitch"),
+    ParamSpec("CTL_FILT_W", 40.0, 1.0, 400.0, "rad/s",
+              "natural frequency of the desired-angle command filter"),
+    ParamSpec("CTL_FILT_Z", 1.0, 0.3, 3.0, "", "damping ratio of the command filter"),
+    ParamSpec("CTL_ATT_RMAX", 180.0, 1.0, 2000.0, "deg/s",
+              "rate limit of the command-filtered desired roll and pitch"),
+    ParamSpec("CTL_ATT_AMAX", 2000.0, 10.0, 1.0e5, "deg/s^2",
+              "acceleration limit of the command-filtered desired roll and pitch"),
+)
+
+
+class KernelController(Controller):
+    """A controller that is a law of this kernel: gains and settings are read from the
+    parameter table and follow its changes live; the tick runs compiled, in one call. A
+    subclass sets ``law`` and fills the gain rows of its law in ``load_law_gains``."""
+
+    law: int = LAW_SUPER_TWISTING
+    params = SHARED_SPECS
+    tick = staticmethod(kernel_tick)
+
+    def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
+        super().__init__(params, airframe_packed)
+        self.block = np.zeros(C_LEN)
+        self.block[C_LAW] = self.law
+        self.gains = self.block[C_GAINS:C_SET].reshape(4, 6)
+        self.settings = self.block[C_SET:C_FILT]
+        self.filt = self.block[C_FILT:C_INT]
+        self.integral = self.block[C_INT:C_DIAG]
+        self.diag = self.block[C_DIAG:C_LAW]
+        self._load_params()
+        params.subscribe(lambda _name, _value: self._load_params())
+
+    def load_law_gains(self, params: ParamTable) -> None:
+        """Fill this law's rows of ``self.gains`` (G_LAM1, G_LAM2 or G_C)."""
+
+    def _load_params(self) -> None:
+        p = self.params
+        self.gains[G_KAPPA] = channel(p, "CTL_KAP")
+        self.load_law_gains(p)
+        self.settings[S_TILT_MAX] = math.radians(p["CTL_TILT_MAX"])
+        self.settings[S_FILT_W] = p["CTL_FILT_W"]
+        self.settings[S_FILT_Z] = p["CTL_FILT_Z"]
+        self.settings[S_RATE_MAX] = math.radians(p["CTL_ATT_RMAX"])
+        self.settings[S_ACC_MAX] = math.radians(p["CTL_ATT_AMAX"])
+
+    def reset(self) -> None:
+        self.filt[:] = 0.0
+        self.integral[:] = 0.0
+
+    def compute(self, dt, x, ref, J, omega_r, grounded, u) -> None:  # see Controller
+        backstepping_step(self.law, dt, x, ref, J, self.af, omega_r, grounded, self.block, u)

@@ -34,7 +34,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from autopilot.controllers import controller_names
+from autopilot.controllers import controller_names, describe
 from autopilot.frames import TangentPlane
 from autopilot.wire import (
     API_LOCAL_BASE,
@@ -401,7 +401,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", default="1", metavar="1|N|max",
                         help="simulated time per wall time of every vehicle (default 1)")
     parser.add_argument("--controller", choices=controller_names(), default=None,
-                        help="controller of every vehicle (default: the CTL_TYPE parameter, st)")
+                        help=f"controller of every vehicle: {describe()} (default: the "
+                             "CTL_TYPE parameter)")
     parser.add_argument("--duration", type=float, default=0.0, metavar="S",
                         help="stop after S simulated seconds (default 0: until stopped)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",

@@ -3,7 +3,7 @@
     morphquad fly square --spawn --speed 20 --out DIR     start a SITL, fly, stop it
     morphquad fly circle --out DIR                        a vehicle already running (QGC's port)
     morphquad fly square --spawn --offboard --out DIR     stream setpoints instead of a mission
-    morphquad fly compare --spawn --out DIR               four flights and Tables 5 and 6
+    morphquad fly compare --spawn --out DIR               every controller on both, Tables 5, 6
 
 The ground-station way: wait until the vehicle is ready, upload the scenario as a mission
 (with the fold command at the square's corners), switch to Mission, arm, follow the progress,
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.controllers import controller_names
+from autopilot.controllers import controller_names, describe
 from autopilot.frames import TangentPlane, enu_to_ned, yaw_enu_to_ned
 from autopilot.reference import REF_LEN
 from autopilot.wire import (
@@ -61,8 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start a SITL of our own for the flight and stop it afterwards")
     parser.add_argument("--speed", default="1",
                         help="with --spawn: its --speed, 1 (real time, default), N or max")
-    parser.add_argument("--controller", choices=controller_names(), default="st",
-                        help="the vehicle's controller for the flight (CTL_TYPE; default st)")
+    names = controller_names()
+    parser.add_argument("--controller", choices=names, default=names[0],
+                        help=f"the vehicle's controller for the flight, set as CTL_TYPE: "
+                             f"{describe()} (default: %(default)s; compare flies them all)")
     parser.add_argument("--offboard", action="store_true",
                         help="stream position/velocity/acceleration setpoints in Offboard mode "
                              "instead of uploading a mission")
@@ -261,7 +263,7 @@ def _compare(args: argparse.Namespace) -> int:
     flights: dict[str, dict[str, dict]] = {}
     offline: dict[str, dict[str, dict]] = {}
     for scen in SCENARIOS:
-        for ctl in (tables.PROPOSED, tables.CLASSICAL):
+        for ctl in controller_names():
             out = args.out / f"{scen}-{ctl}"
             flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out)
             print(_line(scen, ctl, metrics, out), file=sys.stderr)

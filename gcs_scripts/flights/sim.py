@@ -1,7 +1,7 @@
 """``morphquad sim``: the paper's scenarios flown offline, written as run directories.
 
     morphquad sim square --controller st --out DIR      one run: streams, metrics, figures
-    morphquad sim compare --out DIR                     all four runs and Tables 5 and 6
+    morphquad sim compare --out DIR                     every controller on both, Tables 5, 6
 
 The flight itself is the ``sitl`` package's (``sitl.offline``): no sockets, no pacing, the same
 1 ms loop as the SITL. This module writes the run directory and hands it to the report.
@@ -19,8 +19,9 @@ from datetime import datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from autopilot.controllers import controller_names
-from autopilot.params import PARAM_SPECS, ParamTable, parse_assignment
+from autopilot.controllers import controller_names, describe
+from autopilot.params import ParamTable, parse_assignment
+from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
 from gcs_scripts.report import tables
 from gcs_scripts.report.report import write_report
@@ -41,17 +42,18 @@ def package_version() -> str:
 
 def _param_assignment(text: str) -> tuple[str, float]:
     try:
-        return parse_assignment(text, PARAM_SPECS)
+        return parse_assignment(text, onboard_specs())
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE],
-                        help="the paper's scenario 1 (square), 2 (circle), or all four runs")
-    parser.add_argument("--controller", choices=controller_names(), default="st",
-                        help="st: backstepping + super-twisting (the paper's); backstepping: "
-                             "the classical baseline (default: %(default)s; ignored by compare)")
+                        help="the paper's scenario 1 (square), 2 (circle), or both with every "
+                             "controller")
+    names = controller_names()
+    parser.add_argument("--controller", choices=names, default=names[0],
+                        help=f"{describe()} (default: %(default)s; compare flies them all)")
     parser.add_argument("--out", type=Path, default=None,
                         help="run directory to create (default: runs/sim-<what>-<time>)")
     parser.add_argument("--params", type=Path, default=None, metavar="FILE",
@@ -76,7 +78,7 @@ def fly_to_directory(
         "kind": "sim", "scenario": scen.name, "controller": controller,
         "description": scen.description, "seed": config.seed, "speed": 0, "sysid": 1,
         "version": package_version(), "record_version": RECORD_VERSION,
-        "parameters": {**dict(ParamTable().items()), **params},
+        "parameters": {**dict(ParamTable(onboard_specs()).items()), **params},
         "sim_config": config.to_dict(),
     }
 
@@ -115,8 +117,9 @@ def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
 
 
 def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:
+    names = controller_names()
     jobs = [(s, c, out / f"{s}-{c}", config, params, not args.no_figures)
-            for s in SCENARIOS for c in (tables.PROPOSED, tables.CLASSICAL)]
+            for s in SCENARIOS for c in names]
     out.mkdir(parents=True, exist_ok=True)
     print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
     results: dict[str, dict[str, dict]] = {}
@@ -135,7 +138,7 @@ def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dic
         from gcs_scripts.report.figures import write_comparison_figures
 
         for scen in SCENARIOS:
-            runs = {c: open_run(out / f"{scen}-{c}") for c in (tables.PROPOSED, tables.CLASSICAL)}
+            runs = {c: open_run(out / f"{scen}-{c}") for c in names}
             write_comparison_figures(runs, out / f"figures-{scen}")
     print(text)
     return 1 if crashed else 0

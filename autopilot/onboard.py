@@ -1,0 +1,97 @@
+"""The numeric frame of one tick around the controller, as compiled halves.
+
+``begin`` runs the servo PIDs, re-evaluates the believed inertia and allocation at the measured
+arm angles and detects ground contact; ``finish`` mixes the controller's [U1..U4] to rotor
+speeds and writes the actuator commands. A compiled controller calls the two around its own
+step in one compiled function (its ``tick``, see ``controllers.base``): one call from Python
+per tick, since a call costs about a microsecond of argument unboxing and five of them cost
+more than the arithmetic. A controller written in Python runs between ``prepare`` and
+``finish`` instead.
+
+Each compiled controller writes its tick out (three lines, see ``kernel_tick``): numba
+cannot build it from the step, as a closure over the step is compiled again in every process
+(it is not cached) and a step passed as an argument costs 10 to 50 us per call (measured with
+numba 0.68).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from autopilot.allocation import allocate, refresh_model
+from autopilot.morphing import servo_pid
+
+#: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
+#: reference is below GROUND_REF [m] and not rising) and not moving vertically faster than
+#: GROUND_VZ [m/s].
+GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
+
+# The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1.
+MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_LEN = 0, 4, 7, 16, 28, 44, 60
+# The output block: U, rotor speed commands, saturation flags, grounded.
+OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_LEN = 0, 4, 8, 9, 10
+
+
+@njit(cache=True)
+def begin(
+    dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, servo: np.ndarray,
+    model: np.ndarray, out: np.ndarray,
+) -> bool:
+    """Servo PIDs, model refresh and land detector; zero outputs while disarmed. Returns
+    whether the vehicle stands on the ground and is not asked to leave it."""
+    servo_pid(dt, x, servo)
+    J = model[MD_J:MD_R].reshape((3, 3))
+    Minv = model[MD_MINV:MD_LEN].reshape((4, 4))
+    refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
+                  model[MD_R:MD_M].reshape((4, 3)), model[MD_M:MD_MINV].reshape((4, 4)), Minv)
+    grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
+                and abs(x[5]) < GROUND_VZ)
+    out[OUT_GROUNDED] = 1.0 if grounded else 0.0
+    if not armed:
+        for i in range(OUT_SAT + 1):
+            out[i] = 0.0
+    return grounded
+
+
+@njit(cache=True)
+def believed_inertia(model: np.ndarray) -> np.ndarray:
+    """J at the measured arm angles (a view of the model block)."""
+    return model[MD_J:MD_R].reshape((3, 3))
+
+
+@njit(cache=True)
+def last_omega_r(out: np.ndarray) -> float:
+    """w1 - w2 + w3 - w4 of the last commanded rotor speeds (the gyroscopic term's input)."""
+    return out[OUT_OMEGA] - out[OUT_OMEGA + 1] + out[OUT_OMEGA + 2] - out[OUT_OMEGA + 3]
+
+
+@njit(cache=True)
+def finish(
+    armed: bool, af: np.ndarray, model: np.ndarray, out: np.ndarray, servo: np.ndarray,
+    cmd: np.ndarray,
+) -> None:
+    """Mix U (when armed) to rotor speeds and write the actuator commands."""
+    if armed:
+        out[OUT_SAT] = allocate(model[MD_MINV:MD_LEN].reshape((4, 4)), out[OUT_U:OUT_OMEGA], af,
+                                out[OUT_OMEGA:OUT_SAT])
+    write_commands(out, servo, cmd)
+
+
+@njit(cache=True)
+def write_commands(out: np.ndarray, servo: np.ndarray, cmd: np.ndarray) -> None:
+    for i in range(4):
+        cmd[i] = out[OUT_OMEGA + i]
+        cmd[4 + i] = servo[12 + i]
+
+
+@njit(cache=True)
+def prepare(
+    dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, servo: np.ndarray,
+    model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
+) -> bool:
+    """``begin`` and the commands as they stand, for a controller written in Python: it fills
+    U afterwards and ``finish`` mixes it. Returns ``grounded``."""
+    grounded = begin(dt, armed, x, ref, af, servo, model, out)
+    write_commands(out, servo, cmd)
+    return grounded
