@@ -34,11 +34,12 @@ def fly(*args: str, timeout_s: float = 300.0) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def sitl_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], dict]:
-    """The four mission flights (each on its own spawned vehicle), flown once per module."""
+    """The mission flights of the paper's two controllers and the PX4-style PID (each on its
+    own spawned vehicle), flown once per module."""
     root = tmp_path_factory.mktemp("fly")
     runs = {}
     for scenario in ("square", "circle"):
-        for controller in ("st", "backstepping"):
+        for controller in ("st", "backstepping", "pid"):
             out = root / f"{scenario}-{controller}"
             done = fly(scenario, "--spawn", "--speed", SPEED, "--controller", controller,
                        "--out", str(out), "--no-figures")
@@ -54,7 +55,7 @@ def _metrics(run_dir: Path) -> dict:
 
 
 @pytest.mark.parametrize("scenario", ["square", "circle"])
-@pytest.mark.parametrize("controller", ["st", "backstepping"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_mission_flight_matches_the_offline_run(sitl_flights, offline_flights, scenario,
                                                 controller) -> None:
     flown = _metrics(sitl_flights[(scenario, controller)]["path"])

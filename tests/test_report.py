@@ -213,7 +213,7 @@ def test_write_report_and_collect_results(tmp_path: Path) -> None:
     bs = make_run(tmp_path / "bs", 800, pos_err=(0.3, 0.0, 0.0),
                   manifest={"controller": "backstepping"})
     results = collect_results([root, bs])
-    assert tables.mse_ratio(results["square"]) == pytest.approx(9.0)
+    assert tables.mse_ratio(results["square"], "backstepping") == pytest.approx(9.0)
 
 
 def test_cli_report_good_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

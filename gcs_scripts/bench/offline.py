@@ -1,12 +1,17 @@
-"""The offline section of ``morphquad bench``: the cost of one plant step, one autopilot step
-and a whole loop tick (without and with recording), and the real-time factor of the paper's
-scenarios flown offline; the vehicle is the one the offline run builds (``sitl.build``)."""
+"""The offline section of ``morphquad bench``: the cost of one plant step, and per registered
+controller of one autopilot step and a whole loop tick (without and with recording), and the
+real-time factor of the paper's scenarios flown offline by each; the vehicle is the one the
+offline run builds (``sitl.build``). Each loop is timed on a vehicle of its own flying the
+circle from its start (one stepped ahead by the step benchmark would see a dt of -70 s on its
+first tick, and a crashed plant stops stepping: a crash is reported in its row)."""
 
 from __future__ import annotations
 
 import statistics
 import time
 from collections.abc import Callable
+
+import numpy as np
 
 from gcs_scripts.bench import Figures, Row
 
@@ -24,16 +29,18 @@ def _per_call_us(fn: Callable[[], object], calls: int, repeats: int) -> tuple[fl
 
 
 def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> list[Row]:
-    """Plant, autopilot and loop costs per 1 ms tick, and the scenarios' real-time factors."""
+    """Plant, autopilot and loop costs per 1 ms tick, per registered controller, and the
+    scenarios' real-time factors. The unsuffixed figures are the default controller's
+    (CTL_TYPE 0); ``<figure>_<controller>`` is each controller's."""
     figures = {} if figures is None else figures
+    from autopilot.controllers import controller_names
     from sitl.build import scenario_vehicle
-    from sitl.loop import SimLoop
-    from sitl.offline import Recorder, run_offline
-    from sitl.samples import SampleBuilder
+    from sitl.offline import run_offline
     from sitl.scenarios import CIRCLE, SCENARIOS, SQUARE
 
     calls, repeats = (2000, 3) if quick else (10000, 7)
-    vehicle = scenario_vehicle(CIRCLE)
+    names = controller_names()
+    vehicle = scenario_vehicle(CIRCLE, names[0])
     plant, autopilot = vehicle.plant, vehicle.autopilot
     rows: list[Row] = []
     cmd = autopilot.step(0, plant.state).copy()
@@ -48,34 +55,61 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     figures["us_per_tick_plant"] = med - copy_us
     rows.append(("plant.step (RK4, 1 ms)", f"{med - copy_us:.2f} us",
                  f"min {low - copy_us:.2f}, state reset between calls subtracted"))
-    clock = [0]
-
-    def autopilot_step() -> None:
-        clock[0] += 1000
-        autopilot.step(clock[0], s0)
-
-    med, low = _per_call_us(autopilot_step, calls, repeats)
-    figures["us_per_tick_autopilot"] = med
-    rows.append(("autopilot.step (guidance+morphing+controller+mixer)", f"{med:.2f} us",
-                 f"min {low:.2f}"))
-    plant.reset()
-    loop = SimLoop(plant, autopilot)
-    med, low = _per_call_us(loop.tick, calls, repeats)
-    figures["us_per_tick"] = med
-    figures["realtime_factor"] = 1e3 / med
-    rows.append(("loop tick (plant + autopilot), no recording", f"{med:.2f} us",
-                 f"{1e3 / med:.0f}x real time"))
-    sink_bytes = [0]
-    recorder = Recorder(SampleBuilder(plant, autopilot),
-                        lambda _t, data: sink_bytes.__setitem__(0, sink_bytes[0] + len(data)))
-    loop.attachments.append(recorder)
-    med, low = _per_call_us(loop.tick, calls, repeats)
-    rows.append(("loop tick, recording 4 topics", f"{med:.2f} us", f"{1e3 / med:.0f}x real time"))
+    for name in names:
+        rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
     for scen in (SQUARE,) if quick else SCENARIOS.values():
-        for controller in ("st", "backstepping"):
+        for controller in names:
             factors = [run_offline(scen, controller, sink=lambda _t, _d: None).real_time_factor
                        for _ in range(1 if quick else 3)]
             rows.append((f"offline {scen.name}/{controller}, recorded",
                          f"{statistics.median(factors):.0f}x real time",
                          f"{scen.duration_s:.0f} s simulated, {len(factors)} runs"))
     return rows
+
+
+def _controller_rows(name: str, s0: np.ndarray, calls: int, repeats: int, figures: Figures,
+                     default: bool) -> list[Row]:
+    """One controller's autopilot step (at the state ``s0``) and loop tick (a vehicle of its
+    own flying the circle from its start; ``default``: also recording)."""
+    from sitl.build import scenario_vehicle
+    from sitl.offline import Recorder
+    from sitl.scenarios import CIRCLE
+
+    rows: list[Row] = []
+    autopilot = scenario_vehicle(CIRCLE, name).autopilot
+    clock = [0]
+
+    def autopilot_step() -> None:
+        clock[0] += 1000
+        autopilot.step(clock[0], s0)
+
+    def figure(key: str, value: float) -> None:
+        figures[f"{key}_{name}"] = value
+        if default:
+            figures[key] = value
+
+    med, low = _per_call_us(autopilot_step, calls, repeats)
+    figure("us_per_tick_autopilot", med)
+    rows.append((f"autopilot.step, {name} (guidance+morphing+controller+mixer)",
+                 f"{med:.2f} us", f"min {low:.2f}"))
+    vehicle = scenario_vehicle(CIRCLE, name)
+    med, low = _per_call_us(vehicle.loop.tick, calls, repeats)
+    figure("us_per_tick", med)
+    figure("realtime_factor", 1e3 / med)
+    rows.append((f"loop tick (plant + autopilot), {name}, no recording", f"{med:.2f} us",
+                 f"{1e3 / med:.0f}x real time" + _crash_note(vehicle.plant)))
+    if default:
+        vehicle = scenario_vehicle(CIRCLE, name)
+        sink_bytes = [0]
+        vehicle.loop.attachments.append(Recorder(
+            vehicle.samples(),
+            lambda _t, data: sink_bytes.__setitem__(0, sink_bytes[0] + len(data))))
+        med, low = _per_call_us(vehicle.loop.tick, calls, repeats)
+        rows.append((f"loop tick, {name}, recording 4 topics", f"{med:.2f} us",
+                     f"{1e3 / med:.0f}x real time" + _crash_note(vehicle.plant)))
+    return rows
+
+
+def _crash_note(plant) -> str:  # noqa: ANN001 (sitl.plant.Plant)
+    """A crashed plant stops stepping, which would flatter the figure: say so."""
+    return f" -- CRASHED ({plant.crash_reason}), figure invalid" if plant.crashed else ""

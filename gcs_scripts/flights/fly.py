@@ -29,6 +29,7 @@ from autopilot.wire import (
     CONFIG_BY_ID,
     CONFIG_BY_NAME,
     EVENT_ARMING,
+    EVENT_LANDED,
     EVENT_MISSION_ITEM,
     GCS_REMOTE_PORT,
     PX4_AUTO_LAND,
@@ -193,6 +194,11 @@ def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: fl
     reached = events[events["kind"] == EVENT_MISSION_ITEM]
     times = {int(v): int(t) for t, v in zip(reached["t_us"], reached["value"], strict=True)}
     first, last = mission.window
+    landed = events[(events["kind"] == EVENT_LANDED) & (events["t_us"] > t_arm)]
+    if last not in times and mission.items[last].z <= 0.0 and landed.size:
+        # A leg that ends on the ground ends with the touchdown: a controller that sways more
+        # than the acceptance radius lands (and disarms) before "reaching" the waypoint.
+        times[last] = int(landed["t_us"][0])
     for item in (first, last):
         if item is not None and item not in times:
             raise FlightError(f"the capture lacks the completion of mission item {item}")

@@ -1,10 +1,11 @@
 """The paper's Tables 5 and 6 as data, and comparison tables of measured metrics beside them.
 
 Measured results come as *sources*: ``{source: {scenario: {controller: metrics}}}``, e.g.
-``{"offline": {"square": {"st": {...}, "backstepping": {...}}}}``; any number of sources (later
-"SITL flight" beside "offline") and the paper's numbers, as source ``"paper"``, make the rows of
-one table per scenario. Each source gets the classical/st ratio of MSE_position (the paper: 29x
-for the square, 10x for the circle).
+``{"offline": {"square": {"st": {...}, "backstepping": {...}, "pid": {...}}}}``; any number of
+sources (later "SITL flight" beside "offline") and the paper's numbers, as source ``"paper"``,
+make the rows of one table per scenario: every controller measured is a row, the paper's two
+first, the others by name. Each row gets its MSE_position over that of the paper's proposed
+controller in the same source (the paper: classical 29x for the square, 10x for the circle).
 """
 
 from __future__ import annotations
@@ -18,22 +19,25 @@ METRICS: dict[str, str] = {
     "mse_attitude": "MSE_attitude",
     "msi": "MSI",
 }
-PROPOSED, CLASSICAL = "st", "backstepping"
+#: The paper's proposed controller (super-twisting backstepping): the ratios' reference.
+REFERENCE = "st"
 PAPER_SOURCE = "paper"
-RATIO_KEY = "mse_position_ratio"  #: classical / proposed MSE_position, on the classical row
+RATIO_KEY = "mse_position_ratio"  #: a row's MSE_position over REFERENCE's, same source
 
 #: The paper's Table 5 (scenario 1, square) and Table 6 (scenario 2, circle).
 PAPER: dict[str, dict[str, dict[str, float]]] = {
     "square": {
-        PROPOSED: {"mse_position": 0.0014, "mse_attitude": 0.0048, "msi": 115.5037},
-        CLASSICAL: {"mse_position": 0.0409, "mse_attitude": 0.0210, "msi": 115.6780},
+        REFERENCE: {"mse_position": 0.0014, "mse_attitude": 0.0048, "msi": 115.5037},
+        "backstepping": {"mse_position": 0.0409, "mse_attitude": 0.0210, "msi": 115.6780},
     },
     "circle": {
-        PROPOSED: {"mse_position": 0.0210, "mse_attitude": 0.0051, "msi": 130.3683},
-        CLASSICAL: {"mse_position": 0.2109, "mse_attitude": 0.0101, "msi": 143.0445},
+        REFERENCE: {"mse_position": 0.0210, "mse_attitude": 0.0051, "msi": 130.3683},
+        "backstepping": {"mse_position": 0.2109, "mse_attitude": 0.0101, "msi": 143.0445},
     },
 }
 PAPER_TABLE = {"square": "Table 5", "circle": "Table 6"}
+#: The paper's controllers, in its order: the first rows of every table.
+PAPER_CONTROLLERS = tuple(PAPER["square"])
 
 Metrics = Mapping[str, float | int | None]
 Results = Mapping[str, Mapping[str, Metrics]]  #: scenario -> controller -> metrics
@@ -48,13 +52,16 @@ def _number(value: object) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def mse_ratio(results_of_scenario: Mapping[str, Metrics]) -> float | None:
-    """MSE_position of classical backstepping over that of the proposed controller."""
-    st = _number(results_of_scenario.get(PROPOSED, {}).get("mse_position"))
-    bs = _number(results_of_scenario.get(CLASSICAL, {}).get("mse_position"))
-    if st is None or bs is None or st == 0.0:
+def mse_ratio(results_of_scenario: Mapping[str, Metrics], controller: str) -> float | None:
+    """MSE_position of ``controller`` over that of the paper's proposed one (None for that one
+    itself, or when either is missing)."""
+    if controller == REFERENCE:
         return None
-    return bs / st
+    ref = _number(results_of_scenario.get(REFERENCE, {}).get("mse_position"))
+    mse = _number(results_of_scenario.get(controller, {}).get("mse_position"))
+    if ref is None or mse is None or ref == 0.0:
+        return None
+    return mse / ref
 
 
 def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
@@ -63,8 +70,8 @@ def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
 
 def comparison_data(sources: Sources, paper: bool = True) -> dict:
     """The comparison as JSON-able data: one block per scenario, one row per (source,
-    controller), the paper first. Each row has the three metrics and, on the classical row,
-    the classical/st ratio of MSE_position. Missing values are None."""
+    controller), the paper first. Each row has the three metrics and its MSE_position over the
+    paper's proposed controller's (None on that one's row). Missing values are None."""
     all_sources: dict[str, Results] = {}
     if paper:
         all_sources[PAPER_SOURCE] = PAPER
@@ -79,11 +86,10 @@ def comparison_data(sources: Sources, paper: bool = True) -> dict:
             by_controller = results.get(scenario)
             if not by_controller:
                 continue
-            ratio = mse_ratio(by_controller)
-            for controller in _ordered(list(by_controller), (PROPOSED, CLASSICAL)):
+            for controller in _ordered(list(by_controller), PAPER_CONTROLLERS):
                 row: dict = {"source": source, "controller": controller}
                 row.update({k: _number(by_controller[controller].get(k)) for k in METRICS})
-                row[RATIO_KEY] = ratio if controller == CLASSICAL else None
+                row[RATIO_KEY] = mse_ratio(by_controller, controller)
                 rows.append(row)
         scenarios.append({"scenario": scenario, "paper_table": PAPER_TABLE.get(scenario),
                           "rows": rows})
@@ -100,7 +106,7 @@ def _fmt(value: float | None) -> str:
 
 def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     """(heading, header cells, body cells) per scenario."""
-    header = ["source", "controller", *METRICS.values(), "ratio MSE_pos bs/st"]
+    header = ["source", "controller", *METRICS.values(), f"MSE_pos / {REFERENCE}"]
     blocks = []
     for block in data["scenarios"]:
         heading = block["scenario"] + (f" (paper {block['paper_table']})"
