@@ -324,7 +324,8 @@ def test_a_compiled_controller_flies_the_same_from_python(scratch_registry, comp
     """The same controller without its tick (compute called from Python between the compiled
     halves) flies 12 s of the square, through the fold to Y, bit for bit as the fused tick."""
     from autopilot.controllers import controllers
-    from sitl.offline import FoldSchedule, ScenarioGuidance
+    from sitl.build import scenario_vehicle
+    from sitl.offline import FoldSchedule
     from sitl.scenarios import SQUARE
 
     cls = next(c for c in controllers() if c.name == compiled)
@@ -332,14 +333,12 @@ def test_a_compiled_controller_flies_the_same_from_python(scratch_registry, comp
                                          "tick": None, "__module__": __name__}))
     states = {}
     for name in (compiled, f"{compiled}-python"):
-        plant = Plant(SimConfig(initial=SQUARE.initial))
-        autopilot = Autopilot(controller=name, sigma0=plant.state[16:20].copy())
-        autopilot.guidance = ScenarioGuidance(SQUARE)
-        autopilot.arm()
-        loop = SimLoop(plant, autopilot, [FoldSchedule(SQUARE, autopilot)])
-        loop.run_until(12_000_000)
-        assert autopilot.controller.tick is (None if name.endswith("python") else cls.tick)
-        states[name] = plant.state.copy()
+        vehicle = scenario_vehicle(SQUARE, name)
+        vehicle.loop.attachments.append(FoldSchedule(SQUARE, vehicle.autopilot))
+        vehicle.loop.run_until(12_000_000)
+        tick = vehicle.autopilot.controller.tick
+        assert tick is (None if name.endswith("python") else cls.tick)
+        states[name] = vehicle.plant.state.copy()
     assert np.array_equal(states[compiled], states[f"{compiled}-python"])
     assert states[compiled][2] == pytest.approx(2.0, abs=0.05)  # flying the first side,
     assert states[compiled][16:20] == pytest.approx(CONFIG_BY_NAME["Y"].sigma, abs=0.01)  # Y
