@@ -178,8 +178,10 @@ def _rate_setpoint(x: np.ndarray, bz: tuple, psi_d: float, dpsi_d: float, blk: n
     cy, sy = math.cos(0.5 * x[8]), math.sin(0.5 * x[8])
     q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
          cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-    cphi, sphi, cth, sth = math.cos(x[6]), math.sin(x[6]), math.cos(x[7]), math.sin(x[7])
-    cpsi, spsi = math.cos(x[8]), math.sin(x[8])
+    # the whole angles' from the half angles' (double-angle formulas: six calls fewer)
+    cphi, sphi = cr * cr - sr * sr, 2.0 * sr * cr
+    cth, sth = cp * cp - sp * sp, 2.0 * sp * cp
+    cpsi, spsi = cy * cy - sy * sy, 2.0 * sy * cy
     # Its thrust axis in the world (R's third column) and the shortest rotation to the
     # desired one, in the world frame: the reduced attitude, the tilt alone.
     ez = (cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth)
@@ -262,11 +264,10 @@ def pid_step(dt: float, x: np.ndarray, ref: np.ndarray, J: np.ndarray, af: np.nd
 
     # Acceleration to thrust: the tilt from (a_x, a_y, g), limited; vertical thrust first.
     bz = _unit((acc_x, acc_y, g))
-    tilt_max = blk[TILT]
-    if math.acos(min(bz[2], 1.0)) > tilt_max:
+    if bz[2] < blk[TILT]:  # tilted more than MPC_TILTMAX_AIR (TILT holds its cosine)
         h = math.hypot(bz[0], bz[1])
-        bz = (bz[0] / h * math.sin(tilt_max), bz[1] / h * math.sin(tilt_max),
-              math.cos(tilt_max))
+        s_tilt = math.sqrt(1.0 - blk[TILT] * blk[TILT])
+        bz = (bz[0] / h * s_tilt, bz[1] / h * s_tilt, blk[TILT])
     thr_min, thr_max = blk[THR_MIN], max(blk[THR_MAX], blk[THR_MIN])
     collective = max(m * (g + acc_z) / bz[2], thr_min)
     tx, ty, tz = bz[0] * collective, bz[1] * collective, bz[2] * collective
@@ -406,7 +407,7 @@ class PX4CascadedPID(Controller):
             xy, z = p[f"MPC_XY_VEL_{kind}_ACC"], p[f"MPC_Z_VEL_{kind}_ACC"]
             b[at:at + 3] = xy, xy, z
         b[VELD_LP] = p["MPC_VELD_LP"]
-        b[TILT] = math.radians(p["MPC_TILTMAX_AIR"])
+        b[TILT] = math.cos(math.radians(p["MPC_TILTMAX_AIR"]))
         b[THR_MIN] = p["MPC_THR_MIN"] * full_thrust
         b[THR_MAX] = p["MPC_THR_MAX"] * full_thrust
         b[THR_MARG] = p["MPC_THR_XY_MARG"] * full_thrust
