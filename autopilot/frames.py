@@ -14,6 +14,8 @@ PX4's formulas sees the same numbers.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 from numba import njit
@@ -292,4 +294,45 @@ def snapshot(state: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     if out is None:
         out = np.zeros(W_LEN)
     wire_snapshot(np.asarray(state, dtype=np.float64), ENU_TO_NED, FRD_TO_FLU, out)
+    return out
+
+
+# --- positions with an altitude datum ------------------------------------------------------
+
+
+class Datum(Enum):
+    """What the height of a ``Position`` is measured from."""
+
+    ORIGIN = "origin"  #: the local frame's origin (world z)
+    HOME = "home"  #: the home position
+    GROUND = "ground"  #: the ground the vehicle last stood on
+
+
+@dataclass(frozen=True)
+class Position:
+    """A position in the local frame, ENU metres, NaN where not given; its height above
+    ``datum``, resolved against home and the ground when it is flown to."""
+
+    enu: np.ndarray
+    datum: Datum = Datum.ORIGIN
+
+    def resolve(self, home_z: float, ground_z: float) -> np.ndarray:
+        """World ENU (NaN components stay NaN)."""
+        out = np.array(self.enu, dtype=float)
+        if self.datum is Datum.HOME:
+            out[2] += home_z
+        elif self.datum is Datum.GROUND:
+            out[2] += ground_z
+        return out
+
+
+#: Which ENU component each NED component lands in (to carry "not given" across).
+_ENU_AXIS_OF_NED = np.argmax(np.abs(NED_TO_ENU), axis=0)
+
+
+def ned_to_enu_given(v_ned: np.ndarray) -> np.ndarray:
+    """``ned_to_enu`` of a vector whose NaN components mean "not given": they stay NaN."""
+    nan = np.isnan(v_ned)
+    out = ned_to_enu(np.nan_to_num(v_ned))
+    out[_ENU_AXIS_OF_NED[nan]] = np.nan
     return out

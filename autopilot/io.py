@@ -1,12 +1,19 @@
-"""The autopilot's boundary with the hardware: the layout of its sensor input and actuator
-output vectors. The plant keeps its state in the same layout, so the perfect-sensor SITL hands
-its state over without copying field by field.
+"""The autopilot's boundary with the hardware: its sensor input and its actuator output.
+
+The world (``sitl``) writes each sensor's samples into the autopilot's ``SensorInput`` after
+every plant step, as a vehicle's drivers would; the autopilot reads only that. One reading per
+sensor, each with the simulation time of its last sample. The exact-state reading uses the
+state layout below, which the plant keeps its state in too: the paper world's state sensor
+copies it whole. A realistic world adds readings (IMU, barometer, GPS, ...) beside these and an
+estimator on board turns them into the state the controllers fly on.
 """
 
 from __future__ import annotations
 
-# Sensor vector (and plant state) layout, float64, SI units, the paper's frames:
-# world x east, y north, z up; body x forward, y left, z up; ZYX Euler angles.
+import numpy as np
+
+# State layout (the exact-state reading, the plant's state), float64, SI units, the paper's
+# frames: world x east, y north, z up; body x forward, y left, z up; ZYX Euler angles.
 POS = slice(0, 3)  #: CoG position in the world [m]
 VEL = slice(3, 6)  #: CoG velocity in the world [m/s]
 EULER = slice(6, 9)  #: roll phi, pitch theta, yaw psi [rad]
@@ -16,7 +23,37 @@ SIGMA = slice(16, 20)  #: arm angles (servo encoders) [rad]
 SIGMA_RATE = slice(20, 24)  #: arm angular rates [rad/s]
 STATE_LEN = 24
 
+# Battery monitor reading (as a smart battery reports it).
+BAT_VOLTAGE, BAT_CURRENT = 0, 1  #: pack voltage [V], current drawn [A]
+BAT_CONSUMED, BAT_REMAINING = 2, 3  #: charge used [mAh], share of the capacity left (0..1)
+BAT_LEN = 4
+#: Magnetometer reading: the field in the body frame (FLU) [gauss].
+MAG_LEN = 3
+
 # Actuator command vector layout, float64.
 CMD_OMEGA = slice(0, 4)  #: commanded rotor speeds [rad/s]
 CMD_SERVO = slice(4, 8)  #: servo drive voltages [V]
 CMD_LEN = 8
+
+
+class Reading:
+    """One sensor's last sample: its values and when it was taken (-1: never)."""
+
+    __slots__ = ("values", "t_us")
+
+    def __init__(self, size: int) -> None:
+        self.values = np.zeros(size)
+        self.t_us = -1
+
+    def write(self, t_us: int, values: np.ndarray) -> None:
+        self.values[:] = values
+        self.t_us = t_us
+
+
+class SensorInput:
+    """What the world last measured, one reading per sensor."""
+
+    def __init__(self) -> None:
+        self.state = Reading(STATE_LEN)  #: the exact state (state layout)
+        self.battery = Reading(BAT_LEN)  #: BAT_* layout
+        self.mag = Reading(MAG_LEN)  #: body FLU [gauss]

@@ -10,15 +10,26 @@ is refused before anything moves.
 from __future__ import annotations
 
 import math
+from enum import Enum
 
 import numpy as np
 from numba import njit
 
 from autopilot.airframe import Airframe
 from autopilot.allocation import hover_feasible
+from autopilot.events import INFO, WARNING, Event, EventHub
 from autopilot.io import SIGMA, SIGMA_RATE
 from autopilot.params import ParamTable
-from autopilot.wire import CONFIG_BY_ID, CONFIG_NONE, CONFIGURATIONS, SIGMA_MAX, SIGMA_MIN
+from autopilot.wire import (
+    CONFIG_BY_ID,
+    CONFIG_NONE,
+    CONFIGURATIONS,
+    EVENT_FOLD_DONE,
+    EVENT_FOLD_FAILED,
+    EVENT_FOLD_START,
+    SIGMA_MAX,
+    SIGMA_MIN,
+)
 
 #: The arms count as in place within this angle and below this rate.
 SETTLE_ANGLE, SETTLE_RATE = 0.02, 0.1
@@ -26,6 +37,15 @@ SETTLE_ANGLE, SETTLE_RATE = 0.02, 0.1
 SETTLE_TIMEOUT_S = 3.0
 #: Points along the path at which hover feasibility is checked.
 PATH_CHECKS = 16
+
+
+class FoldState(Enum):
+    """Where the arms' transition is; each change of it is one event."""
+
+    IDLE = "idle"  #: no transition since boot
+    MOVING = "moving"
+    DONE = "done"
+    FAILED = "failed"
 
 
 # The servo block: set points, PID gains [kp, ki, kd, v_max], integrals, drive voltages.
@@ -63,9 +83,14 @@ def config_of(sigma: np.ndarray, tol: float = SETTLE_ANGLE) -> int:
 
 
 class MorphingManager:
-    def __init__(self, airframe: Airframe, params: ParamTable, sigma0: np.ndarray) -> None:
+    """The arms' configuration and transitions; every start, completion and failure of a
+    transition is emitted on ``events`` (FOLD_START / FOLD_DONE / FOLD_FAILED)."""
+
+    def __init__(self, airframe: Airframe, params: ParamTable, sigma0: np.ndarray,
+                 events: EventHub | None = None) -> None:
         self.airframe = airframe
         self.params = params
+        self.events = events if events is not None else EventHub()
         #: The servo PIDs' block (SV_*): the autopilot's compiled step runs them every tick.
         self.servo = np.zeros(SV_LEN)
         self.sigma_setpoint = self.servo[SV_SETPOINT:SV_GAINS]
@@ -78,11 +103,12 @@ class MorphingManager:
         self._goal = self.sigma_setpoint.copy()
         self._t0_us = 0
         self._duration_s = 0.0
-        self.status = "idle"  #: "idle" | "moving" | "done" | "failed"
+        self.state = FoldState.IDLE
         self.progress = 1.0
         self.target_config = config_of(self.sigma_setpoint)
         self.current_config = self.target_config
         self.reason = ""  #: why the last transition failed
+        self._what = ""  #: the running transition, as its events name it
 
     def _load_gains(self) -> None:
         self._servo_gains[:] = [self.params[n] for n in ("SRV_KP", "SRV_KI", "SRV_KD", "SRV_V_MAX")]
@@ -99,7 +125,7 @@ class MorphingManager:
             valid = ", ".join(f"{c.id} {c.name}" for c in CONFIGURATIONS)
             return f"invalid configuration id {config_id} (valid: {valid})"
         return self._start_move(t_us, np.array(CONFIG_BY_ID[config_id].sigma), duration_s,
-                                config_id)
+                                config_id, f"fold to {CONFIG_BY_ID[config_id].name}")
 
     def request_arm(self, t_us: int, arm: int, angle: float) -> str | None:
         """Move one arm (0..3) to ``angle`` [rad]; None when accepted, else why not."""
@@ -107,22 +133,24 @@ class MorphingManager:
             return f"invalid arm {arm!r} (valid: 0..3)"
         if not math.isfinite(angle) or not SIGMA_MIN <= angle <= SIGMA_MAX:
             return f"arm angle {angle!r} outside [{SIGMA_MIN}, {SIGMA_MAX:.4f}] rad"
-        goal = self._goal.copy() if self.status == "moving" else self.sigma_setpoint.copy()
+        goal = self._goal.copy() if self.state is FoldState.MOVING \
+            else self.sigma_setpoint.copy()
         goal[arm] = angle
-        return self._start_move(t_us, goal, None, config_of(goal, 1e-9))
+        return self._start_move(t_us, goal, None, config_of(goal, 1e-9),
+                                f"arm {arm + 1} to {math.degrees(angle):.0f} deg")
 
     def cancel(self, t_us: int) -> bool:
         """Stop a running transition where the set points are; True if one was running."""
-        if self.status != "moving":
+        if self.state is not FoldState.MOVING:
             return False
         self._goal = self.sigma_setpoint.copy()
-        self._fail("cancelled")
+        self._fail(t_us, "cancelled")
         return True
 
     def _start_move(
-        self, t_us: int, goal: np.ndarray, duration_s: float | None, config_id: int
+        self, t_us: int, goal: np.ndarray, duration_s: float | None, config_id: int, what: str
     ) -> str | None:
-        if self.status == "moving":
+        if self.state is FoldState.MOVING:
             return "a transition is already running"
         if duration_s is None or not math.isfinite(duration_s) or duration_s == 0.0:
             duration_s = self.params["MORPH_TIME"]
@@ -141,21 +169,25 @@ class MorphingManager:
         self._duration_s = float(duration_s)
         self.target_config = config_id
         self.current_config = CONFIG_NONE
-        self.status = "moving"
+        self.state = FoldState.MOVING
         self.progress = 0.0
         self.reason = ""
+        self._what = what
+        self.events.emit(Event(t_us, EVENT_FOLD_START, config_id, f"{what} started", INFO))
         return None
 
-    def _fail(self, reason: str) -> None:
-        self.status = "failed"
+    def _fail(self, t_us: int, reason: str) -> None:
+        self.state = FoldState.FAILED
         self.reason = reason
+        self.events.emit(Event(t_us, EVENT_FOLD_FAILED, self.target_config,
+                               f"{self._what} failed: {reason}", WARNING))
 
     # -- every tick -------------------------------------------------------------------------
 
     def update(self, t_us: int, sensors: np.ndarray) -> None:
-        """Advance the set points of a running transition and its status (the servo PIDs run
+        """Advance the set points of a running transition and its state (the servo PIDs run
         in the autopilot's compiled step: ``servo_pid``)."""
-        if self.status == "moving":
+        if self.state is FoldState.MOVING:
             sigma, rate = sensors[SIGMA], sensors[SIGMA_RATE]
             elapsed = (t_us - self._t0_us) * 1e-6
             ramp = 1.0 if self._duration_s <= 0.0 else min(elapsed / self._duration_s, 1.0)
@@ -169,7 +201,9 @@ class MorphingManager:
             moved = float(np.max(np.abs(sigma - self._start)))
             self.progress = 1.0 if settled else min(moved / travel, 0.99) if travel > 0 else 0.99
             if settled:
-                self.status = "done"
+                self.state = FoldState.DONE
                 self.current_config = config_of(sigma)
+                self.events.emit(Event(t_us, EVENT_FOLD_DONE, self.current_config,
+                                       f"{self._what} done", INFO))
             elif elapsed > self._duration_s + SETTLE_TIMEOUT_S:
-                self._fail("the arms did not reach the target in time")
+                self._fail(t_us, "the arms did not reach the target in time")

@@ -13,8 +13,10 @@ import numpy as np
 
 from autopilot.airframe import Airframe
 from autopilot.controllers import Controller, controller_names, controller_specs, make_controller
-from autopilot.io import CMD_LEN
-from autopilot.morphing import MorphingManager
+from autopilot.events import INFO, Event, EventHub
+from autopilot.guidance import Guidance, HoldHere
+from autopilot.io import CMD_LEN, SensorInput
+from autopilot.morphing import FoldState, MorphingManager
 from autopilot.onboard import (
     MD_COG,
     MD_J,
@@ -30,17 +32,8 @@ from autopilot.onboard import (
     prepare,
 )
 from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
-from autopilot.reference import REF_LEN, Guidance, HoldHere
-from autopilot.wire import (
-    CONFIG_BY_ID,
-    CONFIG_BY_NAME,
-    EVENT_ARMING,
-    EVENT_FOLD_DONE,
-    EVENT_FOLD_FAILED,
-    EVENT_FOLD_START,
-)
-
-Event = tuple[int, int, float, str]  #: (t_us, wire.EVENT_* kind, value, text)
+from autopilot.reference import REF_LEN
+from autopilot.wire import CONFIG_BY_NAME, EVENT_ARMING
 
 
 def onboard_specs() -> tuple[ParamSpec, ...]:
@@ -83,7 +76,15 @@ class Autopilot:
         self.params = params or ParamTable(onboard_specs())
         self._af = self.airframe.packed()
         start = np.array(CONFIG_BY_NAME["X"].sigma) if sigma0 is None else np.asarray(sigma0)
-        self.morphing = MorphingManager(self.airframe, self.params, start)
+        #: The one source of the vehicle's events: arming (here), arm transitions (the
+        #: morphing manager), modes and failsafes (the commander).
+        self.events = EventHub()
+        self.morphing = MorphingManager(self.airframe, self.params, start, self.events)
+        #: What the world's sensors last measured (the world writes it after each of its steps).
+        self.sensors = SensorInput()
+        #: The vehicle state the autopilot flies on (autopilot.io state layout): the paper
+        #: world's exact-state reading (an estimator's output once the world is realistic).
+        self.state = self.sensors.state.values
         self.guidance: Guidance = HoldHere()
         self._armed = False
         self._by_type = controller_names()  #: CTL_TYPE -> name
@@ -100,9 +101,8 @@ class Autopilot:
         self._t_prev_us: int | None = None
         #: PX4 (main, sub) mode the flight modes are in; reported on the state bus.
         self.mode: tuple[int, int] = (0, 0)
-        #: Events since the last drain_events(), oldest first.
-        self.events: list[Event] = []
-        self._morph_status = self.morphing.status
+        self._queue: list[Event] = []  #: events since the last drain_events(), oldest first
+        self.events.subscribe(self._queue.append)
 
     # -- commands ---------------------------------------------------------------------------
 
@@ -110,23 +110,28 @@ class Autopilot:
     def armed(self) -> bool:
         return self._armed
 
-    def arm(self) -> None:
+    def arm(self, t_us: int | None = None, reason: str = "") -> None:
+        """Motors on (``reason`` says why, e.g. "forced"); ``t_us`` default: the last step."""
         if not self._armed:
             self.controller.reset()
             self._armed = True
-            self.emit(EVENT_ARMING, 1.0, "armed")
+            self.emit(EVENT_ARMING, 1.0, "armed" + (f" ({reason})" if reason else ""), t_us=t_us)
 
-    def disarm(self) -> None:
+    def disarm(self, t_us: int | None = None, reason: str = "") -> None:
         if self._armed:
             self._armed = False
-            self.emit(EVENT_ARMING, 0.0, "disarmed")
+            self.emit(EVENT_ARMING, 0.0, "disarmed" + (f" ({reason})" if reason else ""),
+                      t_us=t_us)
 
-    def emit(self, kind: int, value: float, text: str) -> None:
-        """Record an event (mode change, fold, failsafe...) at the time of the last step."""
-        self.events.append((max(self.last.t_us, 0), kind, value, text))
+    def emit(self, kind: int, value: float, text: str, severity: int = INFO,
+             t_us: int | None = None) -> None:
+        """An event (wire EVENT_* kind) at ``t_us`` (default: the time of the last step)."""
+        self.events.emit(Event(max(self.last.t_us, 0) if t_us is None else t_us, kind, value,
+                               text, severity))
 
     def drain_events(self) -> list[Event]:
-        events, self.events = self.events, []
+        events = self._queue[:]
+        self._queue.clear()
         return events
 
     @property
@@ -152,32 +157,19 @@ class Autopilot:
         if name == "CTL_TYPE" and self._by_type[int(value)] != self.controller.name:
             self.controller = self._make(self._by_type[int(value)])
 
-    def _morphing_event(self) -> None:
-        m = self.morphing
-        self._morph_status = m.status
-        target = CONFIG_BY_ID.get(m.target_config)
-        name = target.name if target else "custom"
-        if m.status == "moving":
-            self.emit(EVENT_FOLD_START, m.target_config, f"fold to {name} started")
-        elif m.status == "done":
-            self.emit(EVENT_FOLD_DONE, m.current_config, f"fold to {name} done")
-        elif m.status == "failed":
-            self.emit(EVENT_FOLD_FAILED, m.target_config, f"fold to {name} failed: {m.reason}")
-
     # -- the 1 kHz step ---------------------------------------------------------------------
 
-    def step(self, t_us: int, sensors: np.ndarray) -> np.ndarray:
-        """Actuator commands (autopilot.io CMD layout) for the sensor vector at ``t_us``."""
+    def step(self, t_us: int) -> np.ndarray:
+        """Actuator commands (autopilot.io CMD layout) at ``t_us``, from the sensor input."""
+        sensors = self.state
         dt = 1e-3 if self._t_prev_us is None else (t_us - self._t_prev_us) * 1e-6
         self._t_prev_us = t_us
         rec, ctl = self.last, self.controller
         rec.t_us = t_us
-        self.guidance.reference(t_us, sensors, rec.ref)
+        self.guidance.update(t_us, sensors, rec.ref)
         morphing = self.morphing
-        if morphing.status == "moving":
+        if morphing.state is FoldState.MOVING:
             morphing.update(t_us, sensors)
-        if morphing.status != self._morph_status:
-            self._morphing_event()
         tick = ctl.tick
         if tick is not None:
             tick(dt, self._armed, sensors, rec.ref, self._af, ctl.block, morphing.servo,

@@ -47,6 +47,12 @@ FOLD_STATUS_NAME = "FOLD_CFG"
 
 SIGMA_MIN, SIGMA_MAX = 0.0, math.pi  #: servo travel [rad]
 
+
+def arm_angle(actuator_value: float) -> float:
+    """Arm angle [rad] of a MAV_CMD_DO_SET_ACTUATOR value in [-1, 1] (the servo's travel)."""
+    return SIGMA_MIN + (actuator_value + 1.0) * 0.5 * (SIGMA_MAX - SIGMA_MIN)
+
+
 # --- PX4 custom modes (main mode in bits 16-23, sub mode in bits 24-31) ------------------------
 
 PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 2, 3, 4
@@ -74,6 +80,9 @@ GCS_LOCAL_BASE, API_LOCAL_BASE = 18570, 14580  #: + instance: the vehicle's own 
 ZENOH_PORT_BASE = 7447  #: + instance: the vehicle's Zenoh session listens on tcp/127.0.0.1:port
 #: Default home (PX4 SITL's): origin of the local tangent plane, degrees and m AMSL.
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+#: Farthest a target (waypoint, setpoint, home) may be from the origin of the local frame [m]
+#: (the tangent plane is a map of the vehicle's neighbourhood).
+MAX_DISTANCE_M = 50_000.0
 
 
 #: Highest vehicle instance: its system id N + 1 must stay a valid MAVLink one (1..254).

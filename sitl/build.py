@@ -31,7 +31,7 @@ class ScenarioGuidance:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
 
-    def reference(self, t_us: int, sensors, ref) -> None:  # noqa: ANN001 (Guidance protocol)
+    def update(self, t_us: int, state, ref) -> None:  # noqa: ANN001 (Guidance protocol)
         self.scenario.reference(t_us * 1e-6, ref)
 
 
@@ -69,6 +69,7 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
                           controller=controller, sigma0=plant.state[16:20].copy())
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
+    autopilot.guidance = commander  # the flight modes produce the reference
     mavlink = MavlinkVehicle(autopilot, commander, sysid)
     return SimVehicle(plant, autopilot, SimLoop(plant, autopilot), commander, mavlink)
 

@@ -37,7 +37,7 @@ from autopilot import wire
 from autopilot.wire import ZENOH_PORT_BASE, instance_of_sysid
 
 if TYPE_CHECKING:
-    from autopilot.vehicle import Event
+    from autopilot.events import Event
     from sitl.samples import SampleBuilder
 
 ZENOH_MODES = ("peer", "router", "client")
@@ -215,7 +215,7 @@ class VehicleSamples:
         events = self._events()
         if events:
             out["event"] = b"".join(
-                b.event(t, kind, value, text) for t, kind, value, text in events
+                b.event(ev.t_us, ev.kind, ev.value, ev.text) for ev in events
             )
         self._ticks += 1
         if self._timing is not None and self._ticks % self._timing_every == 0:

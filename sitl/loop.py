@@ -2,8 +2,9 @@
 
 1. ``poll(t_us)`` of every attachment: take what arrived (MAVLink sockets, non-blocking);
    the disturbance clock restarts at the first arming (``Plant.restart_disturbances``);
-2. ``autopilot.step(t, sensors)`` -> actuator commands;
-3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside;
+2. ``autopilot.step(t)`` -> actuator commands, from its sensor input;
+3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside; the world's sensors
+   sample the new state into the autopilot's sensor input (``sitl.sensors``);
 4.-5. ``after_tick(t_us)`` of every attachment: Zenoh samples, MAVLink telemetry, recorders;
 6. pacing is the caller's business (``sitl.pacing``); an offline run does not pace at all.
 
@@ -16,6 +17,7 @@ from typing import Protocol
 
 from autopilot.vehicle import Autopilot
 from sitl.plant import Plant
+from sitl.sensors import PaperSensors
 
 TICK_US = 1000  #: the one step of the plant and the autopilot [us]
 
@@ -30,12 +32,15 @@ class Attachment(Protocol):
 
 class SimLoop:
     def __init__(
-        self, plant: Plant, autopilot: Autopilot, attachments: list[Attachment] | None = None
+        self, plant: Plant, autopilot: Autopilot, attachments: list[Attachment] | None = None,
+        sensors: PaperSensors | None = None,
     ) -> None:
         self.plant = plant
         self.autopilot = autopilot
         self.attachments: list[Attachment] = list(attachments or [])
+        self.sensors = sensors or PaperSensors(plant, autopilot.sensors)
         self.t_us = 0  #: simulation time of the state the plant holds
+        self.sensors.sample(self.t_us)
 
     def tick(self) -> None:
         """Advance the world by one tick; afterwards ``t_us`` is the time of the new state."""
@@ -44,9 +49,10 @@ class SimLoop:
             a.poll(t)
         if self.autopilot.armed and not self.plant.disturbance_restarted:
             self.plant.restart_disturbances(t)
-        cmd = self.autopilot.step(t, self.plant.state)
+        cmd = self.autopilot.step(t)
         self.plant.step(t, TICK_US, cmd)
         self.t_us = t + TICK_US
+        self.sensors.sample(self.t_us)
         for a in self.attachments:
             a.after_tick(self.t_us)
 

@@ -74,8 +74,8 @@ class Recorder:
 
     def record_events(self) -> None:
         b = self.builder
-        for t, kind, value, text in b.autopilot.drain_events():
-            self._buffers["event"] += b.event(t, kind, value, text)
+        for ev in b.autopilot.drain_events():
+            self._buffers["event"] += b.event(ev.t_us, ev.kind, ev.value, ev.text)
 
     def flush(self) -> None:
         for topic, data in self._buffers.items():

@@ -50,6 +50,7 @@ class Harness:
         table = nav_params()
         table.update(nav or {})
         self.commander = Commander(self.autopilot, table, TangentPlane(*HOME))
+        self.autopilot.guidance = self.commander
         kwargs = {} if wall_clock is None else {"wall_clock": wall_clock}
         self.vehicle = MavlinkVehicle(self.autopilot, self.commander, sysid, **kwargs)
         self.sysid = sysid

@@ -156,13 +156,13 @@ def test_offboard_body_frame_and_bad_setpoints() -> None:
     h.take_off(2.0)
     _stream(h, 0.2, _pos_sp(h, 0, 0, -2.0))
     h.set_mode(PX4_MAIN_OFFBOARD)
-    before = h.commander.seg.copy()
+    before = h.commander.nav.segment.copy()
     # NaN in a used field, an unknown frame: refused with a reason, nothing changes
     h.send(M.MAVLink_set_position_target_local_ned_message(0, h.sysid, 1, 1, POS_MASK, NAN, 0,
                                                            -2, 0, 0, 0, 0, 0, 0, 0, 0))
     h.send(M.MAVLink_set_position_target_local_ned_message(0, h.sysid, 1, 33, POS_MASK, 1, 0,
                                                            -2, 0, 0, 0, 0, 0, 0, 0, 0))
-    assert np.array_equal(h.commander.seg, before)
+    assert np.array_equal(h.commander.nav.segment, before)
     assert any("not finite" in t for t in h.texts())
     # velocity along the heading (BODY_NED): the vehicle faces east (ENU yaw 0)
     body_vel = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
@@ -321,7 +321,7 @@ def test_mission_with_fold_speed_loiter_and_land_flown_to_the_end() -> None:
     assert last.mission_state == 5  # MISSION_STATE_COMPLETE
     texts = h.texts()
     assert any("not supported" in t for t in texts)
-    assert any("H reached" in t for t in texts) and any("X reached" in t for t in texts)
+    assert any("fold to H done" in t for t in texts) and any("fold to X done" in t for t in texts)
 
 
 def test_mission_pauses_on_hold_and_resumes() -> None:

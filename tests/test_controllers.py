@@ -31,14 +31,14 @@ class FixedPoint:
     def __init__(self, point: tuple[float, float, float]) -> None:
         self.point = point
 
-    def reference(self, t_us: int, sensors: np.ndarray, ref: np.ndarray) -> None:
+    def update(self, t_us: int, state: np.ndarray, ref: np.ndarray) -> None:
         ref[:] = 0.0
         ref[0:3] = self.point
 
 
 def hovering(controller: str, d1: Disturbance = OFF, params: ParamTable | None = None,
              configuration: str = "X") -> tuple[Plant, Autopilot, SimLoop]:
-    """A vehicle hovering at HOVER_AT, armed, holding its position (autopilot.reference.HoldHere)
+    """A vehicle hovering at HOVER_AT, armed, holding its position (autopilot.guidance.HoldHere)
     in a world with translational disturbance ``d1`` and no rotational one."""
     plant = Plant(SimConfig(d1=d1, d2=OFF,
                             initial=Initial(position=HOVER_AT, configuration=configuration)))

@@ -239,11 +239,11 @@ def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
 
 
 def test_mavproxy_mode_table_is_the_vehicles_modes() -> None:
-    from autopilot.modes.commander import MODE_NAMES
+    from autopilot.modes.base import mode_names
 
     text = (ROOT / "docs" / "guides" / "mavproxy.md").read_text()
     rows = re.findall(r"^\| (\w+) \| `long DO_SET_MODE 1 (\d+) (\d+)` \|", text, re.M)
-    by_name = {name: key for key, name in MODE_NAMES.items()}
+    by_name = {name: key for key, name in mode_names().items()}
     assert {name for name, _, _ in rows} == set(by_name) - {"Orbit"}  # Orbit: DO_ORBIT only
     for name, main, sub in rows:
         assert by_name[name] == (int(main), int(sub)), name

@@ -10,6 +10,7 @@ from _mav_harness import NAN, Harness
 from pymavlink.dialects.v20 import development as mavlink
 
 from autopilot.mavlink import dialect
+from autopilot.morphing import FoldState
 from autopilot.wire import (
     MAV_CMD_FOLD,
     PX4_AUTO_LOITER,
@@ -215,13 +216,13 @@ def test_takeoff_while_disarmed_then_arm_climbs(h: Harness) -> None:
 def test_takeoff_altitude_rules_and_refusals(h: Harness) -> None:
     c = h.commander
     assert h.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN).result == ACCEPTED
-    assert c._climb_target == pytest.approx(c.home[2] + c.p["MIS_TAKEOFF_ALT"])
+    assert c.nav.climb_target == pytest.approx(c.home[2] + c.p["MIS_TAKEOFF_ALT"])
     assert h.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, 0, 0, 6.0).result == ACCEPTED  # relative
-    assert c._climb_target == pytest.approx(c.home[2] + 6.0)
+    assert c.nav.climb_target == pytest.approx(c.home[2] + 6.0)
     h.new()
     h.command_int(M.MAV_CMD_NAV_TAKEOFF, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, z=7.0)
     assert h.acks(M.MAV_CMD_NAV_TAKEOFF)[0].result == ACCEPTED
-    assert c._climb_target == pytest.approx(c.home[2] + 7.0)
+    assert c.nav.climb_target == pytest.approx(c.home[2] + 7.0)
     for p7 in (math.inf, 0.1, 2000.0):
         assert h.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, p7).result == DENIED
     h.new()
@@ -241,7 +242,7 @@ def test_reposition_pause_and_change_speed(flying: Harness) -> None:
     h, c = flying, flying.commander
     lat, lon, alt = c.origin.to_global(4.0, 3.0, 3.0)
     assert h.ack(M.MAV_CMD_DO_CHANGE_SPEED, 1, 1.0, -1).result == ACCEPTED
-    assert c.cruise == 1.0
+    assert c.nav.cruise == 1.0
     ack = h.ack(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, lat, lon, alt)
     assert ack.result == ACCEPTED and c.mode_name == "Hold"
     h.run(3.0)
@@ -255,7 +256,7 @@ def test_reposition_pause_and_change_speed(flying: Harness) -> None:
     assert 1.0 < stopped[0] < 4.0
     # go on to the target, at the default speed again
     assert h.ack(M.MAV_CMD_DO_CHANGE_SPEED, 1, -2, -1).result == ACCEPTED
-    assert c.cruise is None
+    assert c.nav.cruise is None
     h.ack(M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, lat, lon, alt)
     h.run(12.0)
     assert h.pos == pytest.approx([4.0, 3.0, 3.0], abs=0.15)
@@ -302,7 +303,7 @@ def test_fold_long_running_progress_then_accepted(h: Harness) -> None:
     assert len(progress) >= 10 and progress == sorted(progress) and progress[-1] > 50
     assert acks[-1].result == ACCEPTED
     assert h.autopilot.morphing.current_config == 4
-    assert any("H reached" in t for t in h.texts())
+    assert any("fold to H done" in t for t in h.texts())
     nv = h.wait_for("NAMED_VALUE_FLOAT", lambda m: m.name == "FOLD_CFG", timeout=2.0)
     assert nv.value == 4.0
     aos = h.wait_for("ACTUATOR_OUTPUT_STATUS", timeout=1.0)
@@ -315,14 +316,14 @@ def test_fold_long_running_progress_then_accepted(h: Harness) -> None:
 def test_fold_invalid_configuration_denied(h: Harness, bad: float) -> None:
     ack = h.ack(MAV_CMD_FOLD, bad)
     assert ack.result == DENIED
-    assert h.autopilot.morphing.status != "moving"
+    assert h.autopilot.morphing.state is not FoldState.MOVING
     assert any("invalid configuration" in t for t in h.texts())
 
 
 def test_fold_bad_transition_time_denied(h: Harness) -> None:
     for bad in (-1.0, math.inf, 100.0):
         assert h.ack(MAV_CMD_FOLD, 2, bad).result == DENIED
-    assert h.autopilot.morphing.status != "moving"
+    assert h.autopilot.morphing.state is not FoldState.MOVING
 
 
 def test_fold_second_request_rejected_retransmission_in_progress_cancel(h: Harness) -> None:
@@ -337,7 +338,8 @@ def test_fold_second_request_rejected_retransmission_in_progress_cancel(h: Harne
                                  command=MAV_CMD_FOLD))
     final = [a for a in h.acks(MAV_CMD_FOLD) if a.result != IN_PROGRESS]
     assert final and final[-1].result == CANCELLED
-    assert h.autopilot.morphing.status == "failed" and h.autopilot.morphing.reason == "cancelled"
+    morph = h.autopilot.morphing
+    assert morph.state is FoldState.FAILED and morph.reason == "cancelled"
     h.run(0.5)
     assert not [a for a in h.acks(MAV_CMD_FOLD)]  # nothing more about it
 

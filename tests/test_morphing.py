@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from autopilot.airframe import Airframe
-from autopilot.morphing import MorphingManager, config_of
+from autopilot.morphing import FoldState, MorphingManager, config_of
 from autopilot.params import MORPHING_SPECS, ParamTable
 from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import (
@@ -23,6 +23,7 @@ from autopilot.wire import (
 )
 from sitl.config import Actuators, SimConfig
 from sitl.plant import Plant
+from sitl.sensors import PaperSensors
 
 X = np.array(CONFIG_BY_NAME["X"].sigma)
 
@@ -34,11 +35,13 @@ class Bench:
         self.plant = Plant(config)
         self.autopilot = Autopilot(params=params, sigma0=self.plant.state[16:20].copy())
         self.manager = self.autopilot.morphing
+        self.sensors = PaperSensors(self.plant, self.autopilot.sensors)
         self.t_us = 0
 
     def run(self, seconds: float, each=None) -> None:
         for _ in range(round(seconds * 1000)):
-            cmd = self.autopilot.step(self.t_us, self.plant.state)
+            self.sensors.sample(self.t_us)
+            cmd = self.autopilot.step(self.t_us)
             self.plant.step(self.t_us, 1000, cmd)
             self.t_us += 1000
             if each is not None:
@@ -55,7 +58,7 @@ def manager() -> MorphingManager:
 
 def test_starts_idle_in_its_configuration() -> None:
     m = manager()
-    assert m.status == "idle" and m.progress == 1.0
+    assert m.state is FoldState.IDLE and m.progress == 1.0
     assert m.current_config == m.target_config == CONFIG_BY_NAME["X"].id
     off_by_a_little = MorphingManager(Airframe(), ParamTable(MORPHING_SPECS), X + 0.1)
     assert off_by_a_little.current_config == CONFIG_NONE
@@ -73,7 +76,7 @@ def test_invalid_configuration_id_is_refused_and_nothing_moves(bad) -> None:
     m = manager()
     reason = m.request(0, bad)
     assert reason is not None and "invalid configuration id" in reason
-    assert m.status == "idle"
+    assert m.state is FoldState.IDLE
     assert np.array_equal(m.sigma_setpoint, X)
 
 
@@ -86,7 +89,7 @@ def test_the_refusal_lists_the_valid_ids() -> None:
 def test_an_integral_float_id_is_accepted() -> None:
     m = manager()
     assert m.request(0, 4.0) is None
-    assert m.status == "moving" and m.target_config == 4
+    assert m.state is FoldState.MOVING and m.target_config == 4
 
 
 @pytest.mark.parametrize("duration", [-1.0, 30.5, 1e9])
@@ -94,7 +97,7 @@ def test_transition_time_out_of_range_is_refused(duration: float) -> None:
     m = manager()
     reason = m.request(0, 2, duration)
     assert reason is not None and "transition time" in reason
-    assert m.status == "idle"
+    assert m.state is FoldState.IDLE
 
 
 def test_a_transition_while_one_runs_is_refused() -> None:
@@ -105,7 +108,7 @@ def test_a_transition_while_one_runs_is_refused() -> None:
                     lambda: m.request_arm(10, 0, 1.0)):
         reason = request()
         assert reason is not None and "already running" in reason
-    assert m.target_config == goal_before and m.status == "moving"
+    assert m.target_config == goal_before and m.state is FoldState.MOVING
 
 
 def test_a_target_the_allocation_cannot_hover_is_refused_before_anything_moves() -> None:
@@ -117,7 +120,7 @@ def test_a_target_the_allocation_cannot_hover_is_refused_before_anything_moves()
     reason = m.request_arm(0, 0, 2.88)
     assert reason is not None and "cannot hover at the target" in reason
     assert "stop or reverse" in reason
-    assert m.status == "idle" and np.array_equal(m.sigma_setpoint, X)
+    assert m.state is FoldState.IDLE and np.array_equal(m.sigma_setpoint, X)
 
 
 def test_the_hover_margin_parameter_refuses_configurations_too_close_to_omega_max() -> None:
@@ -136,16 +139,16 @@ def test_transition_progresses_to_done_in_the_target_configuration(target: str) 
     bench = Bench()
     m = bench.manager
     assert m.request(0, CONFIG_BY_NAME[target].id, 0.0) is None
-    assert m.status == "moving" and m.progress == 0.0
+    assert m.state is FoldState.MOVING and m.progress == 0.0
     assert m.current_config == CONFIG_NONE  # between configurations while moving
     trace: list[tuple[str, float, int]] = []
-    bench.run(2.0, lambda b: trace.append((b.manager.status, b.manager.progress,
+    bench.run(2.0, lambda b: trace.append((b.manager.state, b.manager.progress,
                                            b.manager.current_config)))
     statuses = [s for s, _, _ in trace]
     progress = np.array([p for _, p, _ in trace])
-    done_at = statuses.index("done")
-    assert set(statuses[:done_at]) == {"moving"}
-    assert set(statuses[done_at:]) == {"done"}
+    done_at = statuses.index(FoldState.DONE)
+    assert set(statuses[:done_at]) == {FoldState.MOVING}
+    assert set(statuses[done_at:]) == {FoldState.DONE}
     assert np.all(np.diff(progress[: done_at + 1]) >= 0.0)  # monotone 0 -> 1
     assert progress[: done_at].max() < 1.0 and progress[done_at] == 1.0
     assert all(c == CONFIG_NONE for _, _, c in trace[:done_at])
@@ -160,9 +163,9 @@ def test_ramped_transition_moves_the_set_points_linearly() -> None:
     bench.run(1.0)
     # the autopilot's step at t = 0.999 s set the set point (t from the request at 0)
     assert bench.manager.sigma_setpoint == pytest.approx(X + (h - X) * 0.999 / 2.0, abs=1e-12)
-    assert bench.manager.status == "moving"
+    assert bench.manager.state is FoldState.MOVING
     bench.run(1.5)
-    assert bench.manager.status == "done"
+    assert bench.manager.state is FoldState.DONE
     assert np.array_equal(bench.manager.sigma_setpoint, h)
 
 
@@ -183,7 +186,7 @@ def test_cancel_stops_where_the_set_points_are() -> None:
     assert m.request(0, CONFIG_BY_NAME["H"].id, 2.0) is None
     bench.run(1.0)
     assert m.cancel(bench.t_us) is True
-    assert m.status == "failed" and m.reason == "cancelled"
+    assert m.state is FoldState.FAILED and m.reason == "cancelled"
     frozen = m.sigma_setpoint.copy()
     bench.run(1.0)
     assert np.array_equal(m.sigma_setpoint, frozen)
@@ -199,8 +202,8 @@ def test_a_transition_the_servos_cannot_finish_fails_after_the_timeout() -> None
     m = bench.manager
     assert m.request(0, CONFIG_BY_NAME["H"].id, 0.0) is None
     bench.run(3.5)
-    assert m.status == "failed" and "did not reach" in m.reason
-    kinds = [kind for _, kind, _, _ in bench.autopilot.drain_events()]
+    assert m.state is FoldState.FAILED and "did not reach" in m.reason
+    kinds = [ev.kind for ev in bench.autopilot.drain_events()]
     assert kinds == [EVENT_FOLD_START, EVENT_FOLD_FAILED]
 
 
@@ -215,7 +218,7 @@ def test_single_arm_request_out_of_bounds_is_refused(arm, angle: float) -> None:
     assert reason is not None
     assert ("invalid arm" in reason) if not (isinstance(arm, int) and 0 <= arm <= 3) \
         else ("outside" in reason)
-    assert m.status == "idle" and np.array_equal(m.sigma_setpoint, X)
+    assert m.state is FoldState.IDLE and np.array_equal(m.sigma_setpoint, X)
 
 
 def test_single_arm_request_moves_that_arm_only() -> None:
@@ -224,7 +227,7 @@ def test_single_arm_request_moves_that_arm_only() -> None:
     assert m.request_arm(0, 2, 1.2) is None
     assert m.target_config == CONFIG_NONE  # not one of Table 1's
     bench.run(1.0)
-    assert m.status == "done"
+    assert m.state is FoldState.DONE
     assert bench.sigma == pytest.approx([X[0], X[1], 1.2, X[3]], abs=0.02)
     assert bench.sigma[[0, 1, 3]] == pytest.approx(X[[0, 1, 3]], abs=1e-12)
     assert m.current_config == CONFIG_NONE
@@ -238,10 +241,10 @@ def test_autopilot_emits_start_and_done_events_with_the_configuration() -> None:
     assert bench.manager.request(0, CONFIG_BY_NAME["YI"].id, 0.0) is None
     bench.run(1.0)
     events = bench.autopilot.drain_events()
-    assert [(kind, value) for _, kind, value, _ in events] == [
+    assert [(ev.kind, ev.value) for ev in events] == [
         (EVENT_FOLD_START, CONFIG_BY_NAME["YI"].id), (EVENT_FOLD_DONE, CONFIG_BY_NAME["YI"].id)]
-    assert "YI" in events[-1][3]
-    assert events[0][0] < events[1][0]  # stamped with the step times
+    assert [ev.text for ev in events] == ["fold to YI started", "fold to YI done"]
+    assert events[0].t_us < events[1].t_us  # stamped with the step times
 
 
 def test_servo_gains_are_live_parameters() -> None:
@@ -253,6 +256,6 @@ def test_servo_gains_are_live_parameters() -> None:
     peak = []
     bench.run(0.7, lambda b: peak.append(np.abs(b.plant.state[20:24]).max()))
     assert max(peak) <= 1.0 + 1e-9
-    assert bench.manager.status == "moving"
+    assert bench.manager.state is FoldState.MOVING
     bench.run(1.5)
-    assert bench.manager.status == "done"
+    assert bench.manager.state is FoldState.DONE

@@ -134,7 +134,7 @@ def test_a_step_of_the_position_reference_is_flown_within_the_tilt_limit() -> No
     wrong way, altitude within 15 cm, there within 10 cm after 25 s."""
 
     class Point:
-        def reference(self, t_us: int, sensors: np.ndarray, ref: np.ndarray) -> None:
+        def update(self, t_us: int, state: np.ndarray, ref: np.ndarray) -> None:
             ref[:] = 0.0
             ref[0:3] = (8.0, 0.0, 2.0)
 
@@ -158,7 +158,7 @@ def test_on_the_ground_it_does_not_tilt() -> None:
     autopilot = Autopilot(controller="pid", sigma0=plant.state[16:20].copy())
 
     class Aside:
-        def reference(self, t_us: int, sensors: np.ndarray, ref: np.ndarray) -> None:
+        def update(self, t_us: int, state: np.ndarray, ref: np.ndarray) -> None:
             ref[:] = 0.0
             ref[0] = 1.0
 

@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 
 from autopilot.airframe import Airframe, frame_at
-from autopilot.morphing import MorphingManager
+from autopilot.morphing import FoldState, MorphingManager
 from autopilot.vehicle import Autopilot
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.config import Actuators, Disturbance, Fidelity, Initial, SimConfig
 from sitl.plant import STATUS_CRASHED, STATUS_FLYING, STATUS_GROUND, Plant
+from sitl.sensors import PaperSensors
 
 OFF = Disturbance(kind="off")
 DT_US = 1000
@@ -243,10 +244,12 @@ def _servo_step(target: str) -> tuple[np.ndarray, MorphingManager, np.ndarray]:
     plant = Plant()
     autopilot = Autopilot(sigma0=plant.state[16:20].copy())
     manager = autopilot.morphing
+    sensors = PaperSensors(plant, autopilot.sensors)
     assert manager.request(0, CONFIG_BY_NAME[target].id, 0.0) is None
     history = []
     for k in range(1500):
-        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US, plant.state))
+        sensors.sample(k * DT_US)
+        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US))
         history.append(plant.state[16:24].copy())
     return np.array(history), manager, np.array(CONFIG_BY_NAME[target].sigma)
 
@@ -267,14 +270,14 @@ def test_servo_step_of_a_quarter_turn_settles_within_2_percent_in_0_3_s(target: 
     assert sigma.min() >= SIGMA_MIN and sigma.max() <= SIGMA_MAX
     assert np.abs(rate).max() <= 6.0 + 1e-9
     assert np.all(sigma[:, ~moving] == start[~moving])  # the other arms did not move
-    assert manager.status == "done" and manager.current_config == CONFIG_BY_NAME[target].id
+    assert manager.state is FoldState.DONE and manager.current_config == CONFIG_BY_NAME[target].id
 
 
 def test_servo_travel_to_the_far_stop_stays_within_0_and_pi() -> None:
     history, manager, goal = _servo_step("O")
     assert history[:, :4].max() <= SIGMA_MAX
     assert history[-1, :4] == pytest.approx(goal, abs=0.02)
-    assert manager.status == "done"
+    assert manager.state is FoldState.DONE
 
 
 def test_rotors_follow_the_command_at_once_by_default() -> None:
@@ -364,10 +367,12 @@ def _arm_move_in_free_space(goal: float) -> tuple[float, float]:
     autopilot = Autopilot(airframe=af, sigma0=plant.state[16:20].copy())  # disarmed
     # a set-point step on all arms at once (no configuration has them all at ``goal``)
     autopilot.morphing.sigma_setpoint[:] = goal
+    sensors = PaperSensors(plant, autopilot.sensors)
     j_arm = af.m_arm * af.d**2 / 3 + af.m_motor * af.d**2
     worst = 0.0
     for k in range(2000):
-        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US, plant.state))
+        sensors.sample(k * DT_US)
+        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US))
         _, J, _ = frame_at(plant.state[16:20], af)
         worst = max(worst, abs(J[2, 2] * plant.state[11] + j_arm * plant.state[20:24].sum()))
     assert np.abs(plant.state[16:20] - goal).max() < 0.02  # the arms got there

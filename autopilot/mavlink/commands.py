@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot import frames
+from autopilot.events import Event
 from autopilot.mavlink import identity
 from autopilot.mavlink.dialect import (
     MAV_RESULT_CANCELLED,
@@ -25,9 +26,14 @@ from autopilot.mavlink.dialect import (
     mavlink,
 )
 from autopilot.mavlink.link import Link
-from autopilot.modes.commander import Refusal
+from autopilot.mavlink.positions import GLOBAL_AMSL, GLOBAL_RELATIVE, global_position
+from autopilot.modes.base import Refusal
+from autopilot.morphing import FoldState, MorphingManager
 from autopilot.wire import (
     CONFIG_BY_ID,
+    EVENT_FOLD_DONE,
+    EVENT_FOLD_FAILED,
+    EVENT_FOLD_START,
     MAV_CMD_FOLD,
     PX4_AUTO_LAND,
     PX4_AUTO_LOITER,
@@ -36,13 +42,13 @@ from autopilot.wire import (
     PX4_AUTO_TAKEOFF,
     PX4_MAIN_AUTO,
     PX4_MAIN_POSCTL,
-    SIGMA_MAX,
-    SIGMA_MIN,
+    arm_angle,
     px4_mode_parts,
 )
 
 if TYPE_CHECKING:
-    from autopilot.mavlink.vehicle import MavlinkVehicle
+    from autopilot.mavlink.telemetry import Telemetry
+    from autopilot.modes.commander import Commander
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -125,8 +131,15 @@ class _Running:
 
 
 class CommandService:
-    def __init__(self, vehicle: MavlinkVehicle) -> None:
-        self.v = vehicle
+    def __init__(self, commander: Commander, arms: MorphingManager, telemetry: Telemetry,
+                 text: Callable[[Link | None, str, int], None], sysid: int) -> None:
+        self.commander = commander  #: the flight modes' requests
+        self.arms = arms  #: the fold's progress and outcome
+        self.telemetry = telemetry  #: messages built on request, stream intervals
+        self.text = text  #: STATUSTEXT to a link (None: every link)
+        self.sysid = sysid
+        self._fold_outcome: int | None = None  #: EVENT_FOLD_DONE / _FAILED of the last fold
+        arms.events.subscribe(self._on_event)
         self.handlers: dict[int, Callable[[Command], Ack]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
             mavlink.MAV_CMD_DO_SET_MODE: self.set_mode,
@@ -174,8 +187,8 @@ class CommandService:
                ) -> None:
         """COMMAND_CANCEL: stop a long-running command; its final ACK says CANCELLED."""
         run = self.running.get(command)
-        if run is None or not self.v.commander.cancel_fold(t_us):
-            self.v.text(link, f"Cancel: command {command} is not running",
+        if run is None or not self.commander.cancel_fold(t_us):
+            self.text(link, f"Cancel: command {command} is not running",
                         mavlink.MAV_SEVERITY_INFO)
             return
         self._finish(t_us)
@@ -197,14 +210,14 @@ class CommandService:
         link.send(mavlink.MAVLink_command_ack_message(command, ack.result, ack.progress, 0,
                                                       sysid, compid))
         if ack.reason and ack.result not in (ACCEPTED, IN_PROGRESS):
-            self.v.text(link, ack.reason, mavlink.MAV_SEVERITY_WARNING)
+            self.text(link, ack.reason, mavlink.MAV_SEVERITY_WARNING)
 
     def service(self, t_us: int) -> None:
         """Progress and completion of long-running commands."""
         if not self.running:
             return
-        morph = self.v.autopilot.morphing
-        if morph.status == "moving":
+        morph = self.arms
+        if self._fold_outcome is None:
             for run in self.running.values():
                 if t_us >= run.next_progress_us:
                     run.next_progress_us = t_us + PROGRESS_US
@@ -215,55 +228,47 @@ class CommandService:
         self._finish(t_us)
 
     def _finish(self, t_us: int) -> None:
-        morph = self.v.autopilot.morphing
+        reason = self.arms.reason
         for run in list(self.running.values()):
-            if morph.status == "done":
+            if self._fold_outcome == EVENT_FOLD_DONE:
                 ack = Ack(ACCEPTED, progress=100)
-            elif morph.status == "failed" and morph.reason == "cancelled":
+            elif reason == "cancelled":
                 ack = Ack(MAV_RESULT_CANCELLED, "Fold cancelled")
             else:
-                ack = Ack(FAILED, f"Fold failed: {morph.reason or 'arms stopped'}")
+                ack = Ack(FAILED, f"Fold failed: {reason or 'arms stopped'}")
             self.ack(run.link, run.command, ack, run.src_system, run.src_component)
         self.running.clear()
+
+    def _on_event(self, ev: Event) -> None:
+        if ev.kind in (EVENT_FOLD_DONE, EVENT_FOLD_FAILED):
+            self._fold_outcome = ev.kind  # the running fold command is answered by service()
+        elif ev.kind == EVENT_FOLD_START:
+            self._fold_outcome = None
 
     # -- helpers -------------------------------------------------------------------------------
 
     def _global_target(self, cmd: Command) -> tuple[np.ndarray, Ack | None]:
         """ENU target of a positional command (NaN components: unchanged). COMMAND_LONG:
         p5/p6 lat/lon degrees, p7 altitude AMSL; COMMAND_INT: by its frame."""
-        c = self.v.commander
+        c = self.commander
         out = np.full(3, np.nan)
         if cmd.frame is None:
-            lat, lon, alt = cmd.p5, cmd.p6, cmd.p7
-            amsl = True
-            latlon_set = _finite(lat, lon) and not (lat == 0.0 and lon == 0.0)
+            frame, lat, lon = mavlink.MAV_FRAME_GLOBAL, cmd.p5, cmd.p6
             if (math.isnan(lat) != math.isnan(lon)) or math.isinf(lat) or math.isinf(lon):
                 return out, _denied("latitude/longitude: both numbers or both NaN")
+            if lat == 0.0 and lon == 0.0:
+                lat = lon = math.nan
         else:
             frame = cmd.frame
-            if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
-                amsl = True
-            elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                           mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-                amsl = False
-            else:
+            if frame not in GLOBAL_AMSL | GLOBAL_RELATIVE:
                 return out, Ack(MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
                                 f"frame {frame} not supported for command {cmd.command}")
             unset = (cmd.x in (0, INT32_MAX) and cmd.y in (0, INT32_MAX))
-            latlon_set = not unset
-            lat, lon, alt = (cmd.x or 0) * 1e-7, (cmd.y or 0) * 1e-7, cmd.p7
-        if latlon_set:
-            if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-                return out, _denied(f"latitude/longitude {lat:g}, {lon:g} out of range")
-            e, n, _ = c.origin.to_local(lat, lon, c.origin.alt0)
-            if math.hypot(e, n) > 50_000.0:
-                return out, _denied("target more than 50 km away")
-            out[0], out[1] = e, n
-        if math.isinf(alt):
-            return out, _denied("altitude is infinite")
-        if math.isfinite(alt):
-            out[2] = alt - c.origin.alt0 if amsl else c.home[2] + alt
-        return out, None
+            lat, lon = (math.nan, math.nan) if unset else (cmd.x * 1e-7, cmd.y * 1e-7)
+        position, why = global_position(frame, lat, lon, cmd.p7, c.origin)
+        if position is None:
+            return out, _denied(why)
+        return position.resolve(float(c.home[2]), c.ground_z), None
 
     @staticmethod
     def _yaw(deg: float) -> float | None:
@@ -275,7 +280,7 @@ class CommandService:
     # -- handlers ------------------------------------------------------------------------------
 
     def arm_disarm(self, cmd: Command) -> Ack:
-        c, t = self.v.commander, cmd.t_us
+        c, t = self.commander, cmd.t_us
         if cmd.p1 not in (0.0, 1.0):
             return _denied(f"Arm/disarm: param1 must be 0 or 1, got {cmd.p1!r}")
         force = cmd.p2 in FORCE_MAGIC
@@ -293,16 +298,16 @@ class CommandService:
         else:
             main = int(cmd.p2)
             sub = int(cmd.p3) if _finite(cmd.p3) else 0
-        return _from_refusal(self.v.commander.set_mode(cmd.t_us, main, sub))
+        return _from_refusal(self.commander.set_mode(cmd.t_us, main, sub))
 
     def set_standard_mode(self, cmd: Command) -> Ack:
         key = STANDARD_MODES.get(int(cmd.p1)) if _finite(cmd.p1) else None
         if key is None:
             return _denied(f"Standard mode {cmd.p1!r} not available")
-        return _from_refusal(self.v.commander.set_mode(cmd.t_us, *key))
+        return _from_refusal(self.commander.set_mode(cmd.t_us, *key))
 
     def takeoff(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         if math.isinf(cmd.p7):
             return _denied("Takeoff: altitude is infinite")
         target, err = self._global_target(cmd) if cmd.frame is not None else (None, None)
@@ -320,10 +325,11 @@ class CommandService:
                 z = c.home[2] + cmd.p7
             xy = None
             if _finite(cmd.p5, cmd.p6) and not (cmd.p5 == 0 and cmd.p6 == 0):
-                if not (-90 <= cmd.p5 <= 90 and -180 <= cmd.p6 <= 180):
-                    return _denied("Takeoff: latitude/longitude out of range")
-                e, n, _ = c.origin.to_local(cmd.p5, cmd.p6, c.origin.alt0)
-                xy = np.array([e, n])
+                where, why = global_position(mavlink.MAV_FRAME_GLOBAL, cmd.p5, cmd.p6, math.nan,
+                                             c.origin)
+                if where is None:
+                    return _denied(f"Takeoff: {why}")
+                xy = where.enu[0:2]
         else:
             z = None if math.isnan(target[2]) else float(target[2])
             xy = None if math.isnan(target[0]) else target[0:2]
@@ -334,13 +340,13 @@ class CommandService:
         if err is not None:
             return err
         xy = None if math.isnan(target[0]) else target[0:2]
-        return _from_refusal(self.v.commander.land(cmd.t_us, xy, self._yaw(cmd.p4)))
+        return _from_refusal(self.commander.land(cmd.t_us, xy, self._yaw(cmd.p4)))
 
     def rtl(self, cmd: Command) -> Ack:
-        return _from_refusal(self.v.commander.return_to_launch(cmd.t_us))
+        return _from_refusal(self.commander.return_to_launch(cmd.t_us))
 
     def reposition(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         speed = None
         if _finite(cmd.p1) and cmd.p1 > 0:
             if cmd.p1 > c.p["MPC_XY_VEL_MAX"]:
@@ -356,7 +362,7 @@ class CommandService:
         return _from_refusal(c.reposition(cmd.t_us, target, self._yaw(cmd.p4), speed))
 
     def orbit(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         radius = cmd.p1 if not math.isnan(cmd.p1) else c.p["NAV_LOITER_RAD"]
         speed = cmd.p2 if not math.isnan(cmd.p2) else c.p["MPC_XY_CRUISE"]
         if not _finite(radius, speed):
@@ -379,10 +385,10 @@ class CommandService:
         if cmd.p2 == -1.0:
             return _ok()
         speed = None if cmd.p2 == -2.0 else cmd.p2
-        return _from_refusal(self.v.commander.change_speed(cmd.t_us, speed))
+        return _from_refusal(self.commander.change_speed(cmd.t_us, speed))
 
     def set_home(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         if cmd.p1 == 1.0:
             return _from_refusal(c.set_home(cmd.t_us, None))
         target, err = self._global_target(cmd)
@@ -394,12 +400,12 @@ class CommandService:
 
     def mission_start(self, cmd: Command) -> Ack:
         first = int(cmd.p1) if _finite(cmd.p1) and cmd.p1 >= 0 else None
-        if first is not None and first == 0 and self.v.commander.mission.seq != 0:
+        if first is not None and first == 0 and self.commander.mission.seq != 0:
             first = None  # tools pad with 0: keep the current item
-        return _from_refusal(self.v.commander.mission_start(cmd.t_us, first))
+        return _from_refusal(self.commander.mission_start(cmd.t_us, first))
 
     def set_mission_current(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         if not _finite(cmd.p1):
             return _denied("Set mission current: item must be a number")
         if _finite(cmd.p2) and cmd.p2 == 1.0:
@@ -410,7 +416,7 @@ class CommandService:
         return _from_refusal(c.mission_set_current(cmd.t_us, int(cmd.p1)))
 
     def pause_continue(self, cmd: Command) -> Ack:
-        c = self.v.commander
+        c = self.commander
         if cmd.p1 == 0.0:
             return _from_refusal(c.set_mode(cmd.t_us, PX4_MAIN_AUTO, PX4_AUTO_LOITER))
         if cmd.p1 == 1.0:
@@ -420,7 +426,7 @@ class CommandService:
     def request_message(self, cmd: Command) -> Ack:
         if not _finite(cmd.p1) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied(f"Request message: invalid message id {cmd.p1!r}")
-        msg = self.v.build_message(int(cmd.p1), cmd.t_us)
+        msg = self.telemetry.build(int(cmd.p1), cmd.t_us)
         if msg is None:
             return Ack(UNSUPPORTED)
         self.ack(cmd.link, cmd.command, _ok(), cmd.src_system, cmd.src_component)
@@ -430,20 +436,20 @@ class CommandService:
     def set_message_interval(self, cmd: Command) -> Ack:
         if not _finite(cmd.p1, cmd.p2) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied("Set message interval: message id and interval must be numbers")
-        reason = self.v.telemetry.set_interval(cmd.link, int(cmd.p1), cmd.p2, cmd.t_us)
+        reason = self.telemetry.set_interval(cmd.link, int(cmd.p1), cmd.p2, cmd.t_us)
         return _ok() if reason is None else _denied(reason)
 
     def get_message_interval(self, cmd: Command) -> Ack:
         if not _finite(cmd.p1) or not 0 <= cmd.p1 < MAX_MSG_ID or cmd.p1 != int(cmd.p1):
             return _denied("Get message interval: invalid message id")
-        interval = self.v.telemetry.interval_of(cmd.link, int(cmd.p1))
+        interval = self.telemetry.interval_of(cmd.link, int(cmd.p1))
         self.ack(cmd.link, cmd.command, _ok(), cmd.src_system, cmd.src_component)
         cmd.link.send(mavlink.MAVLink_message_interval_message(int(cmd.p1), interval))
         return _ACKED
 
     def request_autopilot_version(self, cmd: Command) -> Ack:
         self.ack(cmd.link, cmd.command, _ok(), cmd.src_system, cmd.src_component)
-        cmd.link.send(identity.autopilot_version(self.v.sysid))
+        cmd.link.send(identity.autopilot_version(self.sysid))
         return _ACKED
 
     def request_protocol_version(self, cmd: Command) -> Ack:
@@ -453,15 +459,15 @@ class CommandService:
 
     def get_home_position(self, cmd: Command) -> Ack:
         self.ack(cmd.link, cmd.command, _ok(), cmd.src_system, cmd.src_component)
-        cmd.link.send(self.v.build_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION, cmd.t_us))
+        cmd.link.send(self.telemetry.build(mavlink.MAVLINK_MSG_ID_HOME_POSITION, cmd.t_us))
         return _ACKED
 
     def flight_termination(self, cmd: Command) -> Ack:
         if not _finite(cmd.p1):
             return _denied("Flight termination: param1 must be a number")
         if cmd.p1 > 0.5:
-            self.v.commander.text(cmd.t_us, "Flight termination: motors off", 2)
-            return _from_refusal(self.v.commander.disarm(cmd.t_us, force=True,
+            self.commander.text(cmd.t_us, "Flight termination: motors off", 2)
+            return _from_refusal(self.commander.disarm(cmd.t_us, force=True,
                                                          why="flight termination"))
         return _ok()
 
@@ -480,11 +486,10 @@ class CommandService:
         if len(given) > 1:
             return _denied("Set actuator: one arm per command")
         arm, v = given[0]
-        angle = SIGMA_MIN + (v + 1.0) * 0.5 * (SIGMA_MAX - SIGMA_MIN)
-        return _from_refusal(self.v.commander.set_arm_angle(cmd.t_us, arm, angle))
+        return _from_refusal(self.commander.set_arm_angle(cmd.t_us, arm, arm_angle(v)))
 
     def fold(self, cmd: Command) -> Ack:
-        c, morph = self.v.commander, self.v.autopilot.morphing
+        c, morph = self.commander, self.arms
         if not _finite(cmd.p1) or cmd.p1 != int(cmd.p1) or int(cmd.p1) not in CONFIG_BY_ID:
             valid = ", ".join(f"{k} {v.name}" for k, v in CONFIG_BY_ID.items())
             return _denied(f"Fold: invalid configuration {cmd.p1!r} (valid: {valid})")
@@ -495,12 +500,12 @@ class CommandService:
                 return _denied(f"Fold: transition time {cmd.p2!r} must be a positive number")
             duration = cmd.p2
         run = self.running.get(MAV_CMD_FOLD)
-        if run is not None and morph.status == "moving":
+        if run is not None and morph.state is FoldState.MOVING:
             if run.config == config and run.src_system == cmd.src_system:
                 # a retransmission of the running command: idempotent
                 return Ack(IN_PROGRESS, progress=int(morph.progress * 100))
             return Ack(TEMPORARILY_REJECTED, "Fold: a transition is already running")
-        if morph.current_config == config and morph.status != "moving":
+        if morph.current_config == config and morph.state is not FoldState.MOVING:
             c.text(cmd.t_us, f"Arms: already in {CONFIG_BY_ID[config].name}", 6)
             return _ok()
         refusal = c.fold(cmd.t_us, config, duration)

@@ -15,9 +15,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from autopilot.frames import Position, TangentPlane, yaw_ned_to_enu
 from autopilot.mavlink.dialect import mavlink
 from autopilot.mavlink.link import Link
-from autopilot.modes.mission import MissionItem, validate_item
+from autopilot.mavlink.positions import GLOBAL_FRAMES, LOCAL_FRAMES, global_position, local_position
+from autopilot.modes.mission_runner import MissionItem
+from autopilot.wire import CONFIG_BY_ID, MAV_CMD_FOLD
 
 MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
                          mavlink.MAV_MISSION_TYPE_RALLY)
@@ -34,6 +37,56 @@ GLOBAL_INT_SCALED = {
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
     mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
 }
+
+
+#: Frames a stored item may use.
+SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}
+
+
+def validate_item(item: MissionItem) -> tuple[int, str] | None:
+    """None if the item can be stored, else (MAV_MISSION_RESULT, reason)."""
+    if item.frame not in SUPPORTED_FRAMES:
+        return (mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
+                f"item {item.seq}: frame {item.frame} unsupported")
+    if item.frame in GLOBAL_FRAMES:
+        if not -900_000_000 <= item.x <= 900_000_000:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: latitude out of range"
+        if not -1_800_000_000 <= item.y <= 1_800_000_000:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y, f"item {item.seq}: longitude out of range"
+    if math.isinf(item.z):
+        return mavlink.MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: altitude is infinite"
+    for k, p in enumerate((item.param1, item.param2, item.param3, item.param4), start=1):
+        if math.isinf(p):
+            return (getattr(mavlink, f"MAV_MISSION_INVALID_PARAM{k}"),
+                    f"item {item.seq}: param{k} inf")
+    if item.command == MAV_CMD_FOLD:
+        cfg = item.param1
+        if not math.isfinite(cfg) or cfg != int(cfg) or int(cfg) not in CONFIG_BY_ID:
+            return mavlink.MAV_MISSION_INVALID_PARAM1, (
+                f"item {item.seq}: fold configuration {cfg!r} invalid (1..{len(CONFIG_BY_ID)})")
+    return None
+
+
+
+def item_yaw(item: MissionItem) -> float | None:
+    """Heading (ENU yaw) an item asks for (param4 of the items that have one), None to keep
+    the current one."""
+    if item.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+                        mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND) \
+            and math.isfinite(item.param4):
+        return yaw_ned_to_enu(math.radians(item.param4))
+    return None
+
+
+def item_position(item: MissionItem, origin: TangentPlane) -> Position | None:
+    """Where an item flies to, decoded from its frame (lat/lon 0/0 and a NaN altitude: not
+    given); None for an item without a position."""
+    if item.frame in GLOBAL_FRAMES:
+        latlon = (math.nan, math.nan) if item.x == 0 and item.y == 0 else \
+            (item.x * 1e-7, item.y * 1e-7)
+        position, _ = global_position(item.frame, *latlon, item.z, origin, max_distance=None)
+        return position
+    return local_position(item.frame, item.x * 1e-4, item.y * 1e-4, item.z)
 
 
 @dataclass

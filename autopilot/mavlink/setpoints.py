@@ -15,8 +15,10 @@ import numpy as np
 
 from autopilot import frames
 from autopilot.mavlink.dialect import mavlink as M
+from autopilot.mavlink.positions import GLOBAL_FRAMES, global_position, within_range
 from autopilot.modes.commander import Commander
 from autopilot.modes.offboard import Setpoint
+from autopilot.wire import MAX_DISTANCE_M
 
 IGNORE_X, IGNORE_Y, IGNORE_Z = (M.POSITION_TARGET_TYPEMASK_X_IGNORE,
                                 M.POSITION_TARGET_TYPEMASK_Y_IGNORE,
@@ -33,9 +35,6 @@ IGNORE_YAW_RATE = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 LOCAL_FRAMES = {M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
                 M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD}
 BODY_FRAMES = {M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD}
-GLOBAL_AMSL = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT}
-GLOBAL_RELATIVE = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
-GLOBAL_TERRAIN = {M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
 
 
 def _take(values: tuple[float, float, float], mask: int, bits: tuple[int, int, int],
@@ -78,15 +77,7 @@ def _heading_to_ned(v: np.ndarray, heading_ned: float) -> np.ndarray:
     return out
 
 
-#: Which ENU component each NED component lands in (to carry "not given" across).
-_ENU_AXIS_OF_NED = np.argmax(np.abs(frames.NED_TO_ENU), axis=0)
-
-
-def _to_enu(v_ned: np.ndarray) -> np.ndarray:
-    nan = np.isnan(v_ned)
-    out = frames.ned_to_enu(np.nan_to_num(v_ned))
-    out[_ENU_AXIS_OF_NED[nan]] = np.nan
-    return out
+_to_enu = frames.ned_to_enu_given
 
 
 def from_local_ned(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | None]:
@@ -109,8 +100,8 @@ def from_local_ned(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | N
         acc = _heading_to_ned(acc, heading)
     elif frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
         pos = pos + here_ned
-    if np.any(np.abs(np.nan_to_num(pos[0:2])) > 50_000.0):
-        return None, "Offboard: position more than 50 km from the origin"
+    if not within_range(pos):
+        return None, f"Offboard: position more than {MAX_DISTANCE_M / 1000:g} km from the origin"
     return Setpoint(t_us, _to_enu(pos), _to_enu(vel), _to_enu(acc),
                     None if yaw is None else frames.yaw_ned_to_enu(yaw),
                     None if rate is None else frames.yaw_rate_ned_to_enu(rate)), None
@@ -119,29 +110,22 @@ def from_local_ned(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | N
 def from_global_int(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | None]:
     """SET_POSITION_TARGET_GLOBAL_INT -> Setpoint."""
     frame, mask = m.coordinate_frame, m.type_mask
-    if frame not in GLOBAL_AMSL | GLOBAL_RELATIVE | GLOBAL_TERRAIN:
+    if frame not in GLOBAL_FRAMES:
         return None, f"Offboard: frame {frame} not supported"
     vel, acc, yaw, rate, err = _common(m, mask)
     if err is not None:
         return None, f"Offboard: {err}"
-    pos = np.full(3, np.nan)
-    if not (mask & IGNORE_X or mask & IGNORE_Y):
-        lat, lon = m.lat_int * 1e-7, m.lon_int * 1e-7
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-            return None, "Offboard: latitude/longitude out of range"
-        e, n, _ = c.origin.to_local(lat, lon, c.origin.alt0)
-        if math.hypot(e, n) > 50_000.0:
-            return None, "Offboard: position more than 50 km from the origin"
-        pos[0], pos[1] = e, n
+    latlon_given = not (mask & IGNORE_X or mask & IGNORE_Y)
+    lat, lon = (m.lat_int * 1e-7, m.lon_int * 1e-7) if latlon_given else (math.nan, math.nan)
+    alt = math.nan
     if not mask & IGNORE_Z:
         if not math.isfinite(m.alt):
             return None, "Offboard: altitude not finite"
-        if frame in GLOBAL_AMSL:
-            pos[2] = m.alt - c.origin.alt0
-        elif frame in GLOBAL_RELATIVE:
-            pos[2] = c.home[2] + m.alt
-        else:
-            pos[2] = c.ground_z + m.alt
+        alt = m.alt
+    position, err = global_position(frame, lat, lon, alt, c.origin)
+    if position is None:
+        return None, f"Offboard: {err}"
+    pos = position.resolve(float(c.home[2]), c.ground_z)
     return Setpoint(t_us, pos, _to_enu(vel), _to_enu(acc),
                     None if yaw is None else frames.yaw_ned_to_enu(yaw),
                     None if rate is None else frames.yaw_rate_ned_to_enu(rate)), None

@@ -22,15 +22,23 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot import frames
-from autopilot.io import OMEGA, SIGMA, STATE_LEN
+from autopilot.io import (
+    BAT_CONSUMED,
+    BAT_CURRENT,
+    BAT_REMAINING,
+    BAT_VOLTAGE,
+    OMEGA,
+    SIGMA,
+    STATE_LEN,
+)
 from autopilot.mavlink import identity
 from autopilot.mavlink.dialect import mavlink
 from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE, Link
-from autopilot.modes.mission import STATE_ACTIVE
-from autopilot.wire import FOLD_STATUS_NAME, PX4_AUTO_MISSION, PX4_MAIN_AUTO, SIGMA_MAX
+from autopilot.wire import FOLD_STATUS_NAME, SIGMA_MAX
 
 if TYPE_CHECKING:
-    from autopilot.mavlink.vehicle import MavlinkVehicle
+    from autopilot.modes.commander import Commander
+    from autopilot.vehicle import Autopilot
 
 M = mavlink
 #: Default rates [Hz] of each profile (PX4 Normal / Onboard, plus the arm configuration).
@@ -75,38 +83,6 @@ _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
 _PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
-#: Earth magnetic field at the default home, NED [gauss] (WMM, Zurich, rounded).
-_MAG_NED = (0.21, 0.01, 0.43)
-
-
-class Battery:
-    """A 4S LiPo drained by the rotors' thrust: current ~ (U1 / mg)^1.5 x the hover current."""
-
-    CELLS, CAPACITY_MAH, HOVER_A, IDLE_A = 4, 5000.0, 12.0, 0.4
-
-    def __init__(self) -> None:
-        self.consumed_mah = 0.0
-        self.current_a = self.IDLE_A
-        self._t_us: int | None = None
-
-    def update(self, t_us: int, thrust_ratio: float, armed: bool) -> None:
-        load = max(thrust_ratio, 0.0) ** 1.5 if armed else 0.0
-        self.current_a = self.IDLE_A + self.HOVER_A * load
-        if self._t_us is not None and t_us > self._t_us:
-            self.consumed_mah += self.current_a * (t_us - self._t_us) / 3.6e6
-        self._t_us = t_us
-
-    @property
-    def remaining(self) -> float:
-        return max(0.0, 1.0 - self.consumed_mah / self.CAPACITY_MAH)
-
-    @property
-    def cell_v(self) -> float:
-        return 3.5 + 0.7 * self.remaining - 0.002 * self.current_a
-
-    @property
-    def voltage(self) -> float:
-        return self.CELLS * self.cell_v
 
 
 @dataclass
@@ -120,13 +96,12 @@ class _View:
     """One snapshot of the vehicle in wire units, each part computed at most once and only if
     a message needs it: the frame conversions (one compiled call), the geodetic position."""
 
-    __slots__ = ("v", "t_us", "s", "c", "_w", "_global", "boot_ms")
+    __slots__ = ("buffer", "t_us", "s", "commander", "_w", "_global", "boot_ms")
 
-    def __init__(self, v: MavlinkVehicle, t_us: int) -> None:
-        self.v = v
+    def __init__(self, c: Commander, buffer: np.ndarray, t_us: int) -> None:
+        self.buffer = buffer
         self.t_us = t_us
-        c = v.commander
-        self.c = c
+        self.commander = c
         self.s = c.sensors if c.sensors is not None else _ZERO_STATE
         self._w: np.ndarray | None = None
         self._global: tuple[float, float, float] | None = None
@@ -136,14 +111,14 @@ class _View:
     def w(self) -> np.ndarray:
         """``frames.wire_snapshot`` of the state (layout frames.W_*)."""
         if self._w is None:
-            self._w = frames.snapshot(self.s, self.v.telemetry.snapshot_buffer)
+            self._w = frames.snapshot(self.s, self.buffer)
         return self._w
 
     @property
     def global_pos(self) -> tuple[float, float, float]:
         if self._global is None:
             s = self.s
-            self._global = self.c.origin.to_global(float(s[0]), float(s[1]), float(s[2]))
+            self._global = self.commander.origin.to_global(float(s[0]), float(s[1]), float(s[2]))
         return self._global
 
     @property
@@ -155,10 +130,19 @@ _ZERO_STATE = np.zeros(STATE_LEN)
 
 
 class Telemetry:
-    def __init__(self, vehicle: MavlinkVehicle) -> None:
-        self.v = vehicle
+    def __init__(self, commander: Commander, autopilot: Autopilot, links: list[Link],
+                 load_permille: Callable[[], int], sysid: int, boot_epoch_us: int,
+                 battery_cells: Callable[[], int]) -> None:
+        self.commander = commander  #: the flight modes' state
+        self.autopilot = autopilot  #: the last step (reference, thrust), airframe, arms
+        self.links = links  #: their receive counters go out in SYS_STATUS
+        self.load_permille = load_permille  #: the host's loop load
+        self.sysid = sysid
+        self.boot_epoch_us = boot_epoch_us
+        self.battery_cells = battery_cells  #: BAT1_N_CELLS
+        self._battery = autopilot.sensors.battery.values  #: the battery monitor's reading
+        self._mag = autopilot.sensors.mag.values  #: the magnetometer's reading, body FLU
         self.streams: dict[int, list[Stream]] = {}
-        self.battery = Battery()
         self.snapshot_buffer = np.zeros(frames.W_LEN)
         self._ref_state = np.zeros(STATE_LEN)
         self._ref_wire = np.zeros(frames.W_LEN)
@@ -185,7 +169,7 @@ class Telemetry:
             M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._fold_cfg,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda _w: identity.autopilot_version(
-                self.v.sysid),
+                self.sysid),
             300: lambda _w: identity.protocol_version(),  # PROTOCOL_VERSION (dialect extra)
         }
 
@@ -208,7 +192,7 @@ class Telemetry:
             n = st.next_us
             if n <= t_us:
                 if view is None:
-                    view = _View(self.v, t_us)
+                    view = _View(self.commander, self.snapshot_buffer, t_us)
                 link.send(self.builders[st.msg_id](view))
                 n += st.interval_us
                 if n <= t_us:  # fell behind (a long tick): realign
@@ -260,36 +244,38 @@ class Telemetry:
 
     def build(self, msg_id: int, t_us: int) -> mavlink.MAVLink_message | None:
         builder = self.builders.get(msg_id)
-        return None if builder is None else builder(_View(self.v, t_us))
+        if builder is None:
+            return None
+        return builder(_View(self.commander, self.snapshot_buffer, t_us))
 
     # -- builders: each returns (message class, constructor arguments) ---------------------
 
     def _heartbeat(self, w: _View) -> mavlink.MAVLink_message:
-        c = w.c
+        c = w.commander
         return identity.heartbeat(c.custom_mode, c.main, c.armed, c.in_failsafe, c.crashed)
 
     def _thrust_ratio(self) -> float:
-        ap = self.v.autopilot
+        ap = self.autopilot
         af = ap.airframe
         return float(ap.last.u[0]) / (af.mass * af.g)
 
     def _sys_status(self, w: _View) -> Fields:
-        c, bat = w.c, self.battery
-        bat.update(w.t_us, self._thrust_ratio(), c.armed)
+        c, bat = w.commander, self._battery
         if w.t_us >= self._prearm_next_us:  # the check evaluates the allocation: not per sample
             self._prearm_next_us = w.t_us + 200_000
             self._prearm_ok = c.prearm_problem() is None
         health = _SENSORS | (_PREARM if self._prearm_ok else 0)
-        rx = sum(link.stats.rx_messages for link in self.v.links)
-        dropped = sum(link.stats.rx_dropped for link in self.v.links)
+        rx = sum(link.stats.rx_messages for link in self.links)
+        dropped = sum(link.stats.rx_dropped for link in self.links)
         drop_rate = int(10000 * dropped / (rx + dropped)) if rx + dropped else 0
         return _fields(M.MAVLink_sys_status_message, _SENSORS | _PREARM, _SENSORS | _PREARM,
-                       health, min(int(self.v.load_permille), 1000), int(bat.voltage * 1000),
-                       int(bat.current_a * 100), int(bat.remaining * 100),
+                       health, min(int(self.load_permille()), 1000),
+                       int(bat[BAT_VOLTAGE] * 1000), int(bat[BAT_CURRENT] * 100),
+                       int(bat[BAT_REMAINING] * 100),
                        min(drop_rate, 10000), min(dropped, 65535), 0, 0, 0, 0)
 
     def _system_time(self, w: _View) -> Fields:
-        return _fields(M.MAVLink_system_time_message, self.v.boot_epoch_us + w.t_us, w.boot_ms)
+        return _fields(M.MAVLink_system_time_message, self.boot_epoch_us + w.t_us, w.boot_ms)
 
     def _gps_raw_int(self, w: _View) -> Fields:
         lat, lon, alt = w.global_pos
@@ -320,24 +306,23 @@ class Telemetry:
     def _global_position_int(self, w: _View) -> Fields:
         lat, lon, alt = w.global_pos
         v = w.w.tolist()[3:6]
-        rel = float(w.s[2]) - float(w.c.home[2])
+        rel = float(w.s[2]) - float(w.commander.home[2])
         return _fields(M.MAVLink_global_position_int_message, w.boot_ms, int(round(lat * 1e7)),
                        int(round(lon * 1e7)), int(round(alt * 1000)), int(round(rel * 1000)),
                        _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
                        int(w.heading_deg * 100) % 36000)
 
     def _servo_output_raw(self, w: _View) -> Fields:
-        s, af = w.s, self.v.autopilot.airframe
+        s, af = w.s, self.autopilot.airframe
         motors = [_pwm(x / af.omega_max) for x in s[OMEGA].tolist()]
         arms = [_pwm(x / SIGMA_MAX) for x in s[SIGMA].tolist()]
         return _fields(M.MAVLink_servo_output_raw_message, w.t_us & 0xFFFFFFFF, 0, *motors,
                        *arms)
 
     def _mission_current(self, w: _View) -> Fields:
-        c = w.c
+        c = w.commander
         m = c.mission
-        active = (c.main, c.sub) == (PX4_MAIN_AUTO, PX4_AUTO_MISSION) and \
-            m.state == STATE_ACTIVE
+        active = c.mission_active
         return _fields(M.MAVLink_mission_current_message, m.seq, len(m.items), m.state,
                        int(active))
 
@@ -349,7 +334,7 @@ class Telemetry:
                        throttle, w.global_pos[2], -v[2])
 
     def _position_target_local_ned(self, w: _View) -> Fields:
-        ref = self.v.autopilot.last.ref
+        ref = self.autopilot.last.ref
         st = self._ref_state
         st[0:6] = ref[0:6]  # position and velocity in the state's slots
         st[8] = ref[9]  # the yaw as a level attitude
@@ -361,16 +346,15 @@ class Telemetry:
                        a[2], x[8], rate)
 
     def _highres_imu(self, w: _View) -> Fields:
-        c = w.c
+        c = w.commander
         x = w.w.tolist()
-        r0, r1, r2 = x[16:19], x[19:22], x[22:25]  # rows of the FRD -> NED rotation
+        r2 = x[22:25]  # last row of the FRD -> NED rotation
         if c.landed or not c.armed:
             # at rest the ground holds the vehicle up: specific force = R^T (0, 0, -g)
             f = [-c.g * r2[0], -c.g * r2[1], -c.g * r2[2]]
         else:
-            f = frames.flu_to_frd((0.0, 0.0, float(self.v.autopilot.last.u[0]) / c.mass))
-        mn, me, md = _MAG_NED
-        mag = [mn * r0[k] + me * r1[k] + md * r2[k] for k in range(3)]  # R^T m_ned
+            f = frames.flu_to_frd((0.0, 0.0, float(self.autopilot.last.u[0]) / c.mass))
+        mag = frames.flu_to_frd(self._mag).tolist()
         alt = w.global_pos[2]
         pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return _fields(M.MAVLink_highres_imu_message, w.t_us, f[0], f[1], f[2], x[13], x[14],
@@ -378,23 +362,22 @@ class Telemetry:
                        20.0 - 0.0065 * alt, 0x1FFF, 0)
 
     def _battery_status(self, w: _View) -> Fields:
-        bat = self.battery
-        bat.update(w.t_us, self._thrust_ratio(), w.c.armed)
-        cells = [int(bat.cell_v * 1000)] * Battery.CELLS + [65535] * (10 - Battery.CELLS)
+        bat, n = self._battery, self.battery_cells()
+        cells = [int(bat[BAT_VOLTAGE] / n * 1000)] * n + [65535] * (10 - n)
         return _fields(M.MAVLink_battery_status_message, 0, M.MAV_BATTERY_FUNCTION_ALL,
-                       M.MAV_BATTERY_TYPE_LIPO, 32767, cells, int(bat.current_a * 100),
-                       int(bat.consumed_mah), -1, int(bat.remaining * 100), 0,
+                       M.MAV_BATTERY_TYPE_LIPO, 32767, cells, int(bat[BAT_CURRENT] * 100),
+                       int(bat[BAT_CONSUMED]), -1, int(bat[BAT_REMAINING] * 100), 0,
                        M.MAV_BATTERY_CHARGE_STATE_OK)
 
     def _altitude(self, w: _View) -> Fields:
         amsl = w.global_pos[2]
-        z, c = float(w.s[2]), w.c
+        z, c = float(w.s[2]), w.commander
         height = z - c.ground_z
         return _fields(M.MAVLink_altitude_message, w.t_us, amsl, amsl, z,
                        z - float(c.home[2]), height, height)
 
     def _home_position(self, w: _View) -> Fields:
-        c = w.c
+        c = w.commander
         lat, lon, alt = c.home_global()
         p = frames.enu_to_ned(c.home).tolist()
         q = list(frames.quat_ned_frd(0.0, 0.0, c.home_yaw))
@@ -404,7 +387,7 @@ class Telemetry:
 
     def _extended_sys_state(self, w: _View) -> Fields:
         return _fields(M.MAVLink_extended_sys_state_message, M.MAV_VTOL_STATE_UNDEFINED,
-                       w.c.landed_state)
+                       w.commander.landed_state)
 
     def _actuator_output_status(self, w: _View) -> Fields:
         s = w.s
@@ -413,7 +396,7 @@ class Telemetry:
 
     def _fold_cfg(self, w: _View) -> Fields:
         return _fields(M.MAVLink_named_value_float_message, w.boot_ms, _FOLD_NAME,
-                       float(self.v.autopilot.morphing.current_config))
+                       float(self.autopilot.morphing.current_config))
 
 
 Fields = tuple  #: (pymavlink message class, constructor arguments)

@@ -14,16 +14,23 @@ from __future__ import annotations
 import struct
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
+from autopilot.events import DEBUG, Event
 from autopilot.mavlink import ftp, identity, setpoints
 from autopilot.mavlink.commands import Ack, CommandService
 from autopilot.mavlink.dialect import mavlink
 from autopilot.mavlink.link import Link, addressed_to_us
-from autopilot.mavlink.missions import MissionService, item_from_float, item_from_int
+from autopilot.mavlink.missions import (
+    MissionService,
+    item_from_float,
+    item_from_int,
+    item_position,
+    item_yaw,
+)
 from autopilot.mavlink.params import ParamService, identity_specs
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.modes.commander import Commander
-from autopilot.modes.events import DEBUG, Event
 from autopilot.params import ParamTable
 from autopilot.wire import EVENT_ARMING, EVENT_MISSION_ITEM, EVENT_MODE, px4_mode_parts
 
@@ -59,10 +66,13 @@ class MavlinkVehicle:
         self.identity_params = ParamTable(identity_specs(sysid))
         self.params = ParamService([autopilot.params, commander.p, self.identity_params],
                                    self.links, self.text)
-        self.commands = CommandService(self)
         self.missions = MissionService(self._mission_changed, self.text,
                                        lambda: self.commander.link_time_scale)
-        self.telemetry = Telemetry(self)
+        self.telemetry = Telemetry(commander, autopilot, self.links, lambda: self.load_permille,
+                                   sysid, self.boot_epoch_us,
+                                   lambda: int(self.identity_params["BAT1_N_CELLS"]))
+        self.commands = CommandService(commander, autopilot.morphing, self.telemetry, self.text,
+                                       sysid)
         self.load_permille = 0  #: the host's loop load, reported in SYS_STATUS
         self._next_due = 0
         self._next_housekeeping = 0
@@ -73,7 +83,7 @@ class MavlinkVehicle:
         self._text_id = 0
         self._duplicate_warned = False
         self.t_us = 0
-        commander.events.subscribe(self._on_event)
+        autopilot.events.subscribe(self._on_event)
         self._dispatch: dict[str, Callable] = {
             "HEARTBEAT": self._heartbeat,
             "COMMAND_LONG": self._command_long,
@@ -228,7 +238,9 @@ class MavlinkVehicle:
             self.text(None, ev.text, ev.severity)
 
     def _mission_changed(self, t_us: int, items: list) -> None:
-        self.commander.set_mission(t_us, items)
+        origin = self.commander.origin
+        self.commander.set_mission(t_us, [
+            replace(it, position=item_position(it, origin), yaw=item_yaw(it)) for it in items])
 
     def _throttled_text(self, key: str, link: Link, text: str) -> None:
         now = self.wall_clock()

@@ -1,345 +1,107 @@
-"""Mission items and their execution in Mission mode.
-
-An item is kept exactly as the MAVLink mission protocol carries it (MISSION_ITEM_INT fields:
-x, y are degE7 in global frames and metres x 1e4 in local frames), so a download returns what
-was uploaded. The runner executes one item at a time through the commander's moves: take-off,
-waypoints (a smooth stop at each, hold time, acceptance radius), loiter unlimited / time /
-turns, the fold command, change speed, jump, delays, land and return. Items it cannot execute
-are accepted at upload and skipped at run time with a warning (PX4/ArduPilot practice).
-"""
+"""Mission (PX4 AUTO_MISSION): the uploaded mission flown item by item by the
+``MissionRunner``; switching away pauses it, switching back resumes the current item."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from autopilot.mavlink.dialect import mavlink as mav
-from autopilot.modes import trajectory as tj
-from autopilot.modes.events import INFO, WARNING
-from autopilot.wire import CONFIG_BY_ID, EVENT_MISSION_ITEM, MAV_CMD_FOLD, SIGMA_MAX, SIGMA_MIN
-
-if TYPE_CHECKING:
-    from autopilot.modes.commander import Commander
-
-#: MISSION_CURRENT.mission_state values (MISSION_STATE enum).
-STATE_NO_MISSION, STATE_NOT_STARTED, STATE_ACTIVE = 1, 2, 3
-STATE_PAUSED, STATE_COMPLETE = 4, 5
-
-GLOBAL_FRAMES = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
-RELATIVE_FRAMES = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
-TERRAIN_FRAMES = {mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
-LOCAL_FRAMES = {mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU}
-POSITION_FRAMES = GLOBAL_FRAMES | RELATIVE_FRAMES | TERRAIN_FRAMES | LOCAL_FRAMES
-SUPPORTED_FRAMES = POSITION_FRAMES | {mav.MAV_FRAME_MISSION}
-
-#: Items the runner executes; anything else is skipped with a warning.
-NAV_COMMANDS = {
-    mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_LOITER_TURNS,
-    mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_NAV_LAND,
-    mav.MAV_CMD_NAV_TAKEOFF, mav.MAV_CMD_NAV_DELAY,
-}
-DO_COMMANDS = {
-    mav.MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_FOLD, mav.MAV_CMD_DO_SET_ACTUATOR, mav.MAV_CMD_DO_JUMP,
-    mav.MAV_CMD_CONDITION_DELAY,
-}
-SUPPORTED_COMMANDS = NAV_COMMANDS | DO_COMMANDS
-
-#: A waypoint that is not reached this long after its move ended is given up on [s].
-REACH_TIMEOUT_S = 30.0
+from autopilot.events import INFO
+from autopilot.modes.base import FlightMode, Refusal, register
+from autopilot.modes.mission_runner import STATE_ACTIVE, MissionItem, MissionRunner
+from autopilot.morphing import FoldState
+from autopilot.params import ParamTable
+from autopilot.wire import (
+    EVENT_MISSION_ITEM,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_MISSION,
+    PX4_AUTO_RTL,
+    PX4_MAIN_AUTO,
+)
 
 
-@dataclass(frozen=True)
-class MissionItem:
-    """One item, as MISSION_ITEM_INT carries it."""
+@register
+class Mission(FlightMode):
+    """PX4 AUTO_MISSION: the uploaded mission, item by item (``MissionRunner``); switching
+    away pauses it, switching back resumes the current item."""
 
-    seq: int
-    frame: int
-    command: int
-    current: int = 0
-    autocontinue: int = 1
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    mission_type: int = 0
+    key = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
+    name = "Mission"
+    kept_on_disarm = True
+    ends_takeoff_itself = True
+    handles_fold_failure = True  # it pauses in Hold itself
 
+    def __init__(self, host) -> None:  # noqa: ANN001 (ModeHost)
+        super().__init__(host)
+        self.runner = MissionRunner(self, host.nav)
 
-def validate_item(item: MissionItem) -> tuple[int, str] | None:
-    """None if the item can be stored, else (MAV_MISSION_RESULT, reason)."""
-    if item.frame not in SUPPORTED_FRAMES:
-        return mav.MAV_MISSION_UNSUPPORTED_FRAME, f"item {item.seq}: frame {item.frame} unsupported"
-    if item.frame in GLOBAL_FRAMES | RELATIVE_FRAMES | TERRAIN_FRAMES:
-        if not -900_000_000 <= item.x <= 900_000_000:
-            return mav.MAV_MISSION_INVALID_PARAM5_X, f"item {item.seq}: latitude out of range"
-        if not -1_800_000_000 <= item.y <= 1_800_000_000:
-            return mav.MAV_MISSION_INVALID_PARAM6_Y, f"item {item.seq}: longitude out of range"
-    if math.isinf(item.z):
-        return mav.MAV_MISSION_INVALID_PARAM7, f"item {item.seq}: altitude is infinite"
-    for k, p in enumerate((item.param1, item.param2, item.param3, item.param4), start=1):
-        if math.isinf(p):
-            return getattr(mav, f"MAV_MISSION_INVALID_PARAM{k}"), f"item {item.seq}: param{k} inf"
-    if item.command == MAV_CMD_FOLD:
-        cfg = item.param1
-        if not math.isfinite(cfg) or cfg != int(cfg) or int(cfg) not in CONFIG_BY_ID:
-            return mav.MAV_MISSION_INVALID_PARAM1, (
-                f"item {item.seq}: fold configuration {cfg!r} invalid (1..{len(CONFIG_BY_ID)})")
-    return None
+    # -- what the runner needs (MissionHost) ------------------------------------------------
 
+    @property
+    def p(self) -> ParamTable:
+        return self.host.p
 
-class MissionRunner:
-    """Executes a mission item by item for the commander's Mission mode."""
+    @property
+    def home(self) -> np.ndarray:
+        return self.host.home
 
-    def __init__(self, commander: Commander) -> None:
-        self.c = commander
-        self.items: list[MissionItem] = []
-        self.seq = 0  #: the current item
-        self.state = STATE_NO_MISSION
-        self.cruise: float | None = None  #: DO_CHANGE_SPEED for this mission [m/s]
-        self._phase = ""
-        self._t_phase_us = 0
-        self._target: np.ndarray | None = None
-        self._jumps: dict[int, int] = {}
-        self._orbit_seg: np.ndarray | None = None
-        self._turns = 0.0
-        self._hold_s = 0.0
+    @property
+    def landed(self) -> bool:
+        return self.host.flight.landed
 
-    # -- plan management ---------------------------------------------------------------------
+    def item_position(self, item: MissionItem) -> np.ndarray:
+        """World ENU position of an item now; NaN where it gives none."""
+        if item.position is None:
+            return np.full(3, np.nan)
+        return item.position.resolve(float(self.host.home[2]), self.host.flight.ground_z)
 
-    def load(self, items: list[MissionItem]) -> None:
-        self.items = list(items)
-        flagged = [i for i, it in enumerate(self.items) if it.current]
-        self.seq = flagged[0] if len(flagged) == 1 else 0
-        self.state = STATE_NOT_STARTED if self.items else STATE_NO_MISSION
-        self.cruise = None
-        self._jumps.clear()
-        self._phase = ""
+    def text(self, t_us: int, text: str, severity: int = INFO) -> None:
+        self.host.text(t_us, text, severity)
 
-    def set_current(self, seq: int) -> None:
-        self.seq = seq
-        self._phase = ""
-        if self.state == STATE_COMPLETE:
-            self.state = STATE_PAUSED
+    def fold(self, t_us: int, config_id: int, duration_s: float | None) -> Refusal | None:
+        return self.host.fold(t_us, config_id, duration_s)
 
-    # -- execution -----------------------------------------------------------------------------
+    def set_arm_angle(self, t_us: int, arm: int, angle: float) -> Refusal | None:
+        return self.host.set_arm_angle(t_us, arm, angle)
 
-    def start(self, t_us: int) -> None:
-        """(Re)start the current item from where the vehicle is."""
-        if not self.items:
-            return
-        if self.state == STATE_COMPLETE:
-            self.seq = 0
-            self._jumps.clear()
-        self.state = STATE_ACTIVE
-        self._begin(t_us)
+    def fold_state(self) -> tuple[FoldState, str]:
+        return self.host.fold_state()
 
-    def pause(self) -> None:
-        if self.state == STATE_ACTIVE:
-            self.state = STATE_PAUSED
-        self._phase = ""
+    def pause_mission_to_hold(self, t_us: int) -> None:
+        self.host.switch(t_us, (PX4_MAIN_AUTO, PX4_AUTO_LOITER))
+
+    def mission_return(self, t_us: int) -> None:
+        self.host.switch(t_us, (PX4_MAIN_AUTO, PX4_AUTO_RTL))
+
+    def mission_reached(self, t_us: int, seq: int) -> None:
+        self.host.emit(t_us, EVENT_MISSION_ITEM, float(seq), f"Mission: item {seq} reached",
+                       INFO)
+
+    def mission_complete(self, t_us: int) -> None:
+        self.host.text(t_us, "Mission finished, holding", INFO)
+        if not self.host.flight.landed:
+            self.nav.stop(t_us)
+
+    # -- the mode -----------------------------------------------------------------------------
+
+    def can_enter(self, t_us: int) -> Refusal | None:
+        return None if self.runner.items else Refusal("Mission: no mission uploaded")
+
+    def enter(self, t_us: int) -> None:
+        if self.host.armed:
+            self.runner.start(t_us)
+
+    def on_armed(self, t_us: int) -> None:
+        self.runner.start(t_us)
 
     def update(self, t_us: int, s: np.ndarray) -> None:
-        if self.state != STATE_ACTIVE or not self.items:
-            return
-        if self._phase == "":
-            self._begin(t_us)
-        item = self.items[self.seq]
-        c = self.c
-        elapsed = (t_us - self._t_phase_us) * 1e-6
-        if self._phase == "implicit":
-            if c.climb_done(t_us, s):
-                self._begin(t_us)  # the item itself, now in the air
-        elif self._phase == "takeoff":
-            if c.climb_done(t_us, s):
-                self._next(t_us)
-        elif self._phase == "goto":
-            radius = item.param2 if item.command == mav.MAV_CMD_NAV_WAYPOINT and item.param2 > 0 \
-                else c.p["NAV_ACC_RAD"]
-            if c.move_done(t_us) and self._target is not None:
-                dist = float(np.linalg.norm(s[0:3] - self._target))
-                late = (t_us - c.move_end_us) * 1e-6 > REACH_TIMEOUT_S
-                if dist <= radius or late:
-                    if late:
-                        c.text(t_us, f"Mission: item {self.seq} not reached ({dist:.1f} m), "
-                               "going on", WARNING)
-                    self._arrived(t_us)
-        elif self._phase == "hold":
-            if elapsed >= self._hold_s:
-                self._next(t_us)
-        elif self._phase == "orbit_entry":
-            if c.move_done(t_us):
-                self._orbit_seg = c.start_orbit_segment(t_us)
-                self._set_phase(t_us, "orbit")
-        elif self._phase == "orbit":
-            if self._orbit_seg is not None and abs(
-                tj.orbit_angle(self._orbit_seg, t_us * 1e-6)
-            ) >= 2.0 * math.pi * self._turns:
-                c.stop(t_us)
-                self._next(t_us)
-        elif self._phase == "fold":
-            status = c.ap.morphing.status
-            if status == "done":
-                self._next(t_us)
-            elif status == "failed":
-                c.text(t_us, f"Mission: fold failed ({c.ap.morphing.reason}), holding", WARNING)
-                c.pause_mission_to_hold(t_us)
-        elif self._phase == "land":
-            if c.landed:
-                self._reached(t_us)
-                self.state = STATE_COMPLETE
-        elif self._phase == "loiter_forever":
-            pass
+        self.runner.update(t_us, s)
 
-    # -- items ---------------------------------------------------------------------------------
+    def exit(self, t_us: int) -> None:
+        self.runner.pause()
 
-    def _set_phase(self, t_us: int, phase: str) -> None:
-        self._phase = phase
-        self._t_phase_us = t_us
+    def on_disarmed(self, t_us: int) -> None:
+        if self.runner.state == STATE_ACTIVE:
+            self.runner.pause()
 
-    def _begin(self, t_us: int) -> None:
-        c = self.c
-        if self.seq >= len(self.items):
-            self._complete(t_us)
-            return
-        item = self.items[self.seq]
-        cmd = item.command
-        if cmd not in SUPPORTED_COMMANDS:
-            c.text(t_us, f"Mission: item {self.seq} command {cmd} not supported, skipped",
-                   WARNING)
-            self._next(t_us, reached=False)
-            return
-        if c.landed and cmd == mav.MAV_CMD_NAV_LAND:
-            # already down (a waypoint on the ground before it): the landing is done
-            self._next(t_us)
-            return
-        if c.landed and cmd not in (mav.MAV_CMD_NAV_TAKEOFF, MAV_CMD_FOLD,
-                                    mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_DO_SET_ACTUATOR,
-                                    mav.MAV_CMD_DO_JUMP):
-            # on the ground without a takeoff item: take off first, as PX4 does
-            c.text(t_us, "Mission: taking off first", INFO)
-            c.climb_from_ground(t_us, c.home[2] + c.p["MIS_TAKEOFF_ALT"])
-            self._set_phase(t_us, "implicit")
-            return
-        pos = c.item_position(item)
-        yaw = c.item_yaw(item)
-        speed = self.cruise
-        if cmd == mav.MAV_CMD_NAV_TAKEOFF:
-            alt = pos[2] if math.isfinite(pos[2]) else c.home[2] + c.p["MIS_TAKEOFF_ALT"]
-            if c.landed:
-                c.climb_from_ground(t_us, alt, yaw)
-            else:
-                c.move_to(t_us, np.array([c.cur(t_us)[0, 0], c.cur(t_us)[1, 0], alt]), yaw, speed)
-            self._set_phase(t_us, "takeoff")
-        elif cmd in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_UNLIM,
-                     mav.MAV_CMD_NAV_LOITER_TIME):
-            self._target = c.fill_position(t_us, pos)
-            c.move_to(t_us, self._target, yaw, speed)
-            self._set_phase(t_us, "goto")
-        elif cmd == mav.MAV_CMD_NAV_LOITER_TURNS:
-            centre = c.fill_position(t_us, pos)
-            radius = abs(item.param3) if math.isfinite(item.param3) and item.param3 != 0 \
-                else c.p["NAV_LOITER_RAD"]
-            # MAVLink: positive radius = clockwise seen from above, i.e. negative about ENU z
-            direction = -1.0 if not (math.isfinite(item.param3) and item.param3 < 0) else 1.0
-            self._turns = max(item.param1, 0.0) if math.isfinite(item.param1) else 1.0
-            c.plan_orbit(t_us, centre, radius, direction * (speed or c.p["MPC_XY_CRUISE"]),
-                         tj.YAW_FACE_CENTER)
-            self._set_phase(t_us, "orbit_entry")
-        elif cmd == mav.MAV_CMD_NAV_LAND:
-            c.begin_landing(t_us, c.fill_position(t_us, pos)[0:2], yaw)
-            self._set_phase(t_us, "land")
-        elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._reached(t_us)
-            self.state = STATE_COMPLETE
-            c.mission_return(t_us)
-        elif cmd in (mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_CONDITION_DELAY):
-            self._hold_s = max(item.param1, 0.0) if math.isfinite(item.param1) else 0.0
-            if not c.landed:
-                c.stop(t_us)
-            self._set_phase(t_us, "hold")
-        elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
-            sp = item.param2
-            if math.isfinite(sp) and sp > 0:
-                self.cruise = min(sp, c.p["MPC_XY_VEL_MAX"])
-            elif sp in (-1.0, -2.0) or not math.isfinite(sp):
-                self.cruise = None if sp == -2.0 else self.cruise
-            self._next(t_us)
-        elif cmd == MAV_CMD_FOLD:
-            duration = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else None
-            refusal = c.fold(t_us, int(item.param1), duration)
-            if refusal is not None:
-                c.text(t_us, f"Mission: fold refused ({refusal.reason}), holding", WARNING)
-                c.pause_mission_to_hold(t_us)
-                return
-            self._set_phase(t_us, "fold")
-        elif cmd == mav.MAV_CMD_DO_SET_ACTUATOR:
-            self._begin_actuator(t_us, item)
-        elif cmd == mav.MAV_CMD_DO_JUMP:
-            self._jump(t_us, item)
-
-    def _begin_actuator(self, t_us: int, item: MissionItem) -> None:
-        c = self.c
-        values = [item.param1, item.param2, item.param3, item.param4]
-        arms = [(i, v) for i, v in enumerate(values) if math.isfinite(v)]
-        if len(arms) != 1 or not -1.0 <= arms[0][1] <= 1.0:
-            c.text(t_us, f"Mission: item {self.seq} actuator values invalid, skipped", WARNING)
-            self._next(t_us, reached=False)
-            return
-        arm, v = arms[0]
-        angle = SIGMA_MIN + (v + 1.0) * 0.5 * (SIGMA_MAX - SIGMA_MIN)
-        refusal = c.set_arm_angle(t_us, arm, angle)
-        if refusal is not None:
-            c.text(t_us, f"Mission: arm move refused ({refusal.reason}), holding", WARNING)
-            c.pause_mission_to_hold(t_us)
-            return
-        self._set_phase(t_us, "fold")
-
-    def _jump(self, t_us: int, item: MissionItem) -> None:
-        target, repeats = int(item.param1), item.param2
-        done = self._jumps.get(self.seq, 0)
-        if 0 <= target < len(self.items) and (repeats < 0 or done < repeats):
-            self._jumps[self.seq] = done + 1
-            self.c.mission_reached(t_us, self.seq)
-            self.seq = target
-            self._begin(t_us)
-        else:
-            self._next(t_us)
-
-    def _arrived(self, t_us: int) -> None:
-        item = self.items[self.seq]
-        if item.command == mav.MAV_CMD_NAV_LOITER_UNLIM:
-            self._reached(t_us)
-            self._set_phase(t_us, "loiter_forever")
-            return
-        hold = item.param1 if math.isfinite(item.param1) and item.param1 > 0 else 0.0
-        if hold > 0:
-            self._hold_s = hold
-            self._set_phase(t_us, "hold")
-        else:
-            self._next(t_us)
-
-    def _reached(self, t_us: int) -> None:
-        self.c.mission_reached(t_us, self.seq)
-
-    def _next(self, t_us: int, reached: bool = True) -> None:
-        if reached:
-            self._reached(t_us)
-        if self.seq + 1 >= len(self.items):
-            self._complete(t_us)
-            return
-        self.seq += 1
-        self._begin(t_us)
-
-    def _complete(self, t_us: int) -> None:
-        self.state = STATE_COMPLETE
-        self.seq = max(len(self.items) - 1, 0)
-        self._phase = "complete"
-        self.c.mission_complete(t_us)
-
-
-__all__ = ["MissionItem", "MissionRunner", "validate_item", "EVENT_MISSION_ITEM"]
+    def delays_auto_disarm(self) -> bool:
+        return self.runner.state == STATE_ACTIVE  # waiting on the ground for its takeoff

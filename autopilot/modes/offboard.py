@@ -1,5 +1,5 @@
-"""Offboard setpoints: what a SET_POSITION_TARGET_* carries once converted to the world ENU
-frame, and the reference move each new setpoint starts.
+"""Offboard (PX4 OFFBOARD) and its setpoints: what a SET_POSITION_TARGET_* carries once
+converted to the world ENU frame, and the reference move each new setpoint starts.
 
 Per axis, as the type_mask says: a position (with its velocity and acceleration as
 feed-forward when given), a velocity, an acceleration, or nothing (hold). A stream of moving
@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.modes import trajectory as tj
+from autopilot.modes.base import FlightMode, Refusal, register
+from autopilot.wire import PX4_MAIN_OFFBOARD
 
 #: Consecutive position differences agreeing within this share count as a moving target.
 _STREAM_AGREEMENT = 0.3
@@ -127,3 +129,74 @@ def plan_setpoint(
     loose = tj.Limits(**{**limits.__dict__, "v_xy": max(limits.v_xy, 1.1 * fast),
                          "yaw_rate": max(limits.yaw_rate, 1.1 * abs(sp.yaw_rate or 0.0))})
     return tj.plan_move(t0, start, goal_at, loose, t_floor)
+
+
+@register
+class Offboard(FlightMode):
+    """PX4 OFFBOARD: follow the setpoints a companion or ground script streams; entering and
+    arming need a recent one, and their loss is a failsafe."""
+
+    key = (PX4_MAIN_OFFBOARD, 0)
+    name = "Offboard"
+
+    def __init__(self, host) -> None:  # noqa: ANN001 (ModeHost)
+        super().__init__(host)
+        self._sp: Setpoint | None = None
+        self._sp_prev: Setpoint | None = None
+        self._sp_prev2: Setpoint | None = None
+
+    def receive(self, sp: Setpoint) -> None:
+        """A new setpoint (world ENU, converted from the wire), whatever the mode."""
+        self._sp_prev2, self._sp_prev, self._sp = self._sp_prev, self._sp, sp
+
+    def recent(self, t_us: int) -> bool:
+        sp = self._sp
+        timeout = self.host.p["COM_OF_LOSS_T"] * self.host.link_time_scale * 1e6
+        return sp is not None and t_us - sp.t_us <= timeout
+
+    def can_enter(self, t_us: int) -> Refusal | None:
+        if not self.recent(t_us):
+            return Refusal("Offboard: no recent setpoint (stream setpoints first)", True)
+        return None
+
+    def arm_problem(self, t_us: int) -> str | None:
+        return None if self.recent(t_us) else "Offboard without setpoints"
+
+    def input_lost(self, t_us: int) -> str | None:
+        return None if self.recent(t_us) else "offboard setpoints lost"
+
+    def enter(self, t_us: int) -> None:
+        self.follow(t_us, entering=True)
+
+    def on_armed(self, t_us: int) -> None:
+        self.follow(t_us, entering=True)
+
+    def follow(self, t_us: int, entering: bool = False) -> None:
+        """The move towards the newest setpoint (none if it repeats the previous one)."""
+        host, nav, flight = self.host, self.nav, self.host.flight
+        sp, s = self._sp, host.sensors
+        if sp is None or s is None or not host.armed:
+            return
+        if flight.landed:
+            goes_up = (math.isfinite(sp.pos[2]) and sp.pos[2] > flight.ground_z + 0.3) or (
+                math.isfinite(sp.vel[2]) and sp.vel[2] > 0.1)
+            if not goes_up:
+                return
+            flight.landed = False
+            flight.taking_off = False
+            flight.has_flown = True
+            flight.land_since_us = None
+            nav.reset_controller()
+            start = np.zeros((4, 3))
+            start[0:3, 0], start[3, 0] = s[0:3], s[8]
+        else:
+            start = nav.reference_state(t_us)
+        prev = self._sp_prev if self._sp_prev is not None and self._sp_prev.t_us < sp.t_us \
+            else None
+        gap_s = host.p["COM_OF_LOSS_T"] * host.link_time_scale
+        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, self._sp_prev2,
+                                nav.limits(speed=host.p["MPC_XY_VEL_MAX"]), gap_s,
+                                same_as_previous=not entering and prev is not None
+                                and prev.same_target(sp) and not nav.idle)
+        if segment is not None:
+            nav.set_segment(t_us, segment)

@@ -137,11 +137,6 @@ def state_of(seg: np.ndarray, t: float) -> np.ndarray:
     return ref[_REF_IDX]
 
 
-def state_from_ref(ref: np.ndarray) -> np.ndarray:
-    """(4, 3) channel state of a reference vector."""
-    return np.asarray(ref)[_REF_IDX].copy()
-
-
 def hold_segment(t0: float, pos: np.ndarray, yaw: float) -> np.ndarray:
     """A segment that stays at ``pos`` with heading ``yaw``."""
     seg = np.zeros(SEG_LEN)

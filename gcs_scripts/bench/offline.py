@@ -43,7 +43,7 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     vehicle = scenario_vehicle(CIRCLE, names[0])
     plant, autopilot = vehicle.plant, vehicle.autopilot
     rows: list[Row] = []
-    cmd = autopilot.step(0, plant.state).copy()
+    cmd = autopilot.step(0).copy()  # its sensor input: the plant's first state
     s0 = plant.state.copy()
 
     def plant_step() -> None:
@@ -81,7 +81,7 @@ def _controller_rows(name: str, s0: np.ndarray, calls: int, repeats: int, figure
 
     def autopilot_step() -> None:
         clock[0] += 1000
-        autopilot.step(clock[0], s0)
+        autopilot.step(clock[0])  # its sensor input holds the first state, s0
 
     def figure(key: str, value: float) -> None:
         figures[f"{key}_{name}"] = value

@@ -1,19 +1,23 @@
-"""What the flight modes tell the outside: mode changes, arming, failsafes, mission progress,
-messages for the operator. The MAVLink link turns them into STATUSTEXT and immediate
-heartbeats; the state bus can publish them as its ``event`` topic (``autopilot.wire`` kinds).
+"""What the vehicle tells the outside: mode changes, arming, arm transitions, failsafes,
+mission progress, messages for the operator, one event per transition, worded once.
+
+The autopilot owns the one ``EventHub``; whoever produces a transition (the morphing manager,
+the autopilot's arming, the commander) emits it there, and whoever cares subscribes: the MAVLink
+vehicle turns events into STATUSTEXT and immediate heartbeats, the commander reacts to a failed
+arm transition, the state bus and the offline recorder publish them as the ``event`` topic
+(``autopilot.wire`` kinds).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
-# STATUSTEXT severities (MAV_SEVERITY numbering, the operator's view of urgency).
+# Severities, numbered as MAVLink's MAV_SEVERITY (the operator's view of urgency).
 EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO, DEBUG = range(8)
 
 
-@dataclass(frozen=True)
-class Event:
+class Event(NamedTuple):
     t_us: int  #: simulation time
     kind: int  #: autopilot.wire EVENT_*
     value: float  #: kind-specific number (mode, configuration id, item seq, ...)

@@ -1,0 +1,72 @@
+"""The world's sensors: what the autopilot receives of the plant, written into its sensor
+input (``autopilot.io.SensorInput``) after every plant step, as a real vehicle's drivers
+would publish their samples.
+
+The paper world has three: an exact-state sensor every tick (the state the paper's
+controllers are fed), the battery monitor and the magnetometer, each at its own rate in
+simulation time. A realistic world (IMU, barometer, GPS with noise, bias and latency) adds
+sensors beside these and fills the same input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.airframe import Airframe
+from autopilot.frames import NED_TO_ENU, rot_zyx
+from autopilot.io import (
+    BAT_CONSUMED,
+    BAT_CURRENT,
+    BAT_REMAINING,
+    BAT_VOLTAGE,
+    OMEGA,
+    SensorInput,
+)
+from sitl.battery import Battery
+
+#: Earth's magnetic field at the default home, NED [gauss] (WMM, Zurich, rounded).
+EARTH_FIELD_NED = (0.21, 0.01, 0.43)
+#: Sample periods [us of simulation time]: the battery monitor at 10 Hz, the magnetometer at
+#: 50 Hz (every HIGHRES_IMU of the default API profile carries a fresh sample).
+BATTERY_PERIOD_US, MAG_PERIOD_US = 100_000, 20_000
+
+
+class PaperSensors:
+    """The exact state, the battery monitor and the magnetometer of ``plant`` into
+    ``inputs``."""
+
+    def __init__(self, plant, inputs: SensorInput, battery: Battery | None = None) -> None:  # noqa: ANN001 (sitl.plant.Plant)
+        self.plant = plant
+        self.airframe: Airframe = plant.config.airframe
+        self.inputs = inputs
+        self.battery = battery or Battery()
+        self._field_enu = NED_TO_ENU @ np.array(EARTH_FIELD_NED)
+        self._state, self._src = inputs.state.values, plant.state
+        self._next_battery_us = self._next_mag_us = 0
+        self._battery_t_us: int | None = None
+
+    def sample(self, t_us: int) -> None:
+        """The samples due at ``t_us``: the plant holds the state of that time."""
+        self._state[:] = self._src
+        self.inputs.state.t_us = t_us
+        if t_us >= self._next_mag_us:
+            self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
+            self._magnetometer(t_us)
+        if t_us >= self._next_battery_us:
+            self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
+            self._battery(t_us)
+
+    def _magnetometer(self, t_us: int) -> None:
+        s = self._src
+        body = rot_zyx(float(s[6]), float(s[7]), float(s[8])).T @ self._field_enu
+        self.inputs.mag.write(t_us, body)  # body FLU
+
+    def _battery(self, t_us: int) -> None:
+        bat = self.battery
+        if self._battery_t_us is not None:
+            bat.drain((t_us - self._battery_t_us) * 1e-6, self._src[OMEGA], self.airframe)
+        self._battery_t_us = t_us
+        reading = self.inputs.battery.values
+        reading[BAT_VOLTAGE], reading[BAT_CURRENT] = bat.voltage, bat.current_a
+        reading[BAT_CONSUMED], reading[BAT_REMAINING] = bat.consumed_mah, bat.remaining
+        self.inputs.battery.t_us = t_us
