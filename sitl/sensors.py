@@ -10,10 +10,12 @@ sensors beside these and fills the same input.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autopilot.airframe import Airframe
-from autopilot.frames import NED_TO_ENU, rot_zyx
+from autopilot.frames import NED_TO_ENU
 from autopilot.io import (
     BAT_CONSUMED,
     BAT_CURRENT,
@@ -40,15 +42,16 @@ class PaperSensors:
         self.airframe: Airframe = plant.config.airframe
         self.inputs = inputs
         self.battery = battery or Battery()
-        self._field_enu = NED_TO_ENU @ np.array(EARTH_FIELD_NED)
+        self._field_enu = (NED_TO_ENU @ np.array(EARTH_FIELD_NED)).tolist()
         self._state, self._src = inputs.state.values, plant.state
+        self._state_reading = inputs.state
         self._next_battery_us = self._next_mag_us = 0
         self._battery_t_us: int | None = None
 
     def sample(self, t_us: int) -> None:
         """The samples due at ``t_us``: the plant holds the state of that time."""
         self._state[:] = self._src
-        self.inputs.state.t_us = t_us
+        self._state_reading.t_us = t_us
         if t_us >= self._next_mag_us:
             self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
             self._magnetometer(t_us)
@@ -57,9 +60,17 @@ class PaperSensors:
             self._battery(t_us)
 
     def _magnetometer(self, t_us: int) -> None:
-        s = self._src
-        body = rot_zyx(float(s[6]), float(s[7]), float(s[8])).T @ self._field_enu
-        self.inputs.mag.write(t_us, body)  # body FLU
+        """R^T m: the world field into the body frame, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+        roll, pitch, yaw = self._src[6:9].tolist()
+        mx, my, mz = self._field_enu
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        ax, ay = cy * mx + sy * my, -sy * mx + cy * my  # Rz^T m
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        bx, bz = cp * ax - sp * mz, sp * ax + cp * mz  # Ry^T
+        cr, sr = math.cos(roll), math.sin(roll)
+        mag = self.inputs.mag
+        mag.values[0], mag.values[1], mag.values[2] = bx, cr * ay + sr * bz, -sr * ay + cr * bz
+        mag.t_us = t_us  # body FLU
 
     def _battery(self, t_us: int) -> None:
         bat = self.battery
