@@ -1,6 +1,6 @@
 """The wire contract, written once: every side (autopilot, SITL, ground scripts) imports it.
 
-- the arm configurations and the fold command (MAV_CMD_USER_1);
+- the arm configurations, the fold command (MAV_CMD_USER_1) and the mission item commands;
 - PX4's custom-mode numbers (the vehicle identifies as a PX4 autopilot for compatibility);
 - the Zenoh key space and the binary record of each topic, versioned, with the schema the
   SITL publishes so that a tool knowing only Zenoh can decode every sample.
@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 
@@ -42,6 +43,27 @@ CONFIG_NONE = 0
 #: The fold command: COMMAND_LONG/COMMAND_INT and mission item; param1 = configuration id,
 #: param2 = transition time in seconds (0 or NaN: the MORPH_TIME parameter).
 MAV_CMD_FOLD = 31010  # MAV_CMD_USER_1
+
+
+class MissionCommand(IntEnum):
+    """The mission item commands the vehicle executes, as the modes know them. The values are
+    MAVLink's MAV_CMD numbers: they cross the wire as MISSION_ITEM_INT.command."""
+
+    NAV_WAYPOINT = 16
+    NAV_LOITER_UNLIM = 17
+    NAV_LOITER_TURNS = 18
+    NAV_LOITER_TIME = 19
+    NAV_RETURN_TO_LAUNCH = 20
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    NAV_DELAY = 93
+    CONDITION_DELAY = 112
+    DO_JUMP = 177
+    DO_CHANGE_SPEED = 178
+    DO_SET_ACTUATOR = 187
+    FOLD = MAV_CMD_FOLD
+
+
 #: NAMED_VALUE_FLOAT name carrying the current configuration id (0 while moving).
 FOLD_STATUS_NAME = "FOLD_CFG"
 

@@ -2,12 +2,16 @@
 packages, computed from their source with ``ast`` (every ``import`` statement, at any depth:
 module level, inside functions, under ``if TYPE_CHECKING``), has no circle and no upward edge
 (``autopilot`` imports nothing of ``sitl`` or ``gcs_scripts``, ``sitl`` nothing of
-``gcs_scripts``)."""
+``gcs_scripts``); the flight modes speak the wire contract, never the MAVLink dialect."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
+
+from pymavlink.dialects.v20 import development as dialect
+
+from autopilot.wire import MissionCommand
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("autopilot", "sitl", "gcs_scripts")
@@ -120,3 +124,24 @@ def test_a_circle_and_an_upward_edge_are_found() -> None:
              "sitl.x": {}}
     assert _cycle(graph) == ["autopilot.a", "autopilot.b", "autopilot.a"]
     assert _upward(graph) == ["autopilot.b -> sitl.x (line 3)"]
+
+
+def _modes_on_mavlink(graph: dict[str, dict[str, int]]) -> list[str]:
+    return [f"{a} -> {b} (line {line})" for a, targets in graph.items()
+            if a.startswith("autopilot.modes") for b, line in targets.items()
+            if b.startswith("autopilot.mavlink")]
+
+
+def test_the_modes_do_not_import_mavlink() -> None:
+    """The modes act on the wire contract; autopilot.mavlink translates at the boundary."""
+    assert not _modes_on_mavlink(import_graph()), ", ".join(_modes_on_mavlink(import_graph()))
+    made_up = {"autopilot.modes.x": {"autopilot.mavlink.dialect": 4, "autopilot.wire": 5}}
+    assert _modes_on_mavlink(made_up) == ["autopilot.modes.x -> autopilot.mavlink.dialect (line 4)"]
+
+
+def test_the_mission_commands_are_mavlink_numbers() -> None:
+    """Each mission command of the wire contract is the dialect's MAV_CMD of the same name
+    (the fold command is MAV_CMD_USER_1)."""
+    names = {MissionCommand.FOLD: "USER_1"}
+    for command in MissionCommand:
+        assert command == getattr(dialect, f"MAV_CMD_{names.get(command, command.name)}"), command

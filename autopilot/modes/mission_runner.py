@@ -18,16 +18,12 @@ import numpy as np
 
 from autopilot.events import INFO, WARNING
 from autopilot.frames import Position
-from autopilot.mavlink.dialect import mavlink as mav
 from autopilot.modes import trajectory as tj
 from autopilot.modes.base import Refusal
 from autopilot.modes.navigator import Navigator
 from autopilot.morphing import FoldState
 from autopilot.params import ParamTable
-from autopilot.wire import (
-    MAV_CMD_FOLD,
-    arm_angle,
-)
+from autopilot.wire import MissionCommand, arm_angle
 
 
 class MissionHost(Protocol):
@@ -62,13 +58,14 @@ STATE_PAUSED, STATE_COMPLETE = 4, 5
 
 #: Items the runner executes; anything else is skipped with a warning.
 NAV_COMMANDS = {
-    mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_LOITER_TURNS,
-    mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_NAV_LAND,
-    mav.MAV_CMD_NAV_TAKEOFF, mav.MAV_CMD_NAV_DELAY,
+    MissionCommand.NAV_WAYPOINT, MissionCommand.NAV_LOITER_UNLIM,
+    MissionCommand.NAV_LOITER_TURNS, MissionCommand.NAV_LOITER_TIME,
+    MissionCommand.NAV_RETURN_TO_LAUNCH, MissionCommand.NAV_LAND, MissionCommand.NAV_TAKEOFF,
+    MissionCommand.NAV_DELAY,
 }
 DO_COMMANDS = {
-    mav.MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_FOLD, mav.MAV_CMD_DO_SET_ACTUATOR, mav.MAV_CMD_DO_JUMP,
-    mav.MAV_CMD_CONDITION_DELAY,
+    MissionCommand.DO_CHANGE_SPEED, MissionCommand.FOLD, MissionCommand.DO_SET_ACTUATOR,
+    MissionCommand.DO_JUMP, MissionCommand.CONDITION_DELAY,
 }
 SUPPORTED_COMMANDS = NAV_COMMANDS | DO_COMMANDS
 
@@ -166,8 +163,8 @@ class MissionRunner:
             if nav.climb_done(t_us, s):
                 self._next(t_us)
         elif self._phase == "goto":
-            radius = item.param2 if item.command == mav.MAV_CMD_NAV_WAYPOINT and item.param2 > 0 \
-                else host.p["NAV_ACC_RAD"]
+            own_radius = item.command == MissionCommand.NAV_WAYPOINT and item.param2 > 0
+            radius = item.param2 if own_radius else host.p["NAV_ACC_RAD"]
             if nav.move_done(t_us) and self._target is not None:
                 dist = float(np.linalg.norm(s[0:3] - self._target))
                 late = (t_us - nav.move_end_us) * 1e-6 > REACH_TIMEOUT_S
@@ -221,13 +218,13 @@ class MissionRunner:
                    WARNING)
             self._next(t_us, reached=False)
             return
-        if host.landed and cmd == mav.MAV_CMD_NAV_LAND:
+        if host.landed and cmd == MissionCommand.NAV_LAND:
             # already down (a waypoint on the ground before it): the landing is done
             self._next(t_us)
             return
-        if host.landed and cmd not in (mav.MAV_CMD_NAV_TAKEOFF, MAV_CMD_FOLD,
-                                    mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_DO_SET_ACTUATOR,
-                                    mav.MAV_CMD_DO_JUMP):
+        if host.landed and cmd not in (MissionCommand.NAV_TAKEOFF, MissionCommand.FOLD,
+                                       MissionCommand.DO_CHANGE_SPEED,
+                                       MissionCommand.DO_SET_ACTUATOR, MissionCommand.DO_JUMP):
             # on the ground without a takeoff item: take off first, as PX4 does
             host.text(t_us, "Mission: taking off first", INFO)
             nav.climb_from_ground(t_us, host.home[2] + host.p["MIS_TAKEOFF_ALT"])
@@ -236,7 +233,7 @@ class MissionRunner:
         pos = host.item_position(item)
         yaw = item.yaw
         speed = self.cruise
-        if cmd == mav.MAV_CMD_NAV_TAKEOFF:
+        if cmd == MissionCommand.NAV_TAKEOFF:
             alt = pos[2] if math.isfinite(pos[2]) else host.home[2] + host.p["MIS_TAKEOFF_ALT"]
             if host.landed:
                 nav.climb_from_ground(t_us, alt, yaw)
@@ -244,12 +241,12 @@ class MissionRunner:
                 here = nav.reference_state(t_us)
                 nav.move_to(t_us, np.array([here[0, 0], here[1, 0], alt]), yaw, speed)
             self._set_phase(t_us, "takeoff")
-        elif cmd in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_UNLIM,
-                     mav.MAV_CMD_NAV_LOITER_TIME):
+        elif cmd in (MissionCommand.NAV_WAYPOINT, MissionCommand.NAV_LOITER_UNLIM,
+                     MissionCommand.NAV_LOITER_TIME):
             self._target = nav.fill_position(t_us, pos)
             nav.move_to(t_us, self._target, yaw, speed)
             self._set_phase(t_us, "goto")
-        elif cmd == mav.MAV_CMD_NAV_LOITER_TURNS:
+        elif cmd == MissionCommand.NAV_LOITER_TURNS:
             centre = nav.fill_position(t_us, pos)
             radius = abs(item.param3) if math.isfinite(item.param3) and item.param3 != 0 \
                 else host.p["NAV_LOITER_RAD"]
@@ -259,26 +256,26 @@ class MissionRunner:
             nav.plan_orbit(t_us, centre, radius, direction * (speed or host.p["MPC_XY_CRUISE"]),
                          tj.YAW_FACE_CENTER)
             self._set_phase(t_us, "orbit_entry")
-        elif cmd == mav.MAV_CMD_NAV_LAND:
+        elif cmd == MissionCommand.NAV_LAND:
             nav.begin_landing(t_us, nav.fill_position(t_us, pos)[0:2], yaw)
             self._set_phase(t_us, "land")
-        elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        elif cmd == MissionCommand.NAV_RETURN_TO_LAUNCH:
             self._reached(t_us)
             self.state = STATE_COMPLETE
             host.mission_return(t_us)
-        elif cmd in (mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_CONDITION_DELAY):
+        elif cmd in (MissionCommand.NAV_DELAY, MissionCommand.CONDITION_DELAY):
             self._hold_s = max(item.param1, 0.0) if math.isfinite(item.param1) else 0.0
             if not host.landed:
                 nav.stop(t_us)
             self._set_phase(t_us, "hold")
-        elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
+        elif cmd == MissionCommand.DO_CHANGE_SPEED:
             sp = item.param2
             if math.isfinite(sp) and sp > 0:
                 self.cruise = min(sp, host.p["MPC_XY_VEL_MAX"])
             elif sp in (-1.0, -2.0) or not math.isfinite(sp):
                 self.cruise = None if sp == -2.0 else self.cruise
             self._next(t_us)
-        elif cmd == MAV_CMD_FOLD:
+        elif cmd == MissionCommand.FOLD:
             duration = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else None
             refusal = host.fold(t_us, int(item.param1), duration)
             if refusal is not None:
@@ -286,9 +283,9 @@ class MissionRunner:
                 host.pause_mission_to_hold(t_us)
                 return
             self._set_phase(t_us, "fold")
-        elif cmd == mav.MAV_CMD_DO_SET_ACTUATOR:
+        elif cmd == MissionCommand.DO_SET_ACTUATOR:
             self._begin_actuator(t_us, item)
-        elif cmd == mav.MAV_CMD_DO_JUMP:
+        elif cmd == MissionCommand.DO_JUMP:
             self._jump(t_us, item)
 
     def _begin_actuator(self, t_us: int, item: MissionItem) -> None:
@@ -320,7 +317,7 @@ class MissionRunner:
 
     def _arrived(self, t_us: int) -> None:
         item = self.items[self.seq]
-        if item.command == mav.MAV_CMD_NAV_LOITER_UNLIM:
+        if item.command == MissionCommand.NAV_LOITER_UNLIM:
             self._reached(t_us)
             self._set_phase(t_us, "loiter_forever")
             return
