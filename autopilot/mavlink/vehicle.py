@@ -14,21 +14,15 @@ from __future__ import annotations
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 from autopilot.events import DEBUG, Event
-from autopilot.mavlink import ftp, identity, setpoints
+from autopilot.mavlink import ftp, identity
 from autopilot.mavlink.commands import Ack, CommandService
 from autopilot.mavlink.dialect import mavlink
-from autopilot.mavlink.link import Link, addressed_to_us
-from autopilot.mavlink.missions import (
-    MissionService,
-    item_from_float,
-    item_from_int,
-    item_position,
-    item_yaw,
-)
+from autopilot.mavlink.link import Link
+from autopilot.mavlink.missions import MissionService
 from autopilot.mavlink.params import ParamService, identity_specs
+from autopilot.mavlink.service_handlers import ServiceHandlers
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.modes.commander import Commander
 from autopilot.params import ParamTable
@@ -43,7 +37,10 @@ _CHUNK = 50
 _THROTTLE_S = 1.0
 
 
-class MavlinkVehicle:
+class MavlinkVehicle(ServiceHandlers):
+    """The vehicle's MAVLink component: its links, its services, and the routing of every
+    message to the handler of its type."""
+
     def __init__(
         self,
         autopilot,
@@ -237,11 +234,6 @@ class MavlinkVehicle:
         if ev.severity < DEBUG and ev.text:
             self.text(None, ev.text, ev.severity)
 
-    def _mission_changed(self, t_us: int, items: list) -> None:
-        origin = self.commander.origin
-        self.commander.set_mission(t_us, [
-            replace(it, position=item_position(it, origin), yaw=item_yaw(it)) for it in items])
-
     def _throttled_text(self, key: str, link: Link, text: str) -> None:
         now = self.wall_clock()
         if now - self._throttle.get(key, -1e9) >= _THROTTLE_S:
@@ -271,13 +263,6 @@ class MavlinkVehicle:
             link.stats.rx_ignored += 1
             self._throttled_text(f"exc:{msg.get_type()}", link,
                                  f"{msg.get_type()} refused: {exc}")
-
-    def _targets_us(self, link: Link, msg, with_component: bool = True) -> bool:
-        ok = addressed_to_us(msg.target_system,
-                             msg.target_component if with_component else None, self.sysid)
-        if not ok:
-            link.stats.rx_ignored += 1
-        return ok
 
     def _heartbeat(self, link: Link, msg, t_us: int) -> None:
         if msg.type == mavlink.MAV_TYPE_GCS:
@@ -323,100 +308,6 @@ class MavlinkVehicle:
         refusal = self.commander.set_mode(t_us, main, sub)
         if refusal is not None:
             self.text(link, refusal.reason, mavlink.MAV_SEVERITY_WARNING)
-
-    def _param_request_list(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.params.request_list(link)
-
-    def _param_request_read(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.params.request_read(link, msg)
-
-    def _param_set(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.params.set(link, msg)
-
-    def _mission_count(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.count(link, msg, t_us)
-
-    def _mission_item_int(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.item(link, item_from_int(msg), msg.get_srcSystem(),
-                               msg.get_srcComponent(), t_us)
-
-    def _mission_item(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.item(link, item_from_float(msg), msg.get_srcSystem(),
-                               msg.get_srcComponent(), t_us)
-
-    def _mission_request_list(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.request_list(link, msg)
-
-    def _mission_request_int(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.request_item(link, msg, legacy=False)
-
-    def _mission_request(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.request_item(link, msg, legacy=True)
-
-    def _mission_ack(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.ack(link, msg)
-
-    def _mission_clear_all(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self.missions.clear_all(link, msg, t_us)
-
-    def _mission_set_current(self, link: Link, msg, t_us: int) -> None:
-        if not self._targets_us(link, msg):
-            return
-        refusal = self.commander.mission_set_current(t_us, int(msg.seq))
-        if refusal is not None:
-            self.text(link, refusal.reason, mavlink.MAV_SEVERITY_WARNING)
-        link.send(self.telemetry.build(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, t_us))
-
-    def _mission_partial(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            link.send(mavlink.MAVLink_mission_ack_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), mavlink.MAV_MISSION_UNSUPPORTED,
-                msg.mission_type))
-
-    def _setpoint_local(self, link: Link, msg, t_us: int) -> None:
-        if not self._targets_us(link, msg):
-            return
-        sp, why = setpoints.from_local_ned(msg, self.commander, t_us)
-        if sp is None:
-            self._throttled_text("setpoint", link, why)
-            return
-        self.commander.offboard_setpoint(t_us, sp)
-
-    def _setpoint_global(self, link: Link, msg, t_us: int) -> None:
-        if not self._targets_us(link, msg):
-            return
-        sp, why = setpoints.from_global_int(msg, self.commander, t_us)
-        if sp is None:
-            self._throttled_text("setpoint", link, why)
-            return
-        self.commander.offboard_setpoint(t_us, sp)
-
-    def _attitude_target(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self._throttled_text("attitude", link, "Offboard: attitude setpoints are not "
-                                 "supported (use SET_POSITION_TARGET_*)")
-
-    def _manual_control(self, link: Link, msg, t_us: int) -> None:
-        if msg.target != self.sysid:
-            link.stats.rx_ignored += 1
-            return
-
-        def norm(v: int) -> float:
-            return max(-1.0, min(1.0, v / 1000.0))
-
-        self.commander.manual_control(t_us, norm(msg.x), norm(msg.y),
-                                      max(0.0, norm(msg.z)), norm(msg.r))
 
     def _ping(self, link: Link, msg, t_us: int) -> None:
         if msg.target_system == 0 and msg.target_component == 0:
