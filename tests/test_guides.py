@@ -87,12 +87,29 @@ def _directive(block: Block) -> tuple[str, str]:
 PYTHON_BLOCKS = [b for b in blocks("python") if _directive(b)[0] == "run"]
 
 
-def test_every_guide_page_has_something_tested() -> None:
+def exercised(page: Path) -> list[str]:
+    """What of a page the suite runs: its python blocks not opted out, and for mavproxy.md the
+    ``MAV>`` lines of the session that ``test_mavproxy_session_of_the_guide`` replays."""
+    doc = page.read_text()
+    found = [f"python block of line {doc.count(chr(10), 0, m.start()) + 1}"
+             for m in _BLOCK.finditer(doc)
+             if m.group(1) == "python" and not m.group(2).startswith("# not run:")]
+    if page.name == "mavproxy.md":
+        found += [line for m in _BLOCK.finditer(doc) if m.group(1) == "text"
+                  for line in m.group(2).splitlines() if line.startswith("MAV> ")]
+    return found
+
+
+def test_every_guide_page_has_something_tested(tmp_path: Path) -> None:
     assert GUIDES, "no guide pages"
     for b in blocks("python"):
         kind, what = _directive(b)
         if kind == "skip":
             assert what, f"{b.name}: '# not run:' needs a reason"
+    assert [p.name for p in GUIDES if not exercised(p)] == []
+    empty = tmp_path / "empty.md"
+    empty.write_text("# A page\n\n```python\n# not run: a reason\nprint()\n```\n")
+    assert exercised(empty) == []
 
 
 @contextmanager
