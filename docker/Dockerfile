@@ -1,8 +1,13 @@
 # morphquad: the SITL vehicle (default), or any other morphquad command.
 #   docker build -f docker/Dockerfile -t morphquad .
-#   docker run --rm --add-host=host.docker.internal:host-gateway morphquad
-# Ports: MAVLink 14550/udp (ground station) and 14540/udp (API) are where the vehicle sends
-# telemetry; it listens on 18570/udp and 14580/udp (PX4's local ports); Zenoh on 7447/tcp.
+#   docker run --rm --add-host=host.docker.internal:host-gateway \
+#       -p 127.0.0.1:18570:18570/udp -p 127.0.0.1:7447:7447/tcp morphquad
+# Ports: the vehicle listens on 18570/udp (ground-station link) and 14580/udp (API link),
+# PX4's local ports, and Zenoh on 7447/tcp; it sends telemetry to 14550/udp and 14540/udp
+# (of the host here), where it does not listen. Inside the container it binds every interface
+# (--insecure): the published ports decide who reaches it, and -p 127.0.0.1:... keeps that to
+# this machine. To open them to other machines, require signing instead: mount a key and
+# replace --insecure with --signing-key /path/to/key (docs/guides/signing.md).
 
 FROM python:3.11-slim AS build
 WORKDIR /opt/morphquad
@@ -23,7 +28,7 @@ USER 1000:1000
 WORKDIR /home/morphquad
 # Compile the numerical kernels into numba's cache now, so that the vehicle starts at once.
 RUN morphquad sim circle --no-figures --out /tmp/warm-up && rm -rf /tmp/warm-up
-EXPOSE 14550/udp 14540/udp 18570/udp 14580/udp 7447/tcp
+EXPOSE 18570/udp 14580/udp 7447/tcp
 ENTRYPOINT ["morphquad"]
-CMD ["sitl", "--bind", "0.0.0.0", "--gcs", "host.docker.internal:14550", \
+CMD ["sitl", "--bind", "0.0.0.0", "--insecure", "--gcs", "host.docker.internal:14550", \
      "--zenoh-listen", "tcp/0.0.0.0:7447"]

@@ -2,7 +2,8 @@
 
     morphquad sitl [--instance N] [--speed 1|N|max] [--controller NAME]
                    [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
-                   [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST] ...
+                   [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST]
+                   [--signing-key FILE] [--state-dir DIR] [--insecure] ...
 
 The 1 ms loop of DESIGN.md with the plant, the autopilot (flight modes as its guidance) and
 MAVLink 2 over UDP: telemetry to 127.0.0.1:14550 (ground-station profile) and to
@@ -35,6 +36,7 @@ from pathlib import Path
 from autopilot.controllers import controller_names, describe
 from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
 from autopilot.mavlink.params import identity_specs
+from autopilot.mavlink.signing import KeyStore, parse_key
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import NAV_PARAM_SPECS, nav_params
@@ -53,6 +55,7 @@ from autopilot.wire import (
 from sitl import bus as state_bus
 from sitl.build import mavlink_vehicle
 from sitl.config import load_config
+from sitl.exposure import exposure_refusal
 from sitl.loop import SimLoop
 from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
 from sitl.plant import Plant
@@ -65,6 +68,8 @@ MAX_SPEED_MARGIN = 2.0
 MAX_SPEED_GUESS = 200.0
 #: Give up after this many loop errors in a row.
 MAX_ERRORS_IN_A_ROW = 100
+#: The signing timestamp is written to the key file this often [wall s] (spec: >= 1/min).
+SIGNING_PERSIST_S = 30.0
 
 
 def warm_up_kernels() -> None:
@@ -123,7 +128,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"local port of the API link (default {API_LOCAL_BASE}+N; 0: any)")
     parser.add_argument("--bind", default="127.0.0.1", metavar="HOST",
                         help="address the MAVLink sockets bind to (default 127.0.0.1, loopback "
-                             "only; 0.0.0.0 accepts other machines)")
+                             "only; 0.0.0.0 accepts other machines, and needs signing or "
+                             "--insecure)")
+    parser.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                        help="MAVLink 2 signing key: 32 raw bytes, PX4's 40-byte key file or 64 "
+                             "hex digits; kept in the state directory (signing is then "
+                             "required unless MAV_SIGN_CFG=0)")
+    parser.add_argument("--state-dir", type=Path, default=None, metavar="DIR",
+                        help="where the vehicle keeps its signing key and timestamp (default "
+                             "$XDG_STATE_HOME/morphquad/instance-N, ~/.local/state/...)")
+    parser.add_argument("--insecure", action="store_true",
+                        help="allow a non-loopback --bind or --zenoh-listen without signing "
+                             "(anyone who reaches the ports can fly the vehicle)")
     parser.add_argument("--duration", type=float, default=0.0, metavar="S",
                         help="stop after S simulated seconds (default 0: run until stopped)")
     parser.add_argument("--status-file", type=Path, default=None, metavar="PATH",
@@ -165,6 +181,16 @@ class _Options:
         self.config = load_config(args.params)
         self.settings = [self._assignment(text) for text in args.set]
         self.status_file = getattr(args, "status_file", None)
+        self.key_store = KeyStore(args.state_dir or default_state_dir(n))
+        self.signing_key = None
+        if args.signing_key is not None:
+            try:
+                data = args.signing_key.read_bytes()
+            except OSError as exc:
+                raise ValueError(f"--signing-key: cannot read {args.signing_key}: "
+                                 f"{exc.strerror}") from None
+            self.signing_key = parse_key(data, f"--signing-key {args.signing_key}")
+        self.insecure = args.insecure
 
     @staticmethod
     def _remote(text: str | None, default_port: int, name: str) -> tuple[str, int] | None:
@@ -189,6 +215,12 @@ class _Options:
             return parse_assignment(text, (*onboard_specs(), *NAV_PARAM_SPECS, *identity_specs(1)))
         except ValueError as exc:
             raise ValueError(f"--set: {exc}") from None
+
+
+def default_state_dir(instance: int) -> Path:
+    """Where instance N keeps its state by default (XDG's state directory)."""
+    base = os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state"
+    return Path(base) / "morphquad" / f"instance-{instance}"
 
 
 def parse_home(text: str) -> tuple[float, float, float]:
@@ -259,6 +291,25 @@ def run(args: argparse.Namespace) -> int:
         if reason is not None:
             print(f"morphquad sitl: --set {reason}", file=sys.stderr)
             return 2
+    signing = vehicle.signing
+    try:
+        signing.keep_in(opts.key_store)
+    except (OSError, ValueError) as exc:
+        print(f"morphquad sitl: signing key in {opts.key_store.path}: {exc}", file=sys.stderr)
+        return 2
+    has_key = opts.signing_key is not None or signing.key is not None
+    exposure = exposure_refusal(opts.bind, () if bus is None else bus.options.listen,
+                                has_key and signing.required(), opts.insecure)
+    if exposure is not None:
+        print(f"morphquad sitl: {exposure}", file=sys.stderr)
+        return 2
+    if opts.signing_key is not None:
+        try:
+            signing.set_key(opts.signing_key)
+        except OSError as exc:
+            print(f"morphquad sitl: cannot keep the signing key in {opts.key_store.path}: "
+                  f"{exc.strerror}", file=sys.stderr)
+            return 2
     speed = opts.speed
     endpoint = MavlinkEndpoint(vehicle, poll_every=1 if speed is not None and speed <= 4 else 4)
     if speed is not None:  # the wall-clock heartbeat check at least every 64 ms of wall time
@@ -307,6 +358,10 @@ def run(args: argparse.Namespace) -> int:
             where = ", ".join(bus.options.listen or bus.options.connect)
             banner.append(f"Zenoh state bus: {bus.options.mode} on {where}, keys "
                           f"morphquad/{opts.sysid}/<topic>")
+        if vehicle.signing.key is not None:
+            banner.append("MAVLink signing: on, unsigned frames "
+                          + ("refused" if vehicle.signing.required() else "accepted")
+                          + f" (MAV_SIGN_CFG); key in {opts.key_store.path}")
         for line in banner:
             print(line, flush=True)
         status = {
@@ -330,6 +385,10 @@ def run(args: argparse.Namespace) -> int:
         endpoint.close()
         if bus is not None:
             bus.close()
+        try:
+            vehicle.signing.persist()
+        except OSError as exc:
+            print(f"morphquad sitl: cannot keep the signing timestamp: {exc}", file=sys.stderr)
     st = pacer.finish(loop.t_us)
     p50, p99, mx = pacer.lag_percentiles()
     rtf = st.sim_s / st.wall_s if st.wall_s > 0 else 0.0
@@ -337,15 +396,21 @@ def run(args: argparse.Namespace) -> int:
         "errors"
     rx = sum(lk.stats.rx_messages for lk in vehicle.links)
     dropped = sum(lk.stats.rx_dropped for lk in vehicle.links)
+    refused: dict[str, int] = {}
+    for lk in vehicle.links:
+        for reason, n in lk.stats.refused.items():
+            refused[reason] = refused.get(reason, 0) + n
+    refused_text = ", ".join(f"{r} {n}" for r, n in sorted(refused.items())) or "0"
     print(f"morphquad sitl: stopped ({why}) after {st.sim_s:.1f} s simulated in "
           f"{st.wall_s:.1f} s ({rtf:.1f}x); lag p50 {p50:.0f} us, p99 {p99:.0f} us, max "
           f"{mx:.0f} us; overruns {st.overruns} ({st.ticks_lost} ticks lost); MAVLink in "
-          f"{rx} messages, dropped {dropped}", flush=True)
+          f"{rx} messages, dropped {dropped}, refused by signing {refused_text}", flush=True)
     if opts.status_file is not None and status:
         summary = {"why": why, "exit_code": code, "sim_s": st.sim_s, "wall_s": st.wall_s,
                    "real_time_factor": rtf, "lag_p50_us": p50, "lag_p99_us": p99,
                    "lag_max_us": mx, "overruns": st.overruns, "ticks_lost": st.ticks_lost,
-                   "mavlink_rx_messages": rx, "mavlink_rx_dropped": dropped}
+                   "mavlink_rx_messages": rx, "mavlink_rx_dropped": dropped,
+                   "mavlink_rx_refused": refused}
         write_status(opts.status_file, {**status, "state": "stopped", "summary": summary})
     return code
 
@@ -366,6 +431,7 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
     crashed_reported = False
     errors = 0
     next_check = time.monotonic() + 0.25
+    next_persist = time.monotonic() + SIGNING_PERSIST_S
     busy_wall = 0.0
     pacer.start(loop.t_us)
     window_t0 = time.perf_counter()
@@ -414,6 +480,12 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
                 vehicle.load_permille = int(1000 * busy_wall / elapsed) if elapsed > 0 else 0
             busy_wall, window_t0 = 0.0, clock()
             endpoint.expire_peers()
+            if now >= next_persist:
+                next_persist = now + SIGNING_PERSIST_S
+                try:
+                    vehicle.signing.persist()
+                except OSError:
+                    pass  # kept at the stop; the spec asks for at least once a minute
     return 0
 
 

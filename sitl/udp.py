@@ -156,6 +156,7 @@ class MavlinkEndpoint:
                 new = addr not in port.peers
                 port.saw(addr, now)
                 before = link.stats.rx_messages
+                link.peer_is_local = addr[0].startswith("127.")  # loopback (IPv4 sockets)
                 self.vehicle.receive(link, data, t_us)
                 if new and link.stats.rx_messages == before:
                     port.forget(addr)

@@ -16,13 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from autopilot.wire import (
-    API_LOCAL_BASE,
-    API_REMOTE_BASE,
-    GCS_LOCAL_BASE,
-    GCS_REMOTE_PORT,
-    ZENOH_PORT_BASE,
-)
+from autopilot.wire import API_LOCAL_BASE, API_REMOTE_BASE, GCS_LOCAL_BASE, GCS_REMOTE_PORT
 from gcs_scripts.cli import SUBCOMMANDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,17 +50,36 @@ def test_image_installs_the_project_as_the_readme_does() -> None:
     assert f"RUN {install.replace('pip install', 'pip install --no-cache-dir')}" in runs
 
 
-def test_image_exposes_the_ports_the_vehicle_uses() -> None:
+def _default_command() -> list[str]:
+    cmd = re.search(r'^CMD (\[.+?\])$', DOCKERFILE.read_text(), re.M | re.S).group(1)
+    return yaml.safe_load(cmd.replace("\\\n", " "))
+
+
+def test_image_exposes_exactly_the_ports_the_vehicle_listens_on() -> None:
     exposed = set(re.search(r"^EXPOSE (.+)$", DOCKERFILE.read_text(), re.M).group(1).split())
-    assert exposed == {f"{GCS_REMOTE_PORT}/udp", f"{API_REMOTE_BASE}/udp",
-                       f"{GCS_LOCAL_BASE}/udp", f"{API_LOCAL_BASE}/udp", f"{ZENOH_PORT_BASE}/tcp"}
+    zenoh = [int(e.rsplit(":", 1)[1]) for e in _parse(_default_command()).zenoh_listen]
+    # the local ports of the two links (instance 0) and the default command's Zenoh endpoint;
+    # not 14550 / 14540, where the vehicle sends
+    assert exposed == {f"{GCS_LOCAL_BASE}/udp", f"{API_LOCAL_BASE}/udp",
+                       *(f"{p}/tcp" for p in zenoh)}
 
 
 def test_image_default_command_is_a_valid_sitl_command_line() -> None:
-    cmd = re.search(r'^CMD (\[.+?\])$', DOCKERFILE.read_text(), re.M | re.S).group(1)
-    argv = yaml.safe_load(cmd.replace("\\\n", " "))
-    args = _parse(argv)
+    from sitl.exposure import exposure_refusal
+
+    args = _parse(_default_command())
     assert args.bind == "0.0.0.0" and args.gcs == "host.docker.internal:14550"
+    # it binds every interface of the container, which needs --insecure to start
+    assert args.insecure
+    assert exposure_refusal(args.bind, tuple(args.zenoh_listen), False, False) is not None
+    assert exposure_refusal(args.bind, tuple(args.zenoh_listen), False, args.insecure) is None
+
+
+def test_compose_publishes_ports_on_loopback_only() -> None:
+    services = _compose()["services"]
+    published = [p for s in services.values() for p in s.get("ports", [])]
+    assert published and all(p.startswith("127.0.0.1:") for p in published)
+    assert _parse(_service_argv(services["sitl"])).insecure
 
 
 def _compose() -> dict:

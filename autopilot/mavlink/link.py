@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from operator import itemgetter
 
 from autopilot.mavlink.dialect import EXTRA_MESSAGES, decode_extra, mavlink
+from autopilot.mavlink.signing import IFLAG_SIGNED, LinkSigning
 
 try:  # the C CRC pymavlink uses when available
     from pymavlink.dialects.v20.development import mcrf4xx as _crc16
@@ -25,7 +26,6 @@ except ImportError:  # pragma: no cover - pymavlink without fastcrc
 
 MARKER_V1, MARKER_V2 = 0xFE, 0xFD
 _HEADER_V1, _HEADER_V2, _CRC_LEN, _SIG_LEN = 6, 10, 2, 13
-_IFLAG_SIGNED = 0x01
 #: Largest datagram read at once (MAVLink frames are at most 280 bytes; batches fit in this).
 MAX_DATAGRAM = 65536
 
@@ -140,6 +140,8 @@ class LinkStats:
     rx_unknown: int = 0  #: well-formed frames of message ids this dialect does not know
     rx_ignored: int = 0  #: valid messages not addressed to us or not handled
     by_reason: dict[str, int] = field(default_factory=dict)
+    rx_refused: int = 0  #: valid frames refused by signing (``signing`` module)
+    refused: dict[str, int] = field(default_factory=dict)  #: of them, by reason
 
 
 class Link:
@@ -164,6 +166,10 @@ class Link:
         self._out_len = 0
         #: called when the first frame of a batch is queued (the owner schedules a flush)
         self.on_pending: Callable[[], None] = lambda: None
+        #: signing on this link while the vehicle has a key (None: frames go unsigned)
+        self.signing: LinkSigning | None = None
+        #: whether the datagram being handled came from this machine (the host sets it)
+        self.peer_is_local = True
 
     # -- sending ----------------------------------------------------------------------------
 
@@ -180,16 +186,33 @@ class Link:
             if args is not None:
                 msg = cls(*args)
             self.mav.seq = self.seq  # pymavlink packs it (messages it has no class for)
-            self.mav.send(msg)
+            if self.signing is None:
+                self.mav.send(msg)
+            else:
+                self._send_signed_by_pymavlink(msg)
         else:
             if args is None:
                 args = tuple(getattr(msg, _raw_name(msg, n)) for n in cls.fieldnames)
             payload = p.payload(args)
             msg_id = p.msg_id
-            body = _HEADER.pack(MARKER_V2, len(payload), 0, 0, self.seq, self.sysid,
-                                self.compid, msg_id & 0xFFFF, msg_id >> 16) + payload
-            self._queue(body + _CRC.pack(_crc16(body[1:] + p.crc_extra, 0xFFFF)))
+            sg = self.signing
+            body = _HEADER.pack(MARKER_V2, len(payload), 0 if sg is None else IFLAG_SIGNED, 0,
+                                self.seq, self.sysid, self.compid, msg_id & 0xFFFF,
+                                msg_id >> 16) + payload
+            frame = body + _CRC.pack(_crc16(body[1:] + p.crc_extra, 0xFFFF))
+            self._queue(frame if sg is None else sg.sign(frame))
         self.seq = (self.seq + 1) & 0xFF
+
+    def _send_signed_by_pymavlink(self, msg: mavlink.MAVLink_message) -> None:
+        # its MAVLinkSigning signs correctly; the key is set only while it packs, so that its
+        # decoder (which verifies differently from the spec) never checks what arrives
+        sg, ps = self.signing, self.mav.signing
+        ps.secret_key, ps.sign_outgoing = sg.signing.key, True
+        ps.link_id, ps.timestamp = sg.link_id, sg.signing.next_timestamp()
+        try:
+            self.mav.send(msg)
+        finally:
+            ps.secret_key, ps.sign_outgoing = None, False
 
     def _queue(self, frame: bytes) -> None:
         if self._out_len + len(frame) > MAX_BATCH:
@@ -259,6 +282,12 @@ class Link:
                 continue
             failing = False
             i += frame_len
+            if self.signing is not None:
+                refusal = self.signing.check(frame, _msg_id(frame))
+                if refusal is not None:
+                    st.rx_refused += 1
+                    st.refused[refusal] = st.refused.get(refusal, 0) + 1
+                    continue
             st.rx_messages += 1
             out.append(msg)
         return out
@@ -279,9 +308,7 @@ class Link:
                 definition, fields = decoded
                 return ExtraDecoded(definition.msg_id, definition.name, fields,
                                     frame[5], frame[6])
-            msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == MARKER_V2 \
-                else frame[5]
-            if msg_id in EXTRA_MESSAGES:
+            if _msg_id(frame) in EXTRA_MESSAGES:
                 self._drop("crc")
                 return None
             return _UNKNOWN
@@ -294,6 +321,10 @@ class Link:
 
 
 _UNKNOWN = object()
+
+
+def _msg_id(frame: bytes) -> int:
+    return frame[7] | (frame[8] << 8) | (frame[9] << 16) if frame[0] == MARKER_V2 else frame[5]
 
 
 def _next_marker(data: bytes, start: int) -> int:
@@ -311,9 +342,9 @@ def _frame_length(data: bytes, i: int) -> int:
         if n < 3:
             return 0
         flags = data[i + 2]
-        if flags & ~_IFLAG_SIGNED:
+        if flags & ~IFLAG_SIGNED:
             return -1
-        return _HEADER_V2 + data[i + 1] + _CRC_LEN + (_SIG_LEN if flags & _IFLAG_SIGNED else 0)
+        return _HEADER_V2 + data[i + 1] + _CRC_LEN + (_SIG_LEN if flags & IFLAG_SIGNED else 0)
     if n < 2:
         return 0
     return _HEADER_V1 + data[i + 1] + _CRC_LEN

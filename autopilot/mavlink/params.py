@@ -61,6 +61,9 @@ def identity_specs(sysid: int) -> tuple[ParamSpec, ...]:
         ParamSpec("BAT_LOW_THR", 0.15, 0.12, 0.5, "", "low battery warning threshold"),
         ParamSpec("BAT_CRIT_THR", 0.07, 0.05, 0.5, "", "critical battery threshold"),
         ParamSpec("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "", "emergency battery threshold"),
+        ParamSpec("MAV_SIGN_CFG", 1, 0, 2, "",
+                  "MAVLink signing while a key is set: 0 optional (unsigned accepted), 1 or 2 "
+                  "required (PX4's numbering; no USB link here, so 1 = 2)", integer=True),
     )
 
 

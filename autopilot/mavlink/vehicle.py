@@ -23,6 +23,7 @@ from autopilot.mavlink.link import Link
 from autopilot.mavlink.missions import MissionService
 from autopilot.mavlink.params import ParamService, identity_specs
 from autopilot.mavlink.service_handlers import ServiceHandlers
+from autopilot.mavlink.signing import LinkSigning, Signing, refusal_report, setup_signing_refusal
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.modes.commander import Commander
 from autopilot.params import ParamTable
@@ -71,6 +72,9 @@ class MavlinkVehicle(ServiceHandlers):
         self.commands = CommandService(commander, autopilot.morphing, self.telemetry, self.text,
                                        sysid)
         self.load_permille = 0  #: the host's loop load, reported in SYS_STATUS
+        self.signing = Signing(lambda: self.identity_params["MAV_SIGN_CFG"] >= 1)
+        self.signing.on_change = self._signing_changed
+        self._refused_reported = 0
         self._next_due = 0
         self._next_housekeeping = 0
         self._last_hb_wall: dict[int, float] = {}
@@ -107,6 +111,7 @@ class MavlinkVehicle(ServiceHandlers):
             "PING": self._ping,
             "TIMESYNC": self._timesync,
             "FILE_TRANSFER_PROTOCOL": self._file_transfer,
+            "SETUP_SIGNING": self._setup_signing,
         }
 
     # =========================================================================================
@@ -115,6 +120,8 @@ class MavlinkVehicle(ServiceHandlers):
     def add_link(self, name: str, profile: str, write: Callable[[bytes], None]) -> Link:
         link = Link(name, profile, self.sysid, write)
         link.on_pending = self._flush_soon
+        if self.signing.key is not None:
+            link.signing = LinkSigning(self.signing, len(self.links))
         self.links.append(link)
         self.telemetry.add_link(link, self.t_us)
         self._next_due = self.t_us
@@ -145,12 +152,23 @@ class MavlinkVehicle(ServiceHandlers):
             self._service(t_us)
 
     def wall_heartbeat(self) -> None:
-        """Send a heartbeat on every link that has not had one for a wall second."""
+        """Send a heartbeat on every link that has not had one for a wall second (and the
+        news of frames signing refused, at most as often)."""
         now = self.wall_clock()
         for link in self.links:
             if now - self._last_hb_wall.get(id(link), -1e9) >= 1.0:
                 self._send_heartbeat(link, now)
+        refused = sum(link.stats.rx_refused for link in self.links)
+        if refused != self._refused_reported and \
+                now - self._throttle.get("refused", -1e9) >= _THROTTLE_S:
+            self._throttle["refused"] = now
+            self._refused_reported = refused
+            self.text(None, refusal_report(self.links), mavlink.MAV_SEVERITY_WARNING)
         self.flush()
+
+    def _signing_changed(self, key: bytes | None) -> None:
+        for i, link in enumerate(self.links):
+            link.signing = None if key is None else LinkSigning(self.signing, i)
 
     def flush(self) -> None:
         """Write every link's queued frames."""
@@ -317,6 +335,17 @@ class MavlinkVehicle(ServiceHandlers):
     def _timesync(self, link: Link, msg, t_us: int) -> None:
         if msg.tc1 == 0:  # a request; answer with our (simulation) clock in ns
             link.send(mavlink.MAVLink_timesync_message(t_us * 1000, msg.ts1))
+
+    def _setup_signing(self, link: Link, msg, t_us: int) -> None:
+        refusal = setup_signing_refusal(msg, self.sysid, self.commander.armed,
+                                        link.peer_is_local, self.signing.key is not None)
+        if refusal is not None:
+            self.text(link, refusal, mavlink.MAV_SEVERITY_WARNING)
+            return
+        self.signing.set_key(bytes(msg.secret_key), msg.initial_timestamp)
+        # the key itself is never printed or logged
+        self.text(None, "Signing key set" if self.signing.key else "Signing disabled",
+                  mavlink.MAV_SEVERITY_NOTICE)
 
     def _file_transfer(self, link: Link, msg, t_us: int) -> None:
         if msg.target_system in (0, self.sysid) and msg.target_component in (0, 1):
