@@ -182,14 +182,7 @@ class _Options:
         self.settings = [self._assignment(text) for text in args.set]
         self.status_file = getattr(args, "status_file", None)
         self.key_store = KeyStore(args.state_dir or default_state_dir(n))
-        self.signing_key = None
-        if args.signing_key is not None:
-            try:
-                data = args.signing_key.read_bytes()
-            except OSError as exc:
-                raise ValueError(f"--signing-key: cannot read {args.signing_key}: "
-                                 f"{exc.strerror}") from None
-            self.signing_key = parse_key(data, f"--signing-key {args.signing_key}")
+        self.signing_key_file = args.signing_key
         self.insecure = args.insecure
 
     @staticmethod
@@ -215,6 +208,17 @@ class _Options:
             return parse_assignment(text, (*onboard_specs(), *NAV_PARAM_SPECS, *identity_specs(1)))
         except ValueError as exc:
             raise ValueError(f"--set: {exc}") from None
+
+
+def _read_key(path: Path | None) -> bytes | None:
+    """The key of ``--signing-key FILE``; ValueError saying what is wrong with it."""
+    if path is None:
+        return None
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"--signing-key: cannot read {path}: {exc.strerror}") from None
+    return parse_key(data, f"--signing-key {path}")
 
 
 def default_state_dir(instance: int) -> Path:
@@ -293,19 +297,20 @@ def run(args: argparse.Namespace) -> int:
             return 2
     signing = vehicle.signing
     try:
+        given_key = _read_key(opts.signing_key_file)
         signing.keep_in(opts.key_store)
-    except (OSError, ValueError) as exc:
-        print(f"morphquad sitl: signing key in {opts.key_store.path}: {exc}", file=sys.stderr)
+    except ValueError as exc:
+        print(f"morphquad sitl: {exc}", file=sys.stderr)
         return 2
-    has_key = opts.signing_key is not None or signing.key is not None
+    has_key = given_key is not None or signing.key is not None
     exposure = exposure_refusal(opts.bind, () if bus is None else bus.options.listen,
                                 has_key and signing.required(), opts.insecure)
     if exposure is not None:
         print(f"morphquad sitl: {exposure}", file=sys.stderr)
         return 2
-    if opts.signing_key is not None:
+    if given_key is not None:
         try:
-            signing.set_key(opts.signing_key)
+            signing.set_key(given_key)
         except OSError as exc:
             print(f"morphquad sitl: cannot keep the signing key in {opts.key_store.path}: "
                   f"{exc.strerror}", file=sys.stderr)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -52,13 +53,16 @@ def sitl(*extra: str, speed: str = "max", instance: int = 0, zenoh: bool = False
             "--api", f"127.0.0.1:{api}", "--gcs-local", "0", "--api-local", "0", *extra]
     if not zenoh:
         args.append("--no-zenoh")
-    vehicle = Sitl(args, cwd=ROOT)
-    try:
-        vehicle.wait_ready(timeout)
-        yield TestSitl(vehicle, gcs, api, vehicle.local_port("gcs"), vehicle.local_port("api"),
-                       vehicle.sysid)
-    finally:
-        vehicle.stop(signal.SIGTERM, 20.0)
+    with tempfile.TemporaryDirectory(prefix="morphquad-state-") as state:
+        if "--state-dir" not in extra:  # a signing key one test sets never reaches another
+            args += ["--state-dir", state]
+        vehicle = Sitl(args, cwd=ROOT)
+        try:
+            vehicle.wait_ready(timeout)
+            yield TestSitl(vehicle, gcs, api, vehicle.local_port("gcs"),
+                           vehicle.local_port("api"), vehicle.sysid)
+        finally:
+            vehicle.stop(signal.SIGTERM, 20.0)
 
 
 def heartbeat_on(port: int, timeout_s: float = 60.0):  # noqa: ANN201 (a HEARTBEAT or None)

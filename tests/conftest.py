@@ -68,3 +68,15 @@ def scratch_registry(monkeypatch: pytest.MonkeyPatch):
     controller_names()  # discovered first, so that the copy holds everything
     monkeypatch.setattr(registry, "_registered", dict(registry._registered))
     return registry
+
+
+# --- the vehicles' state directory (every test that starts a vehicle) ---------------------------
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_state_home(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Vehicles started by the tests keep their state (signing keys) in a directory of the
+    session, never in the user's ~/.local/state."""
+    import os
+
+    os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("state-home"))

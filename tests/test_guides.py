@@ -14,8 +14,8 @@
 - Every ``morphquad ...`` command line in a ```sh block is one that ``morphquad`` accepts
   (parsed, and for ``sitl`` and ``swarm`` checked, not run).
 - The MAVProxy session of ``mavproxy.md`` (the ``MAV>`` lines of its ```text block) is replayed
-  against a vehicle when MAVProxy is installed (``MORPHQUAD_MAVPROXY`` = path of
-  ``mavproxy.py``, or ``mavproxy.py`` on PATH); it is not part of the test extra.
+  against a vehicle with the MAVProxy of the test extra (``MORPHQUAD_MAVPROXY`` = path of
+  another ``mavproxy.py``).
 """
 
 from __future__ import annotations
@@ -25,10 +25,8 @@ import importlib
 import os
 import re
 import shlex
-import shutil
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -37,6 +35,7 @@ from pathlib import Path
 
 import pytest
 from _guides_spawn import swarm
+from _mavproxy import Mavproxy
 from _sitl_process import sitl
 
 from gcs_scripts.cli import SUBCOMMANDS
@@ -205,10 +204,6 @@ def test_shell_command_is_one_morphquad_accepts(where: str, argv: list[str]) -> 
 # --- the MAVProxy session --------------------------------------------------------------------
 
 
-def _mavproxy() -> str | None:
-    return os.environ.get("MORPHQUAD_MAVPROXY") or shutil.which("mavproxy.py")
-
-
 def _mavproxy_session() -> list[tuple[str, list[str]]]:
     """(command, lines expected in its answer) from the MAV> lines of mavproxy.md."""
     steps: list[tuple[str, list[str]]] = []
@@ -223,36 +218,18 @@ def _mavproxy_session() -> list[tuple[str, list[str]]]:
     return steps
 
 
-@pytest.mark.skipif(_mavproxy() is None, reason="MAVProxy is not installed (not in the test "
-                    "extra); set MORPHQUAD_MAVPROXY to its mavproxy.py to run this")
 def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
     steps = _mavproxy_session()
     assert steps, "no MAV> lines in mavproxy.md"
     with sitl(speed="1") as s:
-        proc = subprocess.Popen([_mavproxy(), f"--master=udpin:127.0.0.1:{s.gcs}"],
-                                cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, env=_clean_env({}))
-        out: list[str] = []
-        threading.Thread(target=lambda: out.extend(proc.stdout), daemon=True).start()
+        mp = Mavproxy(f"udpin:127.0.0.1:{s.gcs}", tmp_path)
         try:
-            end = time.monotonic() + 60
-            while not any("Received" in x and "parameters" in x for x in out):
-                assert time.monotonic() < end, "".join(out)
-                time.sleep(0.2)
+            mp.connected()
             for command, expected in steps:
-                start = len(out)
-                proc.stdin.write(command + "\n")
-                proc.stdin.flush()
-                end = time.monotonic() + 30
-                while not all(any(e in " ".join(x.split()) for x in out[start:])
-                              for e in expected):
-                    assert time.monotonic() < end, (f"'{command}': expected {expected}, got:\n"
-                                                    + "".join(out[start:]))
-                    time.sleep(0.2)
+                mp.command(command, *expected)
                 time.sleep(1.0)
         finally:
-            proc.kill()
-            proc.wait(timeout=10)
+            mp.stop()
 
 
 def test_mavproxy_mode_table_is_the_vehicles_modes() -> None:

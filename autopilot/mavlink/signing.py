@@ -139,9 +139,12 @@ class Signing:
 
     def keep_in(self, store: KeyStore) -> None:
         """Keep the key in ``store`` from now on, and use the one it holds (ValueError if
-        its file is not a key file)."""
+        its file cannot be read or is not a key file)."""
         self.store = store
-        stored = store.load()
+        try:
+            stored = store.load()
+        except OSError as exc:
+            raise ValueError(f"cannot read {store.path}: {exc.strerror}") from None
         if stored is not None:
             key, ts = stored
             self._saved = ts
