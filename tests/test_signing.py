@@ -342,3 +342,23 @@ def test_a_bad_key_file_is_one_clear_line(tmp_path: Path) -> None:
     bad.write_bytes(b"short")
     code, err = _sitl_refusal("--signing-key", str(bad), "--state-dir", str(tmp_path / "s"))
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a signing key" in err
+
+
+def test_pymavlinks_own_check_is_locked_out_by_one_forged_frame() -> None:
+    """The deviation the vehicle does not inherit: pymavlink 2.4.50's ``check_signature``
+    stores the stream's timestamp before comparing the signature."""
+    sender = mavlink.MAVLink(None, 1, 1)
+    receiver = mavlink.MAVLink(None)
+    receiver.signing.secret_key = KEY
+    hb = sender.heartbeat_encode(2, 12, 0, 0, 0)
+
+    def signed(key: bytes, ts: int) -> bytearray:
+        sender.signing.secret_key, sender.signing.sign_outgoing = key, True
+        sender.signing.timestamp = ts
+        return bytearray(hb.pack(sender))
+
+    t = now_ts()
+    with pytest.raises(mavlink.MAVError):
+        receiver.decode(signed(OTHER_KEY, t + 10 * MINUTE))
+    with pytest.raises(mavlink.MAVError):  # the genuine frame, refused as "old timestamp"
+        receiver.decode(signed(KEY, t))
