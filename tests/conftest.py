@@ -80,3 +80,17 @@ def _own_state_home(tmp_path_factory: pytest.TempPathFactory) -> None:
     import os
 
     os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("state-home"))
+
+
+# --- one run directory written by `morphquad sim` (test_ulog.py, test_analysis.py) -----------
+
+
+@pytest.fixture(scope="session")
+def sim_square_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``morphquad sim square --controller st --no-figures`` into a fresh directory, once per
+    session: streams, metrics and flight.ulg as the command writes them."""
+    from gcs_scripts.cli import main
+
+    out = tmp_path_factory.mktemp("sim-square") / "square-st"
+    assert main(["sim", "square", "--controller", "st", "--out", str(out), "--no-figures"]) == 0
+    return out

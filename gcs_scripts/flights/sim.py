@@ -23,6 +23,7 @@ from autopilot.controllers import controller_names, describe
 from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
+from gcs_scripts.analysis.flight_log import write_flight_log
 from gcs_scripts.report import tables
 from gcs_scripts.report.report import write_report
 from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
@@ -64,15 +65,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--no-ulog", action="store_true",
+                        help="skip flight.ulg, the PX4 log of the run (docs/analysis.md)")
     parser.add_argument("--jobs", type=int, default=2,
                         help="runs in parallel for compare (default: %(default)s)")
 
 
 def fly_to_directory(
     scenario_name: str, controller: str, out: Path, config: SimConfig,
-    params: dict[str, float], figures: bool, progress: bool = False,
+    params: dict[str, float], figures: bool, progress: bool = False, ulog: bool = True,
 ) -> tuple[OfflineResult, dict]:
-    """One offline run written into the new run directory ``out``, then reported."""
+    """One offline run written into the new run directory ``out``, then reported (and
+    written as ``flight.ulg`` unless ``ulog`` is False)."""
     scen = scenario(scenario_name)
     manifest = {
         "kind": "sim", "scenario": scen.name, "controller": controller,
@@ -97,14 +101,17 @@ def fly_to_directory(
             "crash_reason": result.crash_reason, "refused_folds": result.refused_folds,
         }
         writer.close(manifest)
+    if ulog:
+        write_flight_log(out)
     metrics = write_report(out, figures=figures)
     return result, metrics
 
 
 def _job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
-    scenario_name, controller, out, config, params, figures = args
+    scenario_name, controller, out, config, params, figures, ulog = args
     compile_kernels()  # a worker process loads them from the cache before the clock starts
-    result, metrics = fly_to_directory(scenario_name, controller, out, config, params, figures)
+    result, metrics = fly_to_directory(scenario_name, controller, out, config, params, figures,
+                                       ulog=ulog)
     return scenario_name, controller, result, metrics
 
 
@@ -118,7 +125,7 @@ def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
 
 def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:
     names = controller_names()
-    jobs = [(s, c, out / f"{s}-{c}", config, params, not args.no_figures)
+    jobs = [(s, c, out / f"{s}-{c}", config, params, not args.no_figures, not args.no_ulog)
             for s in SCENARIOS for c in names]
     out.mkdir(parents=True, exist_ok=True)
     print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
@@ -169,7 +176,8 @@ def run(args: argparse.Namespace) -> int:
             status = _compare(args, out, config, params)
         else:
             result, metrics = fly_to_directory(args.scenario, args.controller, out, config,
-                                               params, not args.no_figures, progress=True)
+                                               params, not args.no_figures, progress=True,
+                                               ulog=not args.no_ulog)
             print(_line(result, metrics, out))
             status = 1 if result.crashed else 0
     except RunDirError as exc:

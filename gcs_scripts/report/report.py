@@ -3,6 +3,7 @@
     morphquad report RUN_DIR                 metrics.json + figures/*.png, short summary
     morphquad report RUN_DIR --json          print the metrics as JSON instead
     morphquad report RUN_DIR --compare OTHER overlay other runs, print the table beside the paper's
+    morphquad report RUN_DIR --ulog          also (re)write flight.ulg (the run as a PX4 log)
 
 The same code reads an offline run and a captured SITL flight (docs/run-directory.md).
 """
@@ -85,6 +86,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--compare", metavar="OTHER", action="append", default=[],
                         help="another run directory to overlay (repeatable): comparison "
                         "figures in DIR/figures and a table beside the paper's")
+    parser.add_argument("--ulog", action="store_true",
+                        help="also (re)write DIR/flight.ulg, the run as a PX4 log")
 
 
 def _labels(runs: list[Run]) -> dict[str, Run]:
@@ -110,10 +113,17 @@ def _report(args: argparse.Namespace) -> int:
         if others:
             figure_count += len(write_comparison_figures(_labels([run, *others]),
                                                          run.path / FIGURES_DIR))
+    ulog = None
+    if args.ulog:
+        from gcs_scripts.analysis.flight_log import write_flight_log
+
+        ulog = write_flight_log(run.path)
     if args.json:
         print(json.dumps(strict_json(metrics), indent=1))
         return 0
     print(summary(run, metrics, figure_count))
+    if ulog is not None:
+        print(f"wrote      {ulog}")
     if others:
         results: dict[str, dict[str, dict]] = {}
         for r in [run, *others]:

@@ -7,6 +7,8 @@ directory (docs/run-directory.md) that ``morphquad report`` reads.
   numbers: lost samples are counted, listed in ``manifest.json`` and printed.
 - MAVLink (``--mavlink ADDRESS``, a pymavlink connection string): every packet received and
   sent on it goes to ``telemetry.tlog``.
+- At the end it writes ``flight.ulg``, the run as a PX4 log (``gcs_scripts.analysis.flight_log``;
+  ``--no-ulog`` skips it).
 - Stops on ``--duration``, SIGINT or SIGTERM; everything received until then is kept, and a
   capture killed outright keeps all but its last half second (the writers flush regularly).
 
@@ -37,6 +39,7 @@ import numpy as np
 import zenoh
 
 from autopilot import wire
+from gcs_scripts.analysis.flight_log import ULOG_NAME, write_flight_log
 from gcs_scripts.link.tlog import MavlinkRecorder, TlogTap, TlogWriter
 from gcs_scripts.link.zenoh_config import (
     ClientOptions,
@@ -124,6 +127,7 @@ class Capture:
         progress: TextIO | None = None,
         progress_interval_s: float = 1.0,
         track_arrivals: Iterable[str] = (),
+        ulog: bool = True,
     ) -> None:
         if mavlink and mavlink_connection is not None:
             raise ValueError("give either mavlink (an address) or mavlink_connection, not both")
@@ -141,6 +145,7 @@ class Capture:
         self._progress_count = 0
         self._progress_dirty = False
         self.track_arrivals = frozenset(track_arrivals)
+        self.ulog = ulog
         #: The final manifest, once stopped.
         self.manifest: dict[str, Any] | None = None
         #: For the topics in ``track_arrivals``: per payload, the sequence number of its last
@@ -263,6 +268,8 @@ class Capture:
         self.manifest = self._manifest(reason)
         self._writer.close(self.manifest)
         self.manifest = json.loads((self.out / MANIFEST_NAME).read_text())
+        if self.ulog:
+            self._write_ulog()
         self._print_summary()
         if self._writer_error is not None:
             raise CaptureError(f"writing {self.out} failed: {self._writer_error}")
@@ -352,6 +359,13 @@ class Capture:
             seqs, times = self.arrivals[topic]
             seqs.extend(records["seq"][last].astype(np.int64).tolist())
             times.extend(arrivals)
+
+    def _write_ulog(self) -> None:
+        """flight.ulg beside the streams; a failure is reported and keeps the capture."""
+        try:
+            write_flight_log(self.out)
+        except (RunDirError, OSError, ValueError) as exc:
+            print(f"capture: {ULOG_NAME} not written: {exc}", file=self.progress or sys.stderr)
 
     # --- reporting ------------------------------------------------------------------------------
 
@@ -463,6 +477,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="how long to wait for the vehicle to answer (default 10)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--no-ulog", action="store_true",
+                        help=f"do not write {ULOG_NAME}, the PX4 log of the capture")
     add_zenoh_arguments(parser)
 
 
@@ -488,6 +504,7 @@ def run(args: argparse.Namespace) -> int:
         mavlink_heartbeat=args.mavlink_heartbeat,
         schema_timeout_s=args.schema_timeout,
         progress=None if args.quiet else sys.stderr,
+        ulog=not args.no_ulog,
     )
     reason = ["duration" if args.duration else "stopped"]
 

@@ -1,0 +1,245 @@
+"""flight.ulg, the PX4 log of a run, judged by PX4's own reader (pyulog's ``ULog``, its
+``ulog_info`` and ``ulog2csv`` commands): written by ``morphquad sim``, by ``morphquad
+capture`` (a real Zenoh session on loopback) and by ``morphquad report --ulog``; its topics
+hold the run's streams in PX4's frames, at the streams' rates."""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _bus_helpers import PacedPublisher, SyntheticSamples, client_of, vehicle_bus, wait_for
+from pyulog import ULog
+
+from autopilot import frames, wire
+from gcs_scripts.analysis.flight_log import (
+    ARMING_STATE_ARMED,
+    ULOG_NAME,
+    log_messages,
+    servo_control,
+)
+from gcs_scripts.analysis.ulog import LogMessage, Topic, write_ulog
+from gcs_scripts.cli import main
+from gcs_scripts.link.ports import free_port
+from gcs_scripts.runs.capture import Capture
+from gcs_scripts.runs.rundir import open_run
+
+BIN = Path(sys.executable).parent
+f32 = np.float32
+
+
+@pytest.fixture(scope="module")
+def square(sim_square_run: Path):
+    """(run, parsed flight.ulg, {topic: data dict}) of the sim fixture's square flight."""
+    log = ULog(str(sim_square_run / ULOG_NAME))
+    data = {d.name: d.data for d in log.data_list}
+    return open_run(sim_square_run), log, data
+
+
+def test_sim_writes_a_flight_ulg_that_pyulog_reads_whole(square) -> None:
+    run, log, data = square
+    assert not log.file_corruption
+    assert log.msg_info_dict["sys_name"] == "morphquad"
+    assert log.msg_info_dict["morphquad_scenario"] == "square"
+    assert {d.multi_id for d in log.data_list} == {0}
+    state, ref, ctl = (run.stream(t) for t in ("state", "reference", "control"))
+    for topic, stream in (
+        ("vehicle_local_position", state), ("vehicle_attitude", state),
+        ("vehicle_angular_velocity", state), ("morphquad_arms", state),
+        ("morphquad_rotors", state), ("vehicle_local_position_setpoint", ref),
+        ("actuator_servos", ref), ("morphquad_configuration", ref),
+        ("vehicle_attitude_setpoint", ctl), ("actuator_motors", ctl),
+        ("morphquad_control", ctl), ("morphquad_estimate", run.stream("estimate")),
+    ):
+        np.testing.assert_array_equal(data[topic]["timestamp"], stream["t_us"], err_msg=topic)
+    # the truth at 1 kHz: one sample per simulated millisecond
+    assert set(np.diff(data["vehicle_local_position"]["timestamp"])) == {1000}
+    assert log.start_timestamp == 0 and log.last_timestamp == state["t_us"][-1]
+
+
+def test_local_position_is_the_state_stream_in_ned_to_float32_precision(square) -> None:
+    """x north = ENU y, y east = ENU x, z down = -ENU z: each value is the float64 state
+    rounded once to float32 (PX4's type), so the comparison is exact equality."""
+    run, _, data = square
+    lp, state = data["vehicle_local_position"], run.stream("state")
+    pos, vel = state["pos"], state["vel"]
+    for name, values in (("x", pos[:, 1]), ("y", pos[:, 0]), ("z", -pos[:, 2]),
+                         ("vx", vel[:, 1]), ("vy", vel[:, 0]), ("vz", -vel[:, 2])):
+        np.testing.assert_array_equal(lp[name], values.astype(f32), err_msg=name)
+    np.testing.assert_array_equal(lp["timestamp_sample"], state["t_us"])
+    assert lp["xy_valid"].all() and lp["z_valid"].all()
+    assert lp["ref_lat"][0] == wire.DEFAULT_HOME[0] and lp["ref_lon"][0] == wire.DEFAULT_HOME[1]
+
+
+def test_attitude_rates_and_heading_are_px4s_frames(square) -> None:
+    """Quaternion FRD->NED (w, x, y, z) as MAVLink's ATTITUDE_QUATERNION carries it, rates
+    FRD, heading NED: checked on sampled ticks against the scalar conversions of
+    autopilot.frames (float32 precision)."""
+    run, _, data = square
+    state = run.stream("state")
+    att, rates, lp = (data[t] for t in ("vehicle_attitude", "vehicle_angular_velocity",
+                                        "vehicle_local_position"))
+    for k in np.linspace(0, len(state) - 1, 25).astype(int):
+        roll, pitch, yaw = state["euler"][k]
+        q = [att[f"q[{i}]"][k] for i in range(4)]
+        np.testing.assert_allclose(q, frames.quat_ned_frd(roll, pitch, yaw), atol=2e-7)
+        xyz = [rates[f"xyz[{i}]"][k] for i in range(3)]
+        np.testing.assert_allclose(xyz, frames.flu_to_frd(state["rates"][k]), rtol=1e-6,
+                                   atol=1e-9)
+        heading = frames.euler_enu_to_ned(roll, pitch, yaw)[2]
+        assert lp["heading"][k] == pytest.approx(heading, abs=2e-7)
+
+
+def test_arms_servos_motors_and_the_configuration_topic(square) -> None:
+    run, _, data = square
+    state, ref, ctl = (run.stream(t) for t in ("state", "reference", "control"))
+    for i in range(4):
+        np.testing.assert_array_equal(data["morphquad_arms"][f"sigma[{i}]"], state["sigma"][:, i])
+        np.testing.assert_array_equal(data["morphquad_rotors"][f"omega[{i}]"],
+                                      state["omega"][:, i])
+        servo = data["actuator_servos"][f"control[{i}]"]
+        # the servo travel -1..1 maps back onto the arm set points with wire.arm_angle
+        np.testing.assert_allclose([wire.arm_angle(v) for v in servo[::997]],
+                                   ref["sigma"][::997, i], atol=1e-6)
+        np.testing.assert_array_equal(data["actuator_motors"][f"control[{i}]"],
+                                      (ctl["omega_cmd"][:, i] / 500.0).astype(f32))
+    assert np.isnan(data["actuator_servos"]["control[4]"]).all()
+    assert np.isnan(data["actuator_motors"]["control[11]"]).all()
+    assert set(data["morphquad_configuration"]["configuration"]) == {1, 2, 3, 4, 5, 6}
+    np.testing.assert_array_equal(data["morphquad_configuration"]["configuration"], ref["config"])
+    np.testing.assert_array_equal(servo_control(np.array([0.0, np.pi / 2, np.pi])), [-1, 0, 1])
+
+
+def test_vehicle_status_says_armed_in_a_mission_at_each_change_and_10_hz(square) -> None:
+    run, _, data = square
+    status = data["vehicle_status"]
+    assert set(status["nav_state"]) == {3}  # NAVIGATION_STATE_AUTO_MISSION
+    assert set(status["arming_state"]) == {ARMING_STATE_ARMED}
+    assert set(np.diff(status["timestamp"])) == {100_000}
+    assert len(status["timestamp"]) == len(run.stream("reference")) // 100
+
+
+def test_parameters_and_logged_messages_are_the_runs(square) -> None:
+    run, log, _ = square
+    params = run.manifest["parameters"]
+    assert set(log.initial_parameters) == set(params)
+    for name, value in params.items():
+        assert log.initial_parameters[name] == pytest.approx(value, rel=1e-7), name
+    events = run.stream("event")
+    got = [(m.timestamp, m.log_level_str(), m.message) for m in log.logged_messages]
+    assert got == [(int(e["t_us"]), "INFO", e["text"].decode()) for e in events]
+    assert any("fold to O done" in text for _, _, text in got)
+
+
+def test_ulog_info_and_ulog2csv_read_it(sim_square_run: Path, square, tmp_path: Path) -> None:
+    run, _, _ = square
+    ulg = sim_square_run / ULOG_NAME
+    info = subprocess.run([BIN / "ulog_info", ulg], capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0, info.stderr
+    assert "corruption" not in info.stdout
+    assert "vehicle_local_position (0, " in info.stdout and "60001" in info.stdout
+    out = subprocess.run([BIN / "ulog2csv", "-o", tmp_path, "-m", "vehicle_local_position", ulg],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    (table,) = tmp_path.glob("*vehicle_local_position_0.csv")
+    rows = list(csv.DictReader(io.StringIO(table.read_text())))
+    assert len(rows) == len(run.stream("state"))
+    k = len(rows) // 2
+    assert float(rows[k]["x"]) == pytest.approx(run.stream("state")["pos"][k, 1], rel=1e-6)
+
+
+def test_report_regenerates_the_same_ulog_for_an_older_run(sim_square_run: Path,
+                                                           tmp_path: Path) -> None:
+    older = tmp_path / "older"
+    shutil.copytree(sim_square_run, older)
+    (older / ULOG_NAME).unlink()
+    assert main(["report", str(older), "--no-figures", "--ulog"]) == 0
+    assert (older / ULOG_NAME).read_bytes() == (sim_square_run / ULOG_NAME).read_bytes()
+
+
+def test_capture_writes_flight_ulg_of_what_it_received(tmp_path: Path) -> None:
+    """A real Zenoh capture of a 1 kHz publisher: its flight.ulg holds every state sample."""
+    port = free_port(tcp=True)
+    out = tmp_path / "run"
+    with vehicle_bus(port) as bus:
+        with Capture(out, zenoh_options=client_of(port)) as cap:
+            wait_for(lambda: bus.subscribed, what="the capture's subscription")
+            publisher = PacedPublisher(bus, SyntheticSamples(), seconds=1.0, rate_hz=1000.0)
+            publisher.start()
+            publisher.join(timeout=60)
+            wait_for(lambda: cap.samples.get("estimate", 0) >= 1000, what="the last samples")
+    state = open_run(out).stream("state")
+    lp = ULog(str(out / ULOG_NAME)).get_dataset("vehicle_local_position").data
+    np.testing.assert_array_equal(lp["timestamp"], state["t_us"])
+    np.testing.assert_array_equal(lp["x"], state["pos"][:, 1].astype(f32))
+    np.testing.assert_array_equal(lp["z"], (-state["pos"][:, 2]).astype(f32))
+
+
+# --- the format writer ------------------------------------------------------------------------
+
+
+POINT = Topic("point", (("uint64_t", "timestamp", 0), ("float", "xy", 2), ("char", "tag", 4),
+                        ("int16_t", "n", 0)))
+
+
+def test_the_writer_lays_out_the_documented_format(tmp_path: Path) -> None:
+    records = np.zeros(3, POINT.dtype)
+    records["timestamp"] = [2000, 1000, 3000]  # out of order: the file is in time order
+    records["xy"] = [[1, 2], [3, 4], [5, 6]]
+    records["tag"] = [b"ab", b"cd", b"ef"]
+    records["n"] = [-1, 0, 1]
+    path = write_ulog(tmp_path / "t.ulg", [(POINT, records)], info={"sys_name": "x", "n": 3},
+                      params={"P_F": 1.5, "P_I": 7}, logs=[LogMessage(1500, 4, "careful")])
+    raw = path.read_bytes()
+    assert raw[:8] == b"ULog\x01\x12\x35\x01"
+    assert struct.unpack("<Q", raw[8:16])[0] == 1000  # the earliest timestamp
+    assert struct.unpack("<HB", raw[16:19]) == (40, ord("B")) and raw[19:59] == bytes(40)
+    log = ULog(str(path))
+    assert not log.file_corruption
+    assert log.message_formats["point"].fields == [
+        ("uint64_t", 0, "timestamp"), ("float", 2, "xy"), ("char", 4, "tag"), ("int16_t", 0, "n")]
+    data = log.get_dataset("point").data
+    np.testing.assert_array_equal(data["timestamp"], [1000, 2000, 3000])
+    np.testing.assert_array_equal(data["xy[1]"], [4, 2, 6])
+    np.testing.assert_array_equal(data["n"], [0, -1, 1])
+    assert log.msg_info_dict == {"sys_name": "x", "n": 3}
+    assert log.initial_parameters == {"P_F": 1.5, "P_I": 7}
+    (msg,) = log.logged_messages
+    assert (msg.timestamp, msg.log_level_str(), msg.message) == (1500, "WARNING", "careful")
+    # the logged message sits between the data messages of t = 1000 and t = 2000
+    first = raw.index(struct.pack("<Q", 1000), 16)
+    assert first < raw.index(b"careful") < raw.index(struct.pack("<Q", 2000))
+
+
+@pytest.mark.parametrize("bad, words", [
+    (lambda: Topic("t", (("float", "x", 0),)), "first field must be uint64_t timestamp"),
+    (lambda: Topic("t", (("uint64_t", "timestamp", 0), ("float128", "x", 0))), "unknown type"),
+    (lambda: write_ulog("/nonexistent-dir/x.ulg", [(POINT, np.zeros(1, "<u8"))]), "dtype"),
+    (lambda: write_ulog("/nonexistent-dir/x.ulg", [], logs=[LogMessage(0, 9, "x")]), "0..7"),
+    (lambda: write_ulog("/nonexistent-dir/x.ulg", [], info={"two words": 1}), "word"),
+])
+def test_the_writer_refuses_what_the_format_cannot_hold(bad, words) -> None:
+    with pytest.raises(ValueError, match=words):
+        bad()
+
+
+def test_events_are_graded_as_the_operator_sees_them() -> None:
+    events = np.zeros(3, wire.RECORDS["event"])
+    events["kind"] = [wire.EVENT_TEXT, wire.EVENT_CRASH, wire.EVENT_MODE]
+    events["value"] = [4, 0, 3]
+    events["text"] = [b"low battery", b"crashed", b"mode"]
+    assert [(m.level, m.text) for m in log_messages(events)] == [
+        (4, "low battery"), (2, "crashed"), (6, "mode")]
+
+
+def test_sim_no_ulog_writes_none(tmp_path: Path) -> None:
+    out = tmp_path / "circle"
+    assert main(["sim", "circle", "--out", str(out), "--no-figures", "--no-ulog"]) == 0
+    assert (out / "metrics.json").is_file() and not (out / ULOG_NAME).exists()
