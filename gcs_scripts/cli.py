@@ -19,6 +19,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
              "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
     "report": ("gcs_scripts.report.report",
                "metrics (eq. 84) and paper-style figures of a run directory"),
+    "export": ("gcs_scripts.analysis.export",
+               "a run directory's topics as Parquet or CSV tables (pandas)"),
     "capture": ("gcs_scripts.runs.capture",
                 "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
     "fly": ("gcs_scripts.flights.fly",
