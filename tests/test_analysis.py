@@ -6,6 +6,8 @@ and nothing written. docs/analysis.md's code runs here, so it cannot rot."""
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 from pathlib import Path
 
@@ -157,3 +159,29 @@ def test_open_runs_finds_every_run_of_a_compare_directory(sim_square_run: Path,
     assert all(len(r.state) == 60_001 for r in runs.values())
     with pytest.raises(rundir.RunDirError, match="no run directory"):
         open_runs(tmp_path / "square-st" / "streams")
+
+
+def _python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def test_the_worked_analysis_in_docs_analysis_md_runs(sim_square_run: Path, tmp_path: Path,
+                                                      capsys) -> None:
+    """Its code blocks, in order, in one namespace, next to ``runs/square`` (the sim run)."""
+    blocks = _python_blocks(ROOT / "docs" / "analysis.md")
+    assert len(blocks) >= 2
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "square").symlink_to(sim_square_run)
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        namespace: dict = {}
+        for block in blocks:
+            exec(compile(block, "docs/analysis.md", "exec"), namespace)  # noqa: S102
+    finally:
+        os.chdir(cwd)
+    printed = capsys.readouterr().out
+    assert "X" in printed and "O" in printed
+    metrics = json.loads((sim_square_run / "metrics.json").read_text())
+    # the doc's RMS of the whole flight is the report's
+    assert namespace["rms"] == pytest.approx(metrics["rms_position_error"], rel=1e-9)
