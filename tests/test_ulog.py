@@ -78,6 +78,23 @@ def test_local_position_is_the_state_stream_in_ned_to_float32_precision(square) 
     assert lp["ref_lat"][0] == wire.DEFAULT_HOME[0] and lp["ref_lon"][0] == wire.DEFAULT_HOME[1]
 
 
+def test_global_position_is_the_state_on_the_map_at_10_hz(square) -> None:
+    """Back through the tangent plane around home, lat/lon give the state's east/north to a
+    micrometre; alt (float32, as PX4's) its height to float32 precision."""
+    run, _, data = square
+    gp, state = data["vehicle_global_position"], run.stream("state")
+    assert set(np.diff(gp["timestamp"])) == {100_000}
+    assert gp["lat_lon_valid"].all() and gp["alt_valid"].all()
+    plane = frames.TangentPlane(*wire.DEFAULT_HOME)
+    rows = np.searchsorted(state["t_us"], gp["timestamp"])
+    np.testing.assert_array_equal(state["t_us"][rows], gp["timestamp"])
+    for i in range(0, len(rows), 20):
+        east, north, up = plane.to_local(gp["lat"][i], gp["lon"][i], float(gp["alt"][i]))
+        x, y, z = state["pos"][rows[i]]
+        assert (east, north) == pytest.approx((x, y), abs=1e-6)
+        assert up == pytest.approx(z, abs=1e-4)
+
+
 def test_attitude_rates_and_heading_are_px4s_frames(square) -> None:
     """Quaternion FRD->NED (w, x, y, z) as MAVLink's ATTITUDE_QUATERNION carries it, rates
     FRD, heading NED: checked on sampled ticks against the scalar conversions of

@@ -5,7 +5,8 @@ FRD, quaternions FRD->NED as w, x, y, z; PX4's float32 where PX4 logs float), ea
 stamped with the record's simulation time ``t_us``, at the rate of the stream it comes from
 (1 kHz for the truth, the references and the controls):
 
-- from ``state``: ``vehicle_local_position``, ``vehicle_attitude``,
+- from ``state``: ``vehicle_local_position``, ``vehicle_global_position`` (at 10 Hz, for the
+  map), ``vehicle_attitude``,
   ``vehicle_angular_velocity``, and ours, ``morphquad_arms`` (measured arm angles) and
   ``morphquad_rotors`` (measured rotor speeds);
 - from ``reference``: ``vehicle_local_position_setpoint``, ``actuator_servos`` (the arm set
@@ -41,6 +42,7 @@ from autopilot.frames import (
     W_QUAT,
     W_RATES,
     W_VEL,
+    TangentPlane,
     wire_snapshot,
 )
 from gcs_scripts.analysis.ulog import LogMessage, Topic, write_ulog
@@ -49,6 +51,8 @@ from gcs_scripts.runs import rundir
 ULOG_NAME = "flight.ulg"
 #: ``vehicle_status`` is logged at every change and at this interval otherwise.
 STATUS_INTERVAL_US = 100_000
+#: ``vehicle_global_position`` (for the map of Flight Review) is logged at this interval.
+GLOBAL_INTERVAL_US = 100_000
 
 _U64, _F, _D, _U8, _B = "uint64_t", "float", "double", "uint8_t", "bool"
 
@@ -67,6 +71,9 @@ LOCAL_POSITION = _topic(
     (_D, "ref_lat"), (_D, "ref_lon"), (_F, "ref_alt"),
     (_F, "eph"), (_F, "epv"), (_F, "evh"), (_F, "evv"),
 )
+GLOBAL_POSITION = _topic("vehicle_global_position", (_U64, "timestamp_sample"), (_D, "lat"),
+                        (_D, "lon"), (_F, "alt"), (_F, "eph"), (_F, "epv"),
+                        (_B, "lat_lon_valid"), (_B, "alt_valid"))
 ATTITUDE = _topic("vehicle_attitude", (_U64, "timestamp_sample"), (_F, "q", 4),
                   (_F, "delta_q_reset", 4), (_U8, "quat_reset_counter"))
 ANGULAR_VELOCITY = _topic("vehicle_angular_velocity", (_U64, "timestamp_sample"),
@@ -153,6 +160,18 @@ def _derivative(values: np.ndarray, t_us: np.ndarray) -> np.ndarray:
     return out
 
 
+def _global_position(state: np.ndarray, home: tuple[float, float, float]) -> np.ndarray:
+    """The state's position on the map at ``GLOBAL_INTERVAL_US`` (the first sample of each
+    interval), through the tangent plane of the MAVLink telemetry."""
+    t = state["t_us"]
+    keep = np.ones(len(t), bool)
+    keep[1:] = np.diff(t // GLOBAL_INTERVAL_US) != 0
+    plane = TangentPlane(*home)
+    lla = np.array([plane.to_global(*p) for p in state["pos"][keep]]).reshape(-1, 3)
+    return _fill(GLOBAL_POSITION, t[keep], lat=lla[:, 0], lon=lla[:, 1], alt=lla[:, 2],
+                 lat_lon_valid=True, alt_valid=True)
+
+
 def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list:
     t = state["t_us"]
     w = wire_frames(state["pos"], state["vel"], state["euler"], state["rates"])
@@ -170,6 +189,7 @@ def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list:
     rates = w[:, W_RATES]
     return [
         (LOCAL_POSITION, local),
+        (GLOBAL_POSITION, _global_position(state, home)),
         (ATTITUDE, _fill(ATTITUDE, t, q=w[:, W_QUAT])),
         (ANGULAR_VELOCITY, _fill(ANGULAR_VELOCITY, t, xyz=rates,
                                  xyz_derivative=_derivative(rates, t))),
