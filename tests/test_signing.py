@@ -362,3 +362,20 @@ def test_pymavlinks_own_check_is_locked_out_by_one_forged_frame() -> None:
         receiver.decode(signed(OTHER_KEY, t + 10 * MINUTE))
     with pytest.raises(mavlink.MAVError):  # the genuine frame, refused as "old timestamp"
         receiver.decode(signed(KEY, t))
+
+
+def test_swarm_hands_the_key_and_insecure_to_every_vehicle(key_file: Path) -> None:
+    import argparse
+
+    from gcs_scripts.fleet import swarm as swarm_module
+    from sitl.process import add_arguments
+
+    parser = argparse.ArgumentParser()
+    swarm_module.add_arguments(parser)
+    args = parser.parse_args(["--count", "2", "--bind", "0.0.0.0", "--signing-key",
+                              str(key_file), "--insecure"])
+    sitl_parser = argparse.ArgumentParser()
+    add_arguments(sitl_parser)
+    for spec in swarm_module.plan(args):
+        child = sitl_parser.parse_args(list(spec.argv))
+        assert child.bind == "0.0.0.0" and child.signing_key == key_file and child.insecure

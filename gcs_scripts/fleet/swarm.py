@@ -174,6 +174,10 @@ def plan(args: argparse.Namespace) -> list[VehicleSpec]:
         common += ["--params", args.params]
     for assignment in args.set:
         common += ["--set", assignment]
+    if args.signing_key:
+        common += ["--signing-key", str(args.signing_key)]
+    if args.insecure:
+        common.append("--insecure")
     common += ["--gcs", "off" if gcs is None else f"{gcs[0]}:{gcs[1]}"]
     if args.local_ports == "any":
         common += ["--gcs-local", "0", "--api-local", "0"]
@@ -420,7 +424,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help=f"the vehicles' own UDP ports: default {GCS_LOCAL_BASE}+N and "
                         f"{API_LOCAL_BASE}+N (PX4's), or any free ones")
     g.add_argument("--bind", default="127.0.0.1", metavar="HOST",
-                   help="address the vehicles' MAVLink sockets bind to (default loopback)")
+                   help="address the vehicles' MAVLink sockets bind to (default loopback; "
+                        "beyond it needs --signing-key or --insecure)")
+    g.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key of every vehicle (morphquad sitl --signing-key)")
+    g.add_argument("--insecure", action="store_true",
+                   help="let a non-loopback --bind go without signing (morphquad sitl "
+                        "--insecure)")
     z = parser.add_argument_group("Zenoh state bus")
     z.add_argument("--zenoh-port", type=int, default=None, metavar="PORT",
                    help="vehicle i listens on tcp/127.0.0.1:PORT+i (default "
