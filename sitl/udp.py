@@ -144,6 +144,10 @@ class MavlinkEndpoint:
             self.vehicle.wall_heartbeat()
         if self._ticks % self.poll_every:
             return
+        self.receive(t_us)
+
+    def receive(self, t_us: int) -> None:
+        """Hand what has arrived on the ports to the vehicle, as of simulation time ``t_us``."""
         events = self._poller.poll(0)
         if not events:
             return

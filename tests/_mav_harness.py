@@ -1,11 +1,24 @@
 """An in-process vehicle for the MAVLink and commander tests: the real plant, autopilot,
-commander and MAVLink component on the real loop, with a link whose datagrams go to a list,
-and a pymavlink encoder/decoder playing the ground station (real frames both ways, no mocks).
+commander and MAVLink component on the real loop, behind the real UDP endpoint of
+``sitl/udp.py`` on loopback, and a pymavlink encoder/decoder on a UDP socket of its own
+playing the ground station (real frames and datagrams both ways, no mocks).
+
+The simulation advances only when a test runs it, so a test is deterministic in simulated
+time: a datagram sent is handed to the vehicle at once (as the endpoint's next poll would), and
+every datagram the vehicle sent is read before a test looks (the vehicle's port counts them;
+one missing is an error, not a silent gap).
+
+No test needs a transport without sockets: the frames and their order are the vehicle's, as
+it sent them (loopback UDP keeps the order of one socket's datagrams); tests that compare
+exact frames build a ``Link`` of their own (``tests/test_mavlink_link.py``).
 """
 
 from __future__ import annotations
 
 import math
+import select
+import socket
+import weakref
 
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
@@ -19,9 +32,15 @@ from autopilot.wire import DEFAULT_HOME
 from sitl.config import SimConfig
 from sitl.loop import SimLoop
 from sitl.plant import Plant
+from sitl.udp import MavlinkEndpoint, UdpPort
 
 NAN = math.nan
 HOME = DEFAULT_HOME
+LOOPBACK = "127.0.0.1"
+#: longest wait for a datagram already sent on loopback [wall s]; none is normally needed
+DATAGRAM_WAIT_S = 5.0
+#: ticks between reads of the client's socket while the loop runs (its buffer never fills)
+READ_EVERY_TICKS = 20
 
 
 class _Sink:
@@ -29,15 +48,53 @@ class _Sink:
         pass
 
 
-class _Attach:
-    def __init__(self, vehicle: MavlinkVehicle) -> None:
-        self.vehicle = vehicle
+class _Port(UdpPort):
+    """The vehicle's real UDP port, counting its writes: each one sends a datagram to the
+    ground station (the default remote) and to every other peer."""
+
+    writes = 0
+
+    def write(self, data: bytes) -> None:
+        self.writes += 1
+        super().write(data)
+
+
+class _Inbox:
+    """The ground station's UDP socket, read every few ticks while the loop runs."""
+
+    def __init__(self, port: _Port) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOPBACK, 0))
+        self.sock.setblocking(False)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.port = port  #: the vehicle's socket, whose write count says what is on the way
+        port.remote = self.sock.getsockname()
+        self.datagrams: list[bytes] = []
+        self.count = 0
+        self._ticks = 0
 
     def poll(self, t_us: int) -> None:
         pass
 
     def after_tick(self, t_us: int) -> None:
-        self.vehicle.tick(t_us)
+        self._ticks += 1
+        if self._ticks % READ_EVERY_TICKS == 0:
+            self.read(wait=False)
+
+    def read(self, wait: bool = True) -> None:
+        """Take every datagram the vehicle sent (wait: all of them, however late)."""
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                missing = self.port.writes - self.count
+                if not wait or missing <= 0:
+                    return
+                ready, _, _ = select.select([self.sock], [], [], DATAGRAM_WAIT_S)
+                assert ready, f"{missing} datagrams of the vehicle never arrived"
+                continue
+            self.datagrams.append(data)
+            self.count += 1
 
 
 class Harness:
@@ -54,9 +111,13 @@ class Harness:
         kwargs = {} if wall_clock is None else {"wall_clock": wall_clock}
         self.vehicle = MavlinkVehicle(self.autopilot, self.commander, sysid, **kwargs)
         self.sysid = sysid
-        self.out: list[bytes] = []
-        self.link = self.vehicle.add_link("test", profile, self.out.append)
-        self.loop = SimLoop(self.plant, self.autopilot, [_Attach(self.vehicle)])
+        self.port = _Port((LOOPBACK, 0), None)  #: the vehicle's socket
+        self.inbox = _Inbox(self.port)  #: the ground station's
+        self.endpoint = MavlinkEndpoint(self.vehicle)
+        self.link = self.endpoint.add("test", profile, self.port)
+        self.out = self.inbox.datagrams  #: datagrams read, not yet parsed
+        weakref.finalize(self, _close, self.endpoint, self.inbox.sock)
+        self.loop = SimLoop(self.plant, self.autopilot, [self.endpoint, self.inbox])
         self.client = mavlink.MAVLink(_Sink(), 255, 190)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
@@ -74,7 +135,11 @@ class Harness:
         self.send_bytes(self.frame(msg))
 
     def send_bytes(self, data: bytes) -> None:
-        self.vehicle.receive(self.link, data, self.loop.t_us)
+        """One datagram to the vehicle, handed to it now (at the current simulated time)."""
+        self.inbox.sock.sendto(data, self.port.local)
+        ready, _, _ = select.select([self.port.sock], [], [], DATAGRAM_WAIT_S)
+        assert ready, "the datagram did not reach the vehicle's socket"
+        self.endpoint.receive(self.loop.t_us)
 
     def command(self, command: int, *params: float, target_component: int = 1) -> None:
         p = list(params) + [0.0] * (7 - len(params))
@@ -92,6 +157,7 @@ class Harness:
         self.loop.run_until(self.loop.t_us + int(round(seconds * 1e6)))
 
     def _drain(self) -> None:
+        self.inbox.read()
         for data in self.out:
             msgs = self.parser.parse_buffer(data) or []
             self.received.extend(m for m in msgs if m.get_type() != "BAD_DATA")
@@ -156,3 +222,13 @@ class Harness:
     def set_mode(self, main: int, sub: int = 0):
         return self.ack(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                         main, sub)
+
+    def close(self) -> None:
+        """Close the sockets now (otherwise when the harness is collected)."""
+        _close(self.endpoint, self.inbox.sock)
+
+
+def _close(endpoint: MavlinkEndpoint, sock: socket.socket) -> None:
+    if sock.fileno() != -1:
+        endpoint.close()
+        sock.close()
