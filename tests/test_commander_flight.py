@@ -324,6 +324,51 @@ def test_mission_with_fold_speed_loiter_and_land_flown_to_the_end() -> None:
     assert any("fold to H done" in t for t in texts) and any("fold to X done" in t for t in texts)
 
 
+def test_mission_loiter_time_loiter_unlimited_and_return_flown() -> None:
+    """LOITER_TIME holds its 3 s, LOITER_UNLIM holds until the ground station moves the mission
+    on, and a RETURN_TO_LAUNCH item flies home and lands."""
+    h = Harness()
+    h.run(0.1)
+    items = [
+        _mission_item(h, 0, M.MAV_CMD_NAV_TAKEOFF, p=(0, 0, 0, NAN), enu=(0, 0, 2.0), current=1),
+        _mission_item(h, 1, M.MAV_CMD_NAV_LOITER_TIME, p=(3.0, 0, 0, NAN), enu=(2.0, 0, 2.0)),
+        _mission_item(h, 2, M.MAV_CMD_NAV_LOITER_UNLIM, p=(0, 0, 0, NAN), enu=(2.0, 2.0, 2.0)),
+        _mission_item(h, 3, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, p=(0, 0, 0, 0)),
+    ]
+    h.send(M.MAVLink_mission_count_message(h.sysid, 1, len(items), 0))
+    for _ in range(10):
+        for m in h.new("MISSION_REQUEST_INT"):
+            h.send(items[m.seq])
+    assert len(h.commander.mission.items) == len(items)
+    flag = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert h.ack(M.MAV_CMD_DO_SET_MODE, flag, PX4_MAIN_AUTO, PX4_AUTO_MISSION).result == ACCEPTED
+    assert h.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    at_loiter, reached = [], []
+    for _ in range(600):  # 60 s: to the loiter point, 3 s there, on to the unlimited loiter
+        h.run(0.1)
+        if np.linalg.norm(h.pos - [2.0, 0.0, 2.0]) < 0.1:
+            at_loiter.append(h.loop.t_us)
+        reached += [m.seq for m in h.new("MISSION_ITEM_REACHED")]
+        if 2 in reached:
+            break
+    assert reached == [0, 1, 2], h.texts()
+    # within 10 cm: the 3 s of the hold plus the end of the approach and the start of leaving
+    assert 3.0 <= (at_loiter[-1] - at_loiter[0]) / 1e6 <= 4.0
+    h.run(20.0)  # unlimited: still there, still in the mission, at item 2
+    assert h.commander.mode_name == "Mission"
+    assert h.pos == pytest.approx([2.0, 2.0, 2.0], abs=0.1)
+    assert h.new("MISSION_ITEM_REACHED") == []
+    assert h.ack(M.MAV_CMD_DO_SET_MISSION_CURRENT, 3).result == ACCEPTED
+    modes = set()
+    for _ in range(600):
+        h.run(0.1)
+        modes.add(h.commander.mode_name)
+        if not h.commander.armed:
+            break
+    assert "Return" in modes and not h.commander.armed, h.texts()
+    assert h.pos == pytest.approx([0.0, 0.0, 0.0], abs=0.3)
+
+
 def test_mission_pauses_on_hold_and_resumes() -> None:
     h = Harness()
     h.run(0.1)

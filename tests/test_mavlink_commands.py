@@ -344,6 +344,38 @@ def test_fold_second_request_rejected_retransmission_in_progress_cancel(h: Harne
     assert not [a for a in h.acks(MAV_CMD_FOLD)]  # nothing more about it
 
 
+def test_fold_command_denied_for_a_configuration_it_cannot_hover_in() -> None:
+    """MORPH_HOV_MRG 0.7: T, whose front rotors hover at 74 % of omega_max, is refused."""
+    h = Harness()
+    h.run(0.2)
+    h.send(M.MAVLink_param_set_message(h.sysid, 1, b"MORPH_HOV_MRG", 0.7,
+                                       M.MAV_PARAM_TYPE_REAL32))
+    ack = h.ack(MAV_CMD_FOLD, 5)
+    assert ack.result == DENIED
+    assert any("omega_max" in t for t in h.texts()), h.texts()
+    h.run(1.0)
+    assert not h.acks(MAV_CMD_FOLD)  # one final answer
+    assert h.autopilot.morphing.state is not FoldState.MOVING
+    assert h.autopilot.morphing.current_config == 1
+
+
+def test_fold_command_fails_when_the_arms_do_not_get_there() -> None:
+    """Servo amplifier limited to 0.02 V: the arms crawl and miss the settling timeout."""
+    from sitl.config import Actuators, SimConfig
+
+    h = Harness(config=SimConfig(actuators=Actuators(servo_v_max=0.02)))
+    h.run(0.2)
+    assert h.ack(MAV_CMD_FOLD, 4).result == IN_PROGRESS
+    final = h.wait_for("COMMAND_ACK", lambda m: m.command == MAV_CMD_FOLD
+                       and m.result != IN_PROGRESS, timeout=10.0)
+    assert final is not None and final.result == FAILED
+    assert any(t.startswith("Fold failed") and "did not reach" in t for t in h.texts()), \
+        h.texts()
+    h.run(1.0)
+    assert not h.acks(MAV_CMD_FOLD)  # one final answer
+    assert h.autopilot.morphing.state is FoldState.FAILED
+
+
 def test_fold_that_cannot_hover_is_denied(flying: Harness) -> None:
     # all four arms folded in one direction leaves no hover solution? Find one that fails.
     from autopilot.allocation import hover_feasible
@@ -465,3 +497,70 @@ def test_long_statustext_is_sent_in_chunks(h: Harness) -> None:
     h.run(0.002)
     (one,) = h.new("STATUSTEXT")
     assert one.id == 0 and one.text == "y" * 50
+
+
+# --- every command of the dialect ---------------------------------------------------------------
+
+#: every MAV_CMD of the dialect the vehicle speaks, the fold command (MAV_CMD_USER_1) included
+EVERY_COMMAND = sorted(k for k, v in M.enums["MAV_CMD"].items() if not v.name.endswith("ENUM_END"))
+REFUSALS = (DENIED, TEMP, FAILED)
+#: simulated time a command may run (a fold: its IN_PROGRESS updates) before its final ACK
+FINAL_WITHIN_S = 10.0
+#: simulated time after the final ACK in which no second final ACK may come
+QUIET_AFTER_S = 0.5
+
+
+def _answers(h: Harness, command: int, send) -> tuple[list, list[str]]:
+    """Send a command; (its COMMAND_ACKs, the STATUSTEXTs) until QUIET_AFTER_S after its
+    final ACK (or FINAL_WITHIN_S without one)."""
+    h.new()
+    send()
+    acks, texts, end = [], [], h.loop.t_us + int(FINAL_WITHIN_S * 1e6)
+    while h.loop.t_us < end:
+        for m in h.new("COMMAND_ACK", "STATUSTEXT"):
+            if m.get_type() == "STATUSTEXT":
+                texts.append(m.text)
+            elif m.command == command:
+                acks.append(m)
+                if m.result != IN_PROGRESS:
+                    end = min(end, h.loop.t_us + int(QUIET_AFTER_S * 1e6))
+        h.run(0.05)
+    return acks, texts
+
+
+def _wrong(h: Harness, command: int, send) -> str | None:
+    """What is wrong with a command's answers: exactly one final ACK (IN_PROGRESS only before
+    it), addressed to the sender, and a STATUSTEXT reason with a refusal."""
+    acks, texts = _answers(h, command, send)
+    results = [a.result for a in acks]
+    finals = [r for r in results if r != IN_PROGRESS]
+    name = M.enums["MAV_CMD"][command].name
+    if len(finals) != 1 or results[-1] == IN_PROGRESS:
+        return f"{name}: ACK results {results}"
+    if any((a.target_system, a.target_component) != (255, 190) for a in acks):
+        return f"{name}: ACK not addressed to the sender"
+    if finals[0] in REFUSALS and not texts:
+        return f"{name}: refused ({finals[0]}) without a STATUSTEXT reason"
+    return None
+
+
+@pytest.mark.parametrize("kind", ["COMMAND_LONG", "COMMAND_INT"])
+def test_every_command_of_the_dialect_gets_exactly_one_final_ack(kind: str) -> None:
+    """All of MAV_CMD on the ground (zeros for every parameter), by COMMAND_LONG and
+    COMMAND_INT (MAV_FRAME_GLOBAL_INT)."""
+    h = Harness()
+    h.run(0.2)
+    send = {"COMMAND_LONG": lambda c: h.command(c),
+            "COMMAND_INT": lambda c: h.command_int(c, M.MAV_FRAME_GLOBAL_INT)}[kind]
+    wrong = [w for c in EVERY_COMMAND if (w := _wrong(h, c, lambda c=c: send(c)))]
+    assert wrong == [], f"{len(wrong)} of {len(EVERY_COMMAND)} commands"
+
+
+def test_every_command_of_the_dialect_gets_exactly_one_final_ack_in_flight() -> None:
+    """All of MAV_CMD by COMMAND_LONG to a flying vehicle, with MAVLink's 'unchanged' (NaN)
+    for every parameter; what a command changes (a landing, a termination) the next ones meet.
+    """
+    h = Harness()
+    h.take_off(2.5)
+    wrong = [w for c in EVERY_COMMAND if (w := _wrong(h, c, lambda c=c: h.command(c, *[NAN] * 7)))]
+    assert wrong == [], f"{len(wrong)} of {len(EVERY_COMMAND)} commands"

@@ -235,3 +235,25 @@ def test_a_client_that_writes_first_gets_the_replies() -> None:
             assert m is not None and m.param_id == "MIS_TAKEOFF_ALT"
         finally:
             conn.close()
+
+
+def test_a_crash_of_the_plant_reaches_the_process_and_its_ground_station() -> None:
+    """Flight termination at 3 m: the plant hits the ground at ~7.8 m/s, the process reports
+    the crash (STATUSTEXT, disarmed), keeps running and answering, and stops cleanly."""
+    with sitl() as s:
+        c = Client(s.gcs)
+        try:
+            assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 3.0).result == 0
+            assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+            c.wait("LOCAL_POSITION_NED", lambda m: m.z < -2.8)
+            assert c.ack(M.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == 0
+            crash = c.wait("STATUSTEXT", lambda m: m.text.startswith("Crash"))
+            assert "hit the ground" in crash.text, crash.text
+            c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1
+                   and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            assert s.process.poll() is None
+            c.conn.mav.param_request_read_send(c.sysid, 1, b"MIS_TAKEOFF_ALT", -1)
+            c.wait("PARAM_VALUE", lambda m: m.param_id == "MIS_TAKEOFF_ALT")
+        finally:
+            c.close()
+        assert s.stop() == 0, s.output()
