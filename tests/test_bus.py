@@ -219,6 +219,7 @@ def test_a_failed_put_is_counted_not_raised() -> None:
 # --- the SITL loop with the bus ------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> None:
     """The SITL's loop in its own process, unpaced, with the bus: the capture holds every
     sample, and its bytes are those the offline recorder writes for the same ticks."""

@@ -62,6 +62,7 @@ def test_tally_counts_gaps_duplicates_restarts_and_wraps() -> None:
 # --- Zenoh capture -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_capture_of_a_1khz_publisher_has_every_sample(tmp_path: Path) -> None:
     """A few seconds at 1 kHz, paced like the SITL: nothing lost, every value decodes."""
     port = free_port(tcp=True)
@@ -120,6 +121,7 @@ def test_lost_samples_are_found_by_sequence_number_and_reported(tmp_path: Path) 
     assert open_run(tmp_path / "run").lost_samples("state") == 4
 
 
+@pytest.mark.slow
 def test_no_vehicle_is_a_clear_error_and_creates_nothing(tmp_path: Path) -> None:
     out = tmp_path / "run"
     cap = Capture(out, zenoh_options=client_of(free_port(tcp=True)), schema_timeout_s=1.5)
@@ -141,6 +143,7 @@ def test_a_vehicle_with_another_record_layout_is_refused(tmp_path: Path) -> None
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_capture_waits_for_a_vehicle_that_starts_later(tmp_path: Path) -> None:
     """The capture is started first (as in a script); the vehicle comes up a moment later."""
     import threading
@@ -194,6 +197,7 @@ def _read_tlog(path: Path) -> list:
     return msgs
 
 
+@pytest.mark.slow
 def test_tlog_of_a_real_pymavlink_exchange_opens_with_pymavlink(tmp_path: Path) -> None:
     """A vehicle-like pymavlink sender and the capture's GCS heartbeat: both directions are in
     the tlog, which mavutil and mavlogdump.py read as they are."""
@@ -301,6 +305,7 @@ def _start_cli(*args: str) -> subprocess.Popen:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_cli_capture_stops_cleanly_on_a_signal(tmp_path: Path, signum: int) -> None:
     port = free_port(tcp=True)
@@ -328,6 +333,7 @@ def test_cli_capture_stops_cleanly_on_a_signal(tmp_path: Path, signum: int) -> N
     assert open_run(out).stream("state").size == 1500
 
 
+@pytest.mark.slow
 def test_cli_capture_for_a_duration_and_without_a_vehicle(tmp_path: Path) -> None:
     port = free_port(tcp=True)
     with vehicle_bus(port):
@@ -369,6 +375,7 @@ def test_cli_capture_for_a_duration_and_without_a_vehicle(tmp_path: Path) -> Non
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_a_killed_capture_keeps_what_it_had_written(tmp_path: Path) -> None:
     """SIGKILL gives no chance to clean up: the streams still hold whole records up to about
     the last flush, and the directory is still a run (its provisional manifest)."""

@@ -34,6 +34,7 @@ def _landed_states(h: Harness) -> list[int]:
     return seen
 
 
+@pytest.mark.slow
 def test_takeoff_land_auto_disarm_and_landed_states() -> None:
     h = Harness(profile="api")
     h.take_off(3.0)
@@ -324,6 +325,7 @@ def test_mission_with_fold_speed_loiter_and_land_flown_to_the_end() -> None:
     assert any("fold to H done" in t for t in texts) and any("fold to X done" in t for t in texts)
 
 
+@pytest.mark.slow
 def test_mission_loiter_time_loiter_unlimited_and_return_flown() -> None:
     """LOITER_TIME holds its 3 s, LOITER_UNLIM holds until the ground station moves the mission
     on, and a RETURN_TO_LAUNCH item flies home and lands."""

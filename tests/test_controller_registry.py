@@ -195,6 +195,7 @@ def test_plugins_are_found_and_broken_ones_are_left_out_with_one_line_each(tmp_p
         assert "not loaded" in line and words in line, line
 
 
+@pytest.mark.slow
 def test_a_plugin_is_a_choice_of_sim_sitl_and_fly(tmp_path) -> None:
     site = tmp_path / "site"
     site.mkdir()

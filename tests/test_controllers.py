@@ -118,6 +118,7 @@ def test_switching_controllers_live_changes_the_disturbance_response() -> None:
 # --- saturation through the paper's flights -------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["square", "circle"])
 @pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 def test_paper_flights_do_not_saturate_persistently(offline_flights, scenario,
@@ -286,6 +287,7 @@ def test_gain_parameter_takes_effect_in_flight() -> None:
 # --- the interface a researcher implements --------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_controller_in_python_runs_on_the_per_tick_path(scratch_registry) -> None:
     """A controller is a Controller subclass with @register; one without a compiled tick
     runs from Python every tick: the autopilot gives it the believed inertia at the measured

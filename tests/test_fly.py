@@ -1,8 +1,13 @@
 """``morphquad fly`` end to end: a spawned SITL flown over MAVLink at 20x real time, captured
 over Zenoh and reported, against the offline runs of the same scenarios.
 
-Tolerance of a SITL flight against the offline run (SITL_TOLERANCE): MSE_position within 25 %
-and MSI within 1 %. The flight differs from the offline run in known ways: the vehicle plans
+Tolerance of a SITL flight against the offline run (SITL_TOLERANCE), per scenario: the largest
+deviation of three runs of the six flights (fly at --speed 20 on a shared 2-core machine) plus
+a margin of about one percentage point for MSE_position and 0.1 for MSI. Measured: square
+MSE_position +4.1 % (st), +1.4 % (backstepping), -2.4 % (pid), MSI +0.25 / +0.23 / +0.47 %;
+circle +15.5 %, +7.4 %, +13.0 %, MSI +0.30 % each; from run to run they moved by at most 0.03
+points (the loop is deterministic; only the timing of the ground station's messages differs).
+The flight differs from the offline run in known ways: the vehicle plans
 its own references from the mission (rest-to-rest legs, the folds done while hovering at the
 corners instead of at the start of the next leg, the circle entered from a hover and its
 angular speed ramped up). MSE_attitude is not compared: offline it is dominated by transients
@@ -21,9 +26,13 @@ import numpy as np
 import pytest
 
 from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE
+from gcs_scripts.link.ports import free_port
 from gcs_scripts.runs.rundir import open_run
 
-SITL_TOLERANCE = {"mse_position": 0.25, "msi": 0.01}
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
+SITL_TOLERANCE = {"square": {"mse_position": 0.05, "msi": 0.006},
+                  "circle": {"mse_position": 0.165, "msi": 0.004}}
 SPEED = "20"
 
 
@@ -60,7 +69,7 @@ def test_mission_flight_matches_the_offline_run(sitl_flights, offline_flights, s
                                                 controller) -> None:
     flown = _metrics(sitl_flights[(scenario, controller)]["path"])
     offline = offline_flights[(scenario, controller)].metrics
-    for key, tolerance in SITL_TOLERANCE.items():
+    for key, tolerance in SITL_TOLERANCE[scenario].items():
         assert flown[key] == pytest.approx(offline[key], rel=tolerance), key
 
 
@@ -109,7 +118,8 @@ def test_offboard_flight_flies_the_square(tmp_path: Path) -> None:
 
 
 def test_no_vehicle_is_a_clear_failure(tmp_path: Path) -> None:
-    done = fly("square", "--connect", "udpin:127.0.0.1:9", "--timeout", "1",
+    # a free port: nothing sends there (port 9, "discard", is a target of other tests)
+    done = fly("square", "--connect", f"udpin:127.0.0.1:{free_port()}", "--timeout", "1",
                "--out", str(tmp_path / "x"), timeout_s=60)
     assert done.returncode == 1
     assert "waiting for the vehicle's heartbeat" in done.stderr

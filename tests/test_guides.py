@@ -139,6 +139,7 @@ def _clean_env(ports: dict[str, str]) -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", PYTHON_BLOCKS, ids=lambda b: b.name)
 def test_python_snippet_runs_as_written(block: Block, tmp_path: Path) -> None:
     _, setup = _directive(block)
@@ -218,6 +219,7 @@ def _mavproxy_session() -> list[tuple[str, list[str]]]:
     return steps
 
 
+@pytest.mark.slow
 def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
     steps = _mavproxy_session()
     assert steps, "no MAV> lines in mavproxy.md"

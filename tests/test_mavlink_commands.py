@@ -359,6 +359,7 @@ def test_fold_command_denied_for_a_configuration_it_cannot_hover_in() -> None:
     assert h.autopilot.morphing.current_config == 1
 
 
+@pytest.mark.slow
 def test_fold_command_fails_when_the_arms_do_not_get_there() -> None:
     """Servo amplifier limited to 0.02 V: the arms crawl and miss the settling timeout."""
     from sitl.config import Actuators, SimConfig
@@ -544,6 +545,7 @@ def _wrong(h: Harness, command: int, send) -> str | None:
     return None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["COMMAND_LONG", "COMMAND_INT"])
 def test_every_command_of_the_dialect_gets_exactly_one_final_ack(kind: str) -> None:
     """All of MAV_CMD on the ground (zeros for every parameter), by COMMAND_LONG and
@@ -556,6 +558,7 @@ def test_every_command_of_the_dialect_gets_exactly_one_final_ack(kind: str) -> N
     assert wrong == [], f"{len(wrong)} of {len(EVERY_COMMAND)} commands"
 
 
+@pytest.mark.slow
 def test_every_command_of_the_dialect_gets_exactly_one_final_ack_in_flight() -> None:
     """All of MAV_CMD by COMMAND_LONG to a flying vehicle, with MAVLink's 'unchanged' (NaN)
     for every parameter; what a command changes (a landing, a termination) the next ones meet.

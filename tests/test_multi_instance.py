@@ -25,6 +25,8 @@ from autopilot import frames, wire  # noqa: E402
 from gcs_scripts.link.ports import free_port  # noqa: E402
 from gcs_scripts.link.zenoh_config import ClientOptions  # noqa: E402
 
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
 M = mavutil.mavlink
 NAN = math.nan
 WALL = 90.0
@@ -181,12 +183,21 @@ def test_three_instances_are_independent_vehicles() -> None:
         assert set(gcs_port.address) == {1, 2, 3}
         assert len(set(gcs_port.address.values())) == 3
 
-        # a command is answered by the vehicle it is addressed to, and only by it
+        # a command is answered by the vehicle it is addressed to, and only by it: vehicle 1
+        # gets one for system 2, then one of its own; it answers in order, so its answer to
+        # the second (the event waited for) comes after any answer it gave the first
         gcs_port.command(1, 2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        gcs_port.command(1, 1, M.MAV_CMD_GET_HOME_POSITION)
         gcs_port.command(2, 2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        acks = [m for m in gcs_port.receive(lambda got: False, timeout=2.0)
-                if m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_REQUEST_MESSAGE]
-        assert {m.get_srcSystem() for m in acks} == {2}
+
+        def acks(got: list, command: int) -> set[int]:
+            return {m.get_srcSystem() for m in got
+                    if m.get_type() == "COMMAND_ACK" and m.command == command}
+
+        got = gcs_port.receive(lambda got: 1 in acks(got, M.MAV_CMD_GET_HOME_POSITION)
+                               and 2 in acks(got, M.MAV_CMD_REQUEST_MESSAGE))
+        assert acks(got, M.MAV_CMD_GET_HOME_POSITION) == {1}
+        assert acks(got, M.MAV_CMD_REQUEST_MESSAGE) == {2}
 
         # a mission flown by vehicle 2 moves vehicle 2 only
         _fly_mission(vehicles[1].api, 2)

@@ -20,6 +20,8 @@ from gcs_scripts.runs.rundir import open_run, stream_path
 from sitl.config import Disturbance, SimConfig
 from sitl.scenarios import CIRCLE, SQUARE
 
+pytestmark = pytest.mark.slow  # its fixture flies the six offline runs (~8 s)
+
 SCENARIOS = ("square", "circle")
 #: The paper's Tables 5 and 6: MSE_position of "st" and the classical/st ratio of MSE_position.
 PAPER_MSE_POSITION_ST = {"square": 0.0014, "circle": 0.0210}

@@ -26,6 +26,8 @@ from _sitl_process import sitl
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
 ROOT = Path(__file__).resolve().parents[1]
 M = mavutil.mavlink
 WALL_TIMEOUT = 60.0

@@ -112,6 +112,7 @@ def _assert_png(path: Path) -> None:
     assert len(data) > 10_000, (path, len(data))
 
 
+@pytest.mark.slow
 def test_write_figures_produces_pngs(tmp_path: Path) -> None:
     run = open_run(make_run(tmp_path / "run", 3000, configs=(1, 2, 3, 4, 5, 6)))
     paths = write_figures(run, tmp_path / "figs", max_points=500)

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 from _guides_spawn import ROOT, spawned
 from _sitl_process import sitl
@@ -21,6 +22,8 @@ from _sitl_process import sitl
 from autopilot import wire
 from gcs_scripts.link.ports import free_port
 from gcs_scripts.link.zenoh_config import ClientOptions, open_session
+
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
 
 WALL = 60.0
 
@@ -89,8 +92,15 @@ def test_two_vehicles_one_router_one_bus(tmp_path: Path) -> None:
             assert manifest["sysid"] == sysid
             state = np.fromfile(tmp_path / f"v{sysid}" / "streams" / "state.bin",
                                 dtype=wire.RECORDS["state"])
-            assert len(state) > 1000  # seconds of 1 kHz samples
+            # seconds of 1 kHz samples in order, every one of their span there or counted
+            # lost, and none lost
+            seq = state["seq"].astype(np.int64)
+            assert len(state) > 1000
             assert np.all(np.diff(state["t_us"].astype(np.int64)) > 0)
+            gaps = int((np.diff(seq) - 1).sum())
+            assert manifest["lost_samples"]["state"] == gaps
+            assert len(state) + gaps == seq[-1] - seq[0] + 1
+            assert manifest["lost_total"] == 0, manifest["lost_samples"]
         for s in (v1, v2, rt):
             assert s.process.poll() is None, s.output()
     assert "Zenoh state bus: client on " + router in v2.output()

@@ -53,6 +53,7 @@ def test_sim_writes_a_complete_run_directory(circle_st) -> None:
     assert not (out / "figures").exists()  # --no-figures
 
 
+@pytest.mark.slow
 def test_sim_streams_are_the_offline_runs_bytes(circle_st, offline_flights) -> None:
     """The command and run_offline fly the same loop: the same bytes, the same metrics."""
     _, out = circle_st
@@ -124,6 +125,7 @@ def test_a_missing_params_file_exits_2(capsys, tmp_path) -> None:
     assert "does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_console_command_refuses_a_bad_controller_as_a_process(tmp_path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "gcs_scripts.cli", "sim", "circle", "--controller", "lqr",

@@ -1,7 +1,14 @@
-"""Bounded fuzzing of a running ``morphquad sitl``: random bytes, byte-mutated frames (bad CRCs,
-lengths, flags), valid frames with random field values (NaN, infinities, huge numbers, wrong
-targets) of every message the vehicle handles, and floods. The process must survive without a
-traceback, keep its loop going, count what it dropped, and still answer afterwards."""
+"""Bounded fuzzing of a running ``morphquad sitl``, as the README words it: "Malformed packets
+are dropped and counted; a fuzz test sends 30 000 of them."
+
+First exactly ``MALFORMED`` malformed datagrams (random bytes, valid frames with a byte changed,
+truncated or with garbage around them; each one checked with pymavlink to hold no valid
+frame), then ``VALID`` datagrams of valid frames with random field values (NaN, infinities,
+huge numbers, wrong targets) of every message the vehicle handles. Both are bounded by a
+generous wall-clock cap that fails the test if reached, never shortens it. The process must
+survive without a traceback, keep its loop going, still answer, and its own summary must count
+every malformed datagram that reached it as dropped (the kernel's drop count of its sockets,
+from /proc/net/udp, says how many did not reach it) and every valid frame as a message."""
 
 from __future__ import annotations
 
@@ -10,9 +17,9 @@ import os
 import random
 import re
 import socket
-import struct
 import time
 
+import pytest
 from _sitl_process import sitl
 
 os.environ["MAVLINK20"] = "1"
@@ -21,8 +28,14 @@ from pymavlink.dialects.v20 import development as M  # noqa: E402
 
 from autopilot.wire import MAV_CMD_FOLD  # noqa: E402
 
-PACKETS = 30_000
-WALL_BUDGET_S = 25.0
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
+MALFORMED = 30_000
+VALID = 10_000
+#: wall-clock cap on sending each batch; reaching it fails the test [s]
+SEND_CAP_S = 180.0
+#: datagrams sent between pauses that let the vehicle drain its sockets
+BURST = 200
 
 NUMBERS = [0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e38, -1e38, 3.0e9, 0.5, 21196.0,
            65536.0, 67371008.0, 393216.0, 2.0**31]
@@ -85,46 +98,87 @@ def _valid_messages(rng: random.Random, sysid: int) -> list:
     ]
 
 
+def _malformed(rng: random.Random, frames: list[bytes], checker) -> bytes:
+    """A datagram holding no valid MAVLink frame (pymavlink finds none in it)."""
+    while True:
+        r = rng.random()
+        if r < 0.3 or not frames:
+            data = rng.randbytes(rng.randrange(1, 400))
+        else:
+            frame = bytearray(rng.choice(frames))
+            for _ in range(rng.randrange(1, 5)):
+                i = rng.randrange(len(frame))
+                frame[i] ^= rng.randrange(1, 256)  # a change, never the same byte
+            if r < 0.6:
+                frame = frame[:rng.randrange(1, len(frame))]
+            data = rng.randbytes(rng.randrange(0, 8)) + bytes(frame) + \
+                rng.randbytes(rng.randrange(0, 8))
+        checker.buf = bytearray()
+        try:
+            msgs = checker.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - pymavlink raising on it: malformed too
+            msgs = []
+        if all(m.get_type() == "BAD_DATA" for m in msgs):
+            return data
+
+
+def _kernel_drops(ports: tuple[int, ...]) -> int:
+    """Datagrams the kernel dropped for the UDP sockets bound to ``ports`` on 127.0.0.1."""
+    total = 0
+    with open("/proc/net/udp") as f:
+        next(f)
+        for line in f:
+            fields = line.split()
+            host, port = fields[1].split(":")
+            if host == "0100007F" and int(port, 16) in ports:
+                total += int(fields[-1])
+    return total
+
+
+def _send(sock: socket.socket, datagrams, ports: tuple[int, ...], rng: random.Random) -> int:
+    end = time.monotonic() + SEND_CAP_S
+    sent = 0
+    for data in datagrams:
+        sock.sendto(data, ("127.0.0.1", rng.choice(ports)))
+        sent += 1
+        if sent % BURST == 0:
+            assert time.monotonic() < end, f"only {sent} sent in {SEND_CAP_S} s"
+            time.sleep(0.005)  # let the vehicle drain its sockets
+    return sent
+
+
 def test_fuzzed_sitl_survives_keeps_flying_and_answers() -> None:
     rng = random.Random(20240611)
+    enc = M.MAVLink(None, 255, 190)
+    checker = M.MAVLink(None)
+    checker.robust_parsing = True
     with sitl() as s:
+        ports = (s.gcs_local, s.api_local)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        enc = M.MAVLink(None, 255, 190)
-        sent = 0
-        frames_valid: list[bytes] = []
-        t_end = time.monotonic() + WALL_BUDGET_S
+        valid_frames = 0
+
+        def valid() -> bytes:
+            nonlocal valid_frames
+            batch = rng.sample(_valid_messages(rng, s.sysid), rng.randrange(1, 4))
+            frames = [bytes(m.pack(enc)) for m in batch]
+            enc.seq = (enc.seq + 1) % 256
+            valid_frames += len(frames)
+            return b"".join(frames)
+
         try:
-            while sent < PACKETS and time.monotonic() < t_end:
-                r = rng.random()
-                port = rng.choice([s.gcs_local, s.api_local])
-                if r < 0.2:
-                    data = rng.randbytes(rng.randrange(1, 400))
-                elif r < 0.55 and frames_valid:
-                    frame = bytearray(rng.choice(frames_valid))
-                    for _ in range(rng.randrange(1, 5)):
-                        frame[rng.randrange(len(frame))] = rng.randrange(256)
-                    cut = rng.randrange(1, len(frame) + 8)
-                    data = bytes(frame[:cut]) + (rng.randbytes(rng.randrange(0, 8))
-                                                 if cut > len(frame) else b"")
-                else:
-                    batch = rng.sample(_valid_messages(rng, s.sysid), rng.randrange(1, 4))
-                    frames = [bytes(m.pack(enc)) for m in batch]
-                    enc.seq = (enc.seq + 1) % 256
-                    frames_valid.extend(frames)
-                    if len(frames_valid) > 500:
-                        del frames_valid[:250]
-                    data = b"".join(frames)
-                    if rng.random() < 0.05:
-                        data = struct.pack("<B", 0xFD) + data  # a stray marker in front
-                try:
-                    sock.sendto(data, ("127.0.0.1", port))
-                except OSError:
-                    pass
-                sent += 1
-                if sent % 500 == 0:
-                    time.sleep(0.01)  # let the vehicle's socket drain now and then
+            samples = [valid() for _ in range(500)]  # frames to mutate
+            valid_frames = 0
+            drops0 = _kernel_drops(ports)
+            assert _send(sock, (_malformed(rng, samples, checker) for _ in range(MALFORMED)),
+                         ports, rng) == MALFORMED
+            lost_malformed = _kernel_drops(ports) - drops0
+            assert _send(sock, (valid() for _ in range(VALID)), ports, rng) == VALID
+            lost_valid = _kernel_drops(ports) - drops0 - lost_malformed
         finally:
             sock.close()
+        print(f"fuzz: {MALFORMED} malformed datagrams ({lost_malformed} dropped by the kernel), "
+              f"{VALID} valid ones with {valid_frames} frames ({lost_valid} dropped): "
+              f"{MALFORMED / (MALFORMED + VALID):.0%} malformed")
         assert s.process.poll() is None, s.output()
         # still answers, and its clock still runs
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{s.gcs_local}", source_system=250,
@@ -160,5 +214,8 @@ def test_fuzzed_sitl_survives_keeps_flying_and_answers() -> None:
     m = re.search(r"MAVLink in (\d+) messages, dropped (\d+)", out)
     assert m is not None
     received, dropped = int(m.group(1)), int(m.group(2))
-    assert received > 1000 and dropped > 1000
-    assert sent >= 10_000
+    # every malformed datagram that reached the vehicle is dropped and counted (once per run
+    # of bad bytes; a changed frame can hold a second bad header), every valid frame is a
+    # message (the answers afterwards add a few)
+    assert dropped >= MALFORMED - lost_malformed, (dropped, lost_malformed)
+    assert received >= valid_frames - 3 * lost_valid, (received, valid_frames, lost_valid)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import math
 
+import numpy as np
 import pytest
 from _sitl_process import sitl
 
@@ -23,7 +24,9 @@ from mavsdk.plugins.offboard import PositionNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 
 from autopilot.frames import TangentPlane  # noqa: E402
-from autopilot.wire import DEFAULT_HOME, MAV_CMD_FOLD  # noqa: E402
+from autopilot.wire import CONFIG_BY_NAME, DEFAULT_HOME, MAV_CMD_FOLD  # noqa: E402
+
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
 
 TIMEOUT = 90.0
 HOME = TangentPlane(*DEFAULT_HOME)
@@ -145,17 +148,32 @@ def test_mavsdk_mission_raw_upload_and_start_with_a_fold() -> None:
                          and h.is_home_position_ok)
             await mr.upload_mission(items)
             back = await mr.download_mission()
-            assert [(i.seq, i.command, i.x, i.y) for i in back] == [
-                (i.seq, i.command, i.x, i.y) for i in items]
+            assert [(i.seq, i.command, i.frame, i.param1, i.x, i.y) for i in back] == [
+                (i.seq, i.command, i.frame, i.param1, i.x, i.y) for i in items]
+            arms: list[list[float]] = []  # the arm angles, actuator[4..7], as they are flown
+
+            async def watch_arms() -> None:
+                async for status in tel.subscribe_actuator_output_status():
+                    if len(status.actuator) >= 8:
+                        arms.append(list(status.actuator[4:8]))
+
+            watcher = asyncio.create_task(watch_arms())
             await act.arm()
             await mr.start_mission()
             progress = await _first(mr.subscribe_mission_progress(),
                                     lambda p: p.current == len(items) - 1)
             assert progress.total == len(items)
             await _first(tel.subscribe_armed(), lambda a: not a)
+            watcher.cancel()
             pv = await _first(tel.subscribe_position_velocity_ned())
             assert pv.position.north_m == pytest.approx(0.0, abs=0.3)
             assert pv.position.east_m == pytest.approx(2.0, abs=0.3)
+            # the fold items were flown: the arms went to T, then back to X
+            t_sigma, x_sigma = CONFIG_BY_NAME["T"].sigma, CONFIG_BY_NAME["X"].sigma
+            at_t = [i for i, a in enumerate(arms) if np.allclose(a, t_sigma, atol=0.03)]
+            assert at_t, f"never in T: {arms[::20]}"
+            assert np.allclose(arms[-1], x_sigma, atol=0.03), arms[-1]
+            assert not np.allclose(arms[0], t_sigma, atol=0.03)
 
     with sitl() as s:
         _run(mission(s.api))

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from _sitl_process import heartbeat_on, sitl
@@ -21,6 +20,7 @@ from gcs_scripts.link.ports import free_port, port_is_free  # noqa: E402
 from sitl import pacing, process  # noqa: E402
 
 
+@pytest.mark.slow
 def test_prints_where_to_connect_and_uses_instance_ids() -> None:
     with sitl(instance=3) as s:
         hb = heartbeat_on(s.api)
@@ -32,6 +32,7 @@ def test_prints_where_to_connect_and_uses_instance_ids() -> None:
     assert "QGroundControl" in out and "MAVSDK" in out and "mavproxy.py" in out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_clean_shutdown_on_signals(sig: int) -> None:
     with sitl(speed="1") as s:
@@ -44,6 +45,7 @@ def test_clean_shutdown_on_signals(sig: int) -> None:
     assert "lag p50" in out and "overruns" in out
 
 
+@pytest.mark.slow
 def test_duration_ends_the_run_and_reports() -> None:
     gcs, api = free_port(), free_port()
     done = subprocess.run(
@@ -54,6 +56,7 @@ def test_duration_ends_the_run_and_reports() -> None:
     assert "stopped (end of --duration) after 2.0 s simulated" in done.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -78,6 +81,7 @@ def test_refused_options_exit_2_with_the_reason(args: list[str], message: str) -
     assert "Traceback" not in done.stderr
 
 
+@pytest.mark.slow
 def test_port_in_use_is_a_clear_error() -> None:
     port = free_port()
     import socket
@@ -116,49 +120,78 @@ def test_parse_speed() -> None:
             pacing.parse_speed(bad)
 
 
-def test_pacer_never_runs_ahead_of_the_clock_and_counts_a_stall_as_overrun() -> None:
+class _Clock:
+    """The pacer's wall clock, stepped by the test: each reading costs 1 us (the spin loop
+    ends), a sleep lasts what it was asked. What the pacer concludes is then exact."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def perf_counter(self) -> float:
+        self.now += 1e-6
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+@pytest.fixture()
+def clock(monkeypatch: pytest.MonkeyPatch) -> _Clock:
+    c = _Clock()
+    monkeypatch.setattr(pacing, "time", c)
+    return c
+
+
+def test_pacer_never_runs_ahead_of_the_clock_and_counts_a_stall_as_overrun(clock) -> None:
     pacer = pacing.Pacer(2.0)
     t = 0
     pacer.start(t)
-    w0 = time.perf_counter()
+    w0 = clock.now
     for _ in range(200):  # 0.2 s simulated at 2x
         t += 1000
         pacer.wait(t)
-    assert time.perf_counter() - w0 >= 0.1  # deadlines are absolute: it cannot be early
-    assert pacer.stats.ticks == 200
-    time.sleep(0.08)  # a stall far beyond the catch-up bound
+    assert clock.now - w0 >= 0.1  # deadlines are absolute: it cannot be early
+    assert pacer.stats.ticks == 200 and pacer.stats.overruns == 0
+    clock.sleep(0.08)  # a stall far beyond the catch-up bound
     t += 1000
     pacer.wait(t)
-    assert pacer.stats.overruns >= 1 and pacer.stats.ticks_lost >= 100
+    assert pacer.stats.overruns == 1
+    assert pacer.stats.ticks_lost == pytest.approx(0.08 * 2.0 * 1000, abs=2)
     p50, p99, mx = pacer.lag_percentiles()
-    assert mx >= 70_000 and p50 <= p99 <= mx
+    assert mx == pytest.approx(80_000, abs=1000) and p50 <= p99 <= mx
     # after re-anchoring it paces again from where it is
-    before = pacer.stats.overruns
     for _ in range(20):
         t += 1000
         pacer.wait(t)
-    assert pacer.stats.overruns == before
+    assert pacer.stats.overruns == 1
 
 
-def test_unpaced_pacer_measures_the_speed() -> None:
+def test_unpaced_pacer_measures_the_speed(clock) -> None:
+    """Ticks that take 0.1 ms of wall time each: ten times real time, as measured."""
     pacer = pacing.Pacer(None)
     t = 0
     pacer.start(t)
-    end = time.perf_counter() + 0.3
-    while time.perf_counter() < end:
+    for _ in range(5000):
+        clock.sleep(100e-6)
         t += 1000
         pacer.wait(t)
-    assert pacer.measured_speed > 1.0 and math.isfinite(pacer.measured_speed)
+    assert pacer.measured_speed == pytest.approx(10.0, rel=0.02)
 
 
+@pytest.mark.slow
 def test_bench_sitl_measures_a_real_flight() -> None:
+    """The bench's figures are the run's own: its real-time factor is the simulated over the
+    wall time the vehicle reported. (How fast is for ``morphquad bench`` to say.)"""
     from gcs_scripts.bench import sitl_process as bench_sitl
 
-    assert 0 < bench_sitl.mavlink_us_per_tick(500) < 1e4
+    cost = bench_sitl.mavlink_us_per_tick(500)
+    assert math.isfinite(cost) and cost > 0
     r = bench_sitl.run_sitl("max", 8.0, zenoh=False, offboard=False, instance=95)
-    assert r.flew and r.sim_s == 8.0 and r.rtf > 1.0 and r.telemetry_msgs > 0
+    assert r.flew and r.sim_s == 8.0 and r.telemetry_msgs > 0
+    assert r.wall_s > 0 and r.rtf == pytest.approx(r.sim_s / r.wall_s, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_status_file_says_what_it_bound_and_how_it_ended() -> None:
     """The spawner's readiness signal: the status object names the ports the vehicle really
     bound (here any free ones) and, once stopped, the run's summary."""
@@ -182,6 +215,7 @@ def test_status_file_says_what_it_bound_and_how_it_ended() -> None:
     assert not s.vehicle.status_path.exists()  # the spawner's temporary directory is gone
 
 
+@pytest.mark.slow
 def test_a_sitl_that_cannot_start_is_reported_with_its_last_lines() -> None:
     vehicle = Sitl(["--instance", "300", "--no-zenoh"])
     refused = r"(?s)did not start \(exited with code 2\).*--instance 300"

@@ -26,6 +26,8 @@ from autopilot.wire import (  # noqa: E402
     px4_custom_mode,
 )
 
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
 M = mavutil.mavlink
 NAN = math.nan
 WALL_TIMEOUT = 60.0

@@ -26,6 +26,8 @@ from gcs_scripts.fleet import swarm as swarm_module  # noqa: E402
 from gcs_scripts.link.ports import free_port, port_is_free  # noqa: E402
 from sitl import process  # noqa: E402
 
+pytestmark = pytest.mark.slow  # every test here runs a vehicle process or flight
+
 WALL = 60.0
 
 
