@@ -126,3 +126,17 @@ def test_the_checks_catch_a_missing_test_a_bad_place_and_an_uncovered_page(
            ("c", "docs/missing.md", []), ("d", "README § One", ["test_x.py::test_a"])]
     assert len(problems(bad, tmp_path)) == 7
     assert set(uncovered(bad, tmp_path)) == {"README § x", "docs/guides/empty.md"}
+
+
+def test_the_suite_has_a_per_test_timeout_and_a_fast_subset() -> None:
+    """README § morphquad: a hung test fails after 300 s with its name; -m "not slow" leaves
+    out the slow tests (how fast the rest runs is measured, not asserted)."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    options = project["tool"]["pytest"]["ini_options"]
+    assert options["timeout"] == 300
+    assert "--strict-markers" in options["addopts"]
+    assert any(m.startswith("slow:") for m in options["markers"])
+    assert any(d.startswith("pytest-timeout") for d in project["project"]
+               ["optional-dependencies"]["test"])

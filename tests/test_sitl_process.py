@@ -222,3 +222,30 @@ def test_a_sitl_that_cannot_start_is_reported_with_its_last_lines() -> None:
     with pytest.raises(SitlStartError, match=refused):
         vehicle.wait_ready(60)
     assert vehicle.status == {} and vehicle.process.returncode == 2
+
+
+@pytest.mark.slow
+def test_a_spawn_whose_zenoh_port_is_taken_as_it_starts_takes_the_next_instance(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two scripts spawning at once both see instance N free; the one that loses the port
+    starts on another instance instead of failing (the race is made certain here: the check
+    says free for a port a socket holds)."""
+    import socket
+
+    from gcs_scripts.fleet import spawn
+
+    first = next(n for n in spawn.SPAWN_INSTANCES
+                 if port_is_free(spawn.ZENOH_PORT_BASE + n, tcp=True))
+    taken = spawn.ZENOH_PORT_BASE + first
+    real = spawn.port_is_free
+    monkeypatch.setattr(spawn, "port_is_free", lambda port, tcp=False: port == taken
+                        or real(port, tcp=tcp))
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as holder:
+        holder.bind(("127.0.0.1", taken))
+        holder.listen()
+        vehicle = spawn.spawn_sitl("max", extra=("--duration", "30"))
+        try:
+            assert vehicle.status["instance"] != first
+            assert vehicle.status["state"] == "running"
+        finally:
+            assert vehicle.stop() == 0

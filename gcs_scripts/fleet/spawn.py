@@ -36,6 +36,8 @@ MORPHQUAD = (sys.executable, "-m", "gcs_scripts.cli")
 #: Instances tried for a vehicle of ``spawn_sitl`` (clear of the usual 0..9 of hand-started
 #: ones).
 SPAWN_INSTANCES = range(40, 200)
+#: Instances tried when others take their Zenoh port as they start.
+SPAWN_ATTEMPTS = 5
 #: ``on_line(line, banner)``: a line the child printed; ``banner`` for a SITL's start-up lines
 #: (where to connect), which its status lists.
 LineSink = Callable[[str, bool], None]
@@ -289,16 +291,27 @@ def spawn_sitl(speed: str, controller: str | None = None, extra: Sequence[str] =
                timeout_s: float = 120.0) -> Sitl:
     """A vehicle for one script: ``morphquad sitl`` on a free instance (its Zenoh port free),
     its ground-station telemetry to a free UDP port on loopback (where the script listens), no
-    API link, what it prints forwarded to our stderr. Returns once it is up."""
-    instance = next((n for n in SPAWN_INSTANCES
-                     if port_is_free(ZENOH_PORT_BASE + n, tcp=True)), None)
-    if instance is None:
-        raise SitlStartError("no free Zenoh port for a spawned vehicle")
-    args = ["--instance", str(instance), "--speed", speed, "--gcs", f"127.0.0.1:{free_port()}",
-            "--gcs-local", "0", "--api", "off"]
-    if controller is not None:
-        args += ["--controller", controller]
-    sitl = Sitl([*args, *extra],
-                on_line=lambda line, _before: print(line, file=sys.stderr, flush=True))
-    sitl.wait_ready(timeout_s)
-    return sitl
+    API link, what it prints forwarded to our stderr. Returns once it is up. An instance whose
+    Zenoh port another process took between the check and the bind is left for the next."""
+    taken: set[int] = set()
+    for _ in range(SPAWN_ATTEMPTS):
+        instance = next((n for n in SPAWN_INSTANCES
+                         if n not in taken and port_is_free(ZENOH_PORT_BASE + n, tcp=True)), None)
+        if instance is None:
+            raise SitlStartError("no free Zenoh port for a spawned vehicle")
+        args = ["--instance", str(instance), "--speed", speed, "--gcs",
+                f"127.0.0.1:{free_port()}", "--gcs-local", "0", "--api", "off"]
+        if controller is not None:
+            args += ["--controller", controller]
+        sitl = Sitl([*args, *extra],
+                    on_line=lambda line, _before: print(line, file=sys.stderr, flush=True))
+        try:
+            sitl.wait_ready(timeout_s)
+        except SitlStartError as exc:
+            if "Address already in use" not in str(exc):
+                raise
+            taken.add(instance)
+            continue
+        return sitl
+    raise SitlStartError(f"instances {sorted(taken)}: their Zenoh ports were taken as they "
+                         "started")
