@@ -115,7 +115,6 @@ class Harness:
         self.inbox = _Inbox(self.port)  #: the ground station's
         self.endpoint = MavlinkEndpoint(self.vehicle)
         self.link = self.endpoint.add("test", profile, self.port)
-        self.out = self.inbox.datagrams  #: datagrams read, not yet parsed
         weakref.finalize(self, _close, self.endpoint, self.inbox.sock)
         self.loop = SimLoop(self.plant, self.autopilot, [self.endpoint, self.inbox])
         self.client = mavlink.MAVLink(_Sink(), 255, 190)
@@ -123,6 +122,12 @@ class Harness:
         self.parser.robust_parsing = True
         self.received: list = []
         self._cursor = 0
+
+    @property
+    def out(self) -> list[bytes]:
+        """The datagrams the vehicle sent that no ``new()`` has parsed yet, every one of them."""
+        self.inbox.read()
+        return self.inbox.datagrams
 
     # -- sending ------------------------------------------------------------------------------
 
@@ -157,7 +162,6 @@ class Harness:
         self.loop.run_until(self.loop.t_us + int(round(seconds * 1e6)))
 
     def _drain(self) -> None:
-        self.inbox.read()
         for data in self.out:
             msgs = self.parser.parse_buffer(data) or []
             self.received.extend(m for m in msgs if m.get_type() != "BAD_DATA")

@@ -9,8 +9,11 @@ import hashlib
 import time
 from pathlib import Path
 
+import pytest
 from _mavproxy import Mavproxy
 from _sitl_process import sitl
+
+pytestmark = pytest.mark.slow  # a vehicle process and MAVProxy
 
 PASSPHRASE = "morphquad-signed-session"
 

@@ -131,6 +131,7 @@ def _refused(s: RunningSitl) -> dict:
     return s.vehicle.status["summary"]["mavlink_rx_refused"]
 
 
+@pytest.mark.slow
 def test_wrong_key_is_refused_counted_and_cannot_lock_out_the_real_sender(
         tmp_path: Path, key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):
@@ -144,6 +145,7 @@ def test_wrong_key_is_refused_counted_and_cannot_lock_out_the_real_sender(
     assert _refused(s) == {"bad signature": 1}
 
 
+@pytest.mark.slow
 def test_replayed_and_older_frames_are_refused(tmp_path: Path, key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):
         t = now_ts()
@@ -157,6 +159,7 @@ def test_replayed_and_older_frames_are_refused(tmp_path: Path, key_file: Path) -
     assert _refused(s) == {"old timestamp": 2}
 
 
+@pytest.mark.slow
 def test_a_new_stream_may_start_at_most_one_minute_behind(tmp_path: Path,
                                                           key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):
@@ -167,6 +170,7 @@ def test_a_new_stream_may_start_at_most_one_minute_behind(tmp_path: Path,
     assert _refused(s) == {"stale new stream": 1}
 
 
+@pytest.mark.slow
 def test_unsigned_frames_never_reach_the_commander_except_the_allow_list(
         tmp_path: Path, key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):  # hello: HEARTBEAT, unsigned
@@ -194,6 +198,7 @@ def test_unsigned_frames_never_reach_the_commander_except_the_allow_list(
     assert s.vehicle.status["summary"]["mavlink_rx_messages"] >= 6
 
 
+@pytest.mark.slow
 def test_with_signing_optional_unsigned_commands_are_answered(tmp_path: Path,
                                                               key_file: Path) -> None:
     optional = _signed_args(tmp_path, key_file, "--set", "MAV_SIGN_CFG=0")
@@ -213,6 +218,7 @@ def _frames(datagram: bytes) -> list[bytes]:
     return out
 
 
+@pytest.mark.slow
 def test_telemetry_is_signed_with_the_key_and_timestamps_rise(tmp_path: Path,
                                                               key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):
@@ -234,6 +240,7 @@ def _setup_signing(c: Client, sysid: int, new_key: bytes, **signed: object) -> b
     return c.frame(c.enc.setup_signing_encode(sysid, 1, list(new_key), now_ts()), **signed)
 
 
+@pytest.mark.slow
 def test_setup_signing_on_loopback_sets_a_key_that_survives_a_restart(tmp_path: Path) -> None:
     state = tmp_path / "state"
     with _session("--state-dir", str(state)) as (s, c):
@@ -263,6 +270,7 @@ def test_setup_signing_on_loopback_sets_a_key_that_survives_a_restart(tmp_path: 
     assert not path.exists()
 
 
+@pytest.mark.slow
 def test_setup_signing_is_refused_while_armed(tmp_path: Path, key_file: Path) -> None:
     with _session(*_signed_args(tmp_path, key_file)) as (s, c):
         e = c.enc
@@ -307,6 +315,7 @@ def _sitl_refusal(*args: str) -> tuple[int, str]:
     return r.returncode, r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, named", [
     (["--bind", "0.0.0.0", "--no-zenoh"], "--bind 0.0.0.0"),
     (["--zenoh-listen", "tcp/0.0.0.0:0"], "--zenoh-listen tcp/0.0.0.0:0"),
@@ -337,6 +346,7 @@ def test_exposure_rule() -> None:
     assert exposure_refusal("0.0.0.0", ("tcp/0.0.0.0:7447",), False, True) is None
 
 
+@pytest.mark.slow
 def test_a_bad_key_file_is_one_clear_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.key"
     bad.write_bytes(b"short")
