@@ -174,6 +174,7 @@ def test_on_the_ground_it_does_not_tilt() -> None:
     assert abs(plant.state[0]) < 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["square", "circle"])
 def test_the_paper_scenarios_are_flown_within_the_stated_error(offline_flights,
                                                                scenario) -> None:
