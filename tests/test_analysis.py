@@ -48,6 +48,7 @@ def _expected_columns(frames: RunFrames, topic: str) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 def test_every_field_of_every_topic_is_a_named_si_column(frames: RunFrames) -> None:
     assert set(frames.topics) == {"state", "reference", "control", "estimate", "timing", "event"}
     for topic in frames.topics:
@@ -74,6 +75,7 @@ def test_an_unnamed_field_of_a_newer_schema_still_becomes_columns() -> None:
     assert columns_of("timing", "lag_us", 1) == (("lag_s",), 1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["parquet", "csv"])
 def test_export_round_trips_every_topic(frames: RunFrames, fmt: str, tmp_path: Path,
                                         capsys) -> None:
@@ -97,6 +99,7 @@ def test_export_round_trips_every_topic(frames: RunFrames, fmt: str, tmp_path: P
                 np.testing.assert_array_equal(got, want, err_msg=f"{topic}.{name}")
 
 
+@pytest.mark.slow
 def test_export_defaults_into_the_run_directory(sim_square_run: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
     shutil.copytree(sim_square_run, run)
@@ -130,6 +133,7 @@ def test_a_bad_directory_is_one_clear_line_and_nothing_written(sim_square_run: P
         assert not (bad / "tables").exists()
 
 
+@pytest.mark.slow
 def test_a_failed_write_leaves_no_partial_file(frames: RunFrames, tmp_path: Path,
                                                monkeypatch) -> None:
     """Disk full on the fourth table: no table at all lands in OUTDIR."""

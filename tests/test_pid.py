@@ -183,6 +183,7 @@ def test_the_paper_scenarios_are_flown_within_the_stated_error(offline_flights,
     assert flight.metrics["mse_position"] <= MARGIN * MEASURED_MSE_POSITION[scenario]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["square", "circle"])
 def test_its_disturbance_response_is_the_linear_theory_of_px4s_loops(offline_flights,
                                                                       scenario) -> None:

@@ -43,6 +43,7 @@ def square(sim_square_run: Path):
     return open_run(sim_square_run), log, data
 
 
+@pytest.mark.slow
 def test_sim_writes_a_flight_ulg_that_pyulog_reads_whole(square) -> None:
     run, log, data = square
     assert not log.file_corruption
@@ -64,6 +65,7 @@ def test_sim_writes_a_flight_ulg_that_pyulog_reads_whole(square) -> None:
     assert log.start_timestamp == 0 and log.last_timestamp == state["t_us"][-1]
 
 
+@pytest.mark.slow
 def test_local_position_is_the_state_stream_in_ned_to_float32_precision(square) -> None:
     """x north = ENU y, y east = ENU x, z down = -ENU z: each value is the float64 state
     rounded once to float32 (PX4's type), so the comparison is exact equality."""
@@ -78,6 +80,7 @@ def test_local_position_is_the_state_stream_in_ned_to_float32_precision(square) 
     assert lp["ref_lat"][0] == wire.DEFAULT_HOME[0] and lp["ref_lon"][0] == wire.DEFAULT_HOME[1]
 
 
+@pytest.mark.slow
 def test_global_position_is_the_state_on_the_map_at_10_hz(square) -> None:
     """Back through the tangent plane around home, lat/lon give the state's east/north to a
     micrometre; alt (float32, as PX4's) its height to float32 precision."""
@@ -95,6 +98,7 @@ def test_global_position_is_the_state_on_the_map_at_10_hz(square) -> None:
         assert up == pytest.approx(z, abs=1e-4)
 
 
+@pytest.mark.slow
 def test_attitude_rates_and_heading_are_px4s_frames(square) -> None:
     """Quaternion FRD->NED (w, x, y, z) as MAVLink's ATTITUDE_QUATERNION carries it, rates
     FRD, heading NED: checked on sampled ticks against the scalar conversions of
@@ -114,6 +118,7 @@ def test_attitude_rates_and_heading_are_px4s_frames(square) -> None:
         assert lp["heading"][k] == pytest.approx(heading, abs=2e-7)
 
 
+@pytest.mark.slow
 def test_arms_servos_motors_and_the_configuration_topic(square) -> None:
     run, _, data = square
     state, ref, ctl = (run.stream(t) for t in ("state", "reference", "control"))
@@ -134,6 +139,7 @@ def test_arms_servos_motors_and_the_configuration_topic(square) -> None:
     np.testing.assert_array_equal(servo_control(np.array([0.0, np.pi / 2, np.pi])), [-1, 0, 1])
 
 
+@pytest.mark.slow
 def test_vehicle_status_says_armed_in_a_mission_at_each_change_and_10_hz(square) -> None:
     run, _, data = square
     status = data["vehicle_status"]
@@ -143,6 +149,7 @@ def test_vehicle_status_says_armed_in_a_mission_at_each_change_and_10_hz(square)
     assert len(status["timestamp"]) == len(run.stream("reference")) // 100
 
 
+@pytest.mark.slow
 def test_parameters_and_logged_messages_are_the_runs(square) -> None:
     run, log, _ = square
     params = run.manifest["parameters"]
@@ -155,6 +162,7 @@ def test_parameters_and_logged_messages_are_the_runs(square) -> None:
     assert any("fold to O done" in text for _, _, text in got)
 
 
+@pytest.mark.slow
 def test_ulog_info_and_ulog2csv_read_it(sim_square_run: Path, square, tmp_path: Path) -> None:
     run, _, _ = square
     ulg = sim_square_run / ULOG_NAME
@@ -172,6 +180,7 @@ def test_ulog_info_and_ulog2csv_read_it(sim_square_run: Path, square, tmp_path: 
     assert float(rows[k]["x"]) == pytest.approx(run.stream("state")["pos"][k, 1], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_report_regenerates_the_same_ulog_for_an_older_run(sim_square_run: Path,
                                                            tmp_path: Path) -> None:
     older = tmp_path / "older"
