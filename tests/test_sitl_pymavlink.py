@@ -259,3 +259,29 @@ def test_a_crash_of_the_plant_reaches_the_process_and_its_ground_station() -> No
         finally:
             c.close()
         assert s.stop() == 0, s.output()
+
+
+def test_ground_station_loss_at_speed_10_is_px4s_timeout_times_ten() -> None:
+    """``--speed 10`` and COM_DL_LOSS_T = 2 s: the failsafe comes 20 s of simulated time (2 s of
+    the wall) after the last heartbeat of the ground station, judged on the vehicle's own
+    clock (time_boot_ms), not the wall's."""
+    with sitl("--set", "COM_DL_LOSS_T=2", "--set", "COM_FAIL_ACT_T=0", "--set", "NAV_DLL_ACT=3",
+              speed="10") as s:
+        c = Client(s.gcs)
+        try:
+            def heartbeat() -> None:
+                c.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+            assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 2.0,
+                         tick=heartbeat).result == 0
+            assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, tick=heartbeat).result == 0
+            c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.8, tick=heartbeat)
+            heartbeat()  # the last one
+            t0 = c.wait("LOCAL_POSITION_NED").time_boot_ms
+            c.wait("STATUSTEXT", lambda m: "ground station link lost" in m.text)
+            t1 = c.wait("LOCAL_POSITION_NED").time_boot_ms
+            assert 19.0 <= (t1 - t0) / 1000 <= 21.0, (t0, t1)
+            mode = c.heartbeat_mode()
+            assert mode == px4_custom_mode(PX4_MAIN_AUTO, 6), mode  # Land (NAV_DLL_ACT 3)
+        finally:
+            c.close()
