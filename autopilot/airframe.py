@@ -159,6 +159,11 @@ def allocation_matrix(r: np.ndarray, af: np.ndarray, M: np.ndarray) -> None:
         M[3, i] = -kd * SPIN[i]
 
 
+def servo_joints(airframe: Airframe) -> np.ndarray:
+    """Where the four servo joints sit in the structural frame (4x2, x and y) [m]."""
+    return airframe.a * _CORNER
+
+
 def frame_at(sigma: np.ndarray, airframe: Airframe) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CoG, inertia about the CoG and allocation matrix for arm angles ``sigma`` (convenience
     for analysis and tests; the loop calls the kernels with preallocated arrays)."""

@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
                "metrics (eq. 84) and paper-style figures of a run directory"),
     "export": ("gcs_scripts.analysis.export",
                "a run directory's topics as Parquet or CSV tables (pandas)"),
+    "view": ("gcs_scripts.analysis.rerun_view",
+             "live 3-D view of the vehicles on the Zenoh bus, in Rerun's viewer"),
     "capture": ("gcs_scripts.runs.capture",
                 "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
     "fly": ("gcs_scripts.flights.fly",

@@ -4,6 +4,7 @@
     morphquad report RUN_DIR --json          print the metrics as JSON instead
     morphquad report RUN_DIR --compare OTHER overlay other runs, print the table beside the paper's
     morphquad report RUN_DIR --ulog          also (re)write flight.ulg (the run as a PX4 log)
+    morphquad report RUN_DIR --rerun         also RUN_DIR/flight.rrd, to open with ``rerun``
 
 The same code reads an offline run and a captured SITL flight (docs/run-directory.md).
 """
@@ -11,6 +12,7 @@ The same code reads an offline run and a captured SITL flight (docs/run-director
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import sys
@@ -88,6 +90,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "figures in DIR/figures and a table beside the paper's")
     parser.add_argument("--ulog", action="store_true",
                         help="also (re)write DIR/flight.ulg, the run as a PX4 log")
+    parser.add_argument("--rerun", action="store_true",
+                        help="also write DIR/flight.rrd, the flight in 3-D and its time series "
+                        "for Rerun's viewer (needs morphquad[view]; rerun DIR/flight.rrd)")
 
 
 def _labels(runs: list[Run]) -> dict[str, Run]:
@@ -101,7 +106,19 @@ def _labels(runs: list[Run]) -> dict[str, Run]:
     return labels
 
 
+def _write_rrd(run: Run) -> os.PathLike:
+    """``DIR/flight.rrd`` (``gcs_scripts.analysis.rerun_rundir``), Rerun's analytics off."""
+    from gcs_scripts.analysis import rerun_log, rerun_rundir
+
+    rerun_log.switch_analytics_off()
+    return rerun_rundir.write_run_rrd(run)
+
+
 def _report(args: argparse.Namespace) -> int:
+    if args.rerun and importlib.util.find_spec("rerun") is None:
+        print("morphquad report: --rerun needs the Rerun SDK: pip install 'morphquad[view]'",
+              file=sys.stderr)
+        return 1
     run = open_run(args.dir)
     metrics = write_metrics(run)
     figure_count = 0
@@ -118,12 +135,15 @@ def _report(args: argparse.Namespace) -> int:
         from gcs_scripts.analysis.flight_log import write_flight_log
 
         ulog = write_flight_log(run.path)
+    rrd = _write_rrd(run) if args.rerun else None
     if args.json:
         print(json.dumps(strict_json(metrics), indent=1))
         return 0
     print(summary(run, metrics, figure_count))
     if ulog is not None:
         print(f"wrote      {ulog}")
+    if rrd is not None:
+        print(f"wrote      {rrd} (open it with: rerun {rrd})")
     if others:
         results: dict[str, dict[str, dict]] = {}
         for r in [run, *others]:
