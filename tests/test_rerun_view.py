@@ -142,9 +142,16 @@ def test_rrd_holds_the_vehicle_its_arms_paths_and_series_over_the_flight(square_
     for quantity in ("position_error_m", "rotor_speed_rad_s"):
         t_q, _ = _column(ents[f"/plots/{quantity}/v1"], "Scalars:scalars")
         assert t_q[0] <= t0 + 10_000 and t1 - t_q[-1] < 10_000
-    # the paths reach the end of the flight
-    t_path, _ = _rows(ents[f"{root}/path"], "LineStrips3D:strips")
+    # the path reaches the end of the flight and, in a run directory, holds all of it
+    t_path, strips = _rows(ents[f"{root}/path"], "LineStrips3D:strips")
     assert t1 - t_path[-1] < 500_000
+    last = np.array(strips[-1][0])
+    np.testing.assert_allclose(last[0], state["pos"][0], atol=1e-5)
+    assert len(last) >= 0.99 * (t_path[-1] - t0) / 100_000  # points at 10 Hz
+    # the simulation clock is the one timeline
+    timelines = {name for c in RrdReader(run_dir / RRD_NAME).stream().to_chunks()
+                 for name in c.timeline_names}
+    assert timelines == {"sim_time"}
 
 
 def test_rrd_arm_angles_equal_the_runs_stream_at_sampled_times(square_rrd) -> None:
@@ -361,3 +368,23 @@ def test_view_refuses_options_that_would_show_nothing(tmp_path: Path) -> None:
                               timeout=60, cwd=ROOT)
         assert done.returncode == 2 and text in done.stderr, (args, done.stderr)
         assert not any(tmp_path.iterdir())
+
+
+def test_ctrl_c_ends_the_view_cleanly_and_keeps_the_recording(tmp_path: Path) -> None:
+    """SIGINT (Ctrl-C) with no vehicle on the bus yet: exit 0, no traceback, the session left
+    (the process ends), the .rrd complete."""
+    out = tmp_path / "empty.rrd"
+    view = subprocess.Popen(
+        [*MORPHQUAD, "view", "--connect", f"tcp/127.0.0.1:{free_port(tcp=True)}",
+         "--no-spawn-viewer", "--save", str(out)],
+        cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    try:
+        _wait_line(view, "view: listening on the bus", 60)
+        view.send_signal(signal.SIGINT)
+        _, err = view.communicate(timeout=30)
+    finally:
+        if view.poll() is None:
+            stop_process(view)
+    assert view.returncode == 0, err
+    assert "Traceback" not in err and "view: SIGINT: no samples" in err
+    assert _rerun_cli("rrd", "verify", str(out)).returncode == 0
