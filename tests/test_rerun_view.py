@@ -170,6 +170,18 @@ def test_rrd_arm_angles_equal_the_runs_stream_at_sampled_times(square_rrd) -> No
         assert np.any(np.all(np.abs(sigma - cfg.sigma) < 1e-3, axis=1)), cfg.name
 
 
+def test_rrd_of_a_run_directory_follows_its_vehicle(square_rrd) -> None:
+    """The file's layout (its blueprint store) has the 3-D camera track the vehicle's body."""
+    run_dir, _home = square_rrd
+    reader = RrdReader(run_dir / RRD_NAME)
+    [layout] = reader.blueprints()
+    tracked = [value for chunk in reader.stream(store=layout).to_chunks()
+               for name, column in zip(chunk.to_record_batch().schema.names,
+                                       chunk.to_record_batch().columns, strict=True)
+               if name == "EyeControls3D:tracking_entity" for value in column.to_pylist()]
+    assert tracked == [["world/v1/body"]]
+
+
 def test_report_rerun_of_a_bad_directory_is_a_clear_error(tmp_path: Path) -> None:
     done = subprocess.run([*MORPHQUAD, "report", str(tmp_path / "nothing"), "--rerun"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
