@@ -27,6 +27,8 @@ from gcs_scripts.analysis.rerun_rundir import RRD_NAME
 from gcs_scripts.fleet.spawn import SPAWN_INSTANCES, stop_process
 from gcs_scripts.link.ports import free_port, port_is_free
 
+pytestmark = pytest.mark.slow  # every test here writes or reads a flight, or starts a process
+
 ROOT = Path(__file__).resolve().parents[1]
 MORPHQUAD = [sys.executable, "-m", "gcs_scripts.cli"]
 
