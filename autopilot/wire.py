@@ -181,6 +181,7 @@ RECORDS: dict[str, np.dtype] = {
         ("overruns", "<u4"),  # ticks the pacer gave up on, cumulative
         ("step_us", "<f4"),  # wall time of the last tick's work [us]
         ("speed", "<f4"),  # requested speed factor (0: as fast as possible)
+        ("mav_over_budget", "<u4"),  # MAVLink frames dropped by the flood budgets, cumulative
     ),
     "event": _record(
         ("kind", "<u2"),  # EVENT_* below

@@ -166,8 +166,9 @@ class SampleSource(Protocol):
 #: Ticks between two checks whether anyone subscribes to the vehicle's topics.
 MATCH_CHECK_TICKS = 50
 
-#: (lag_us, overruns, step_us, speed) of the pacer, for the ``timing`` record.
-TimingProbe = Callable[[], tuple[int, int, float, float]]
+#: (lag_us, overruns, step_us, speed) of the pacer and the MAVLink frames dropped by the flood
+#: budgets so far, for the ``timing`` record.
+TimingProbe = Callable[[], tuple[int, int, float, float, int]]
 
 
 class VehicleSamples:

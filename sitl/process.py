@@ -349,9 +349,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"morphquad sitl: {exc}", file=sys.stderr)
                 return 2
 
-            def timing() -> tuple[int, int, float, float]:
+            def timing() -> tuple[int, int, float, float, int]:
                 return (int(pacer.last_lag_us), pacer.stats.overruns, pacer.last_step_us,
-                        float(speed or 0.0))
+                        float(speed or 0.0), vehicle.rx_over_budget)
 
             sim.publish_on(bus, timing)
         speed_text = "max" if speed is None else f"{speed:g}x"
@@ -401,6 +401,7 @@ def run(args: argparse.Namespace) -> int:
         "errors"
     rx = sum(lk.stats.rx_messages for lk in vehicle.links)
     dropped = sum(lk.stats.rx_dropped for lk in vehicle.links)
+    over = vehicle.rx_over_budget
     refused: dict[str, int] = {}
     for lk in vehicle.links:
         for reason, n in lk.stats.refused.items():
@@ -409,13 +410,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"morphquad sitl: stopped ({why}) after {st.sim_s:.1f} s simulated in "
           f"{st.wall_s:.1f} s ({rtf:.1f}x); lag p50 {p50:.0f} us, p99 {p99:.0f} us, max "
           f"{mx:.0f} us; overruns {st.overruns} ({st.ticks_lost} ticks lost); MAVLink in "
-          f"{rx} messages, dropped {dropped}, refused by signing {refused_text}", flush=True)
+          f"{rx} messages, dropped {dropped}, refused by signing {refused_text}, "
+          f"{over} over the flood budget", flush=True)
     if opts.status_file is not None and status:
         summary = {"why": why, "exit_code": code, "sim_s": st.sim_s, "wall_s": st.wall_s,
                    "real_time_factor": rtf, "lag_p50_us": p50, "lag_p99_us": p99,
                    "lag_max_us": mx, "overruns": st.overruns, "ticks_lost": st.ticks_lost,
                    "mavlink_rx_messages": rx, "mavlink_rx_dropped": dropped,
-                   "mavlink_rx_refused": refused}
+                   "mavlink_rx_refused": refused, "mavlink_rx_over_budget": over}
         write_status(opts.status_file, {**status, "state": "stopped", "summary": summary})
     return code
 

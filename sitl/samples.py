@@ -78,7 +78,8 @@ class SampleBuilder:
         self._est = _Record("estimate")
         self._est_f = self._est.floats("correction", "integral")
         self._timing = _Record("timing")
-        self._timing_tail = packer("timing", "lag_us", "overruns", "step_us", "speed")
+        self._timing_tail = packer("timing", "lag_us", "overruns", "step_us", "speed",
+                                   "mav_over_budget")
         self._timing_at = self._timing.offset("lag_us")
         self._event = _Record("event")
         self._event_tail = packer("event", "kind", "value", "text")
@@ -124,9 +125,10 @@ class SampleBuilder:
         self._est.stamp(ap.last.t_us)
         return self._est.bytes()
 
-    def timing(self, t_us: int, lag_us: int, overruns: int, step_us: float, speed: float) -> bytes:
+    def timing(self, t_us: int, lag_us: int, overruns: int, step_us: float, speed: float,
+               over_budget: int = 0) -> bytes:
         self._timing_tail.pack_into(self._timing.mem, self._timing_at, lag_us, overruns, step_us,
-                                    speed)
+                                    speed, over_budget % (1 << 32))
         self._timing.stamp(t_us)
         return self._timing.bytes()
 

@@ -21,7 +21,8 @@ from autopilot.mavlink.vehicle import MavlinkVehicle
 
 #: A client that wrote to us and then fell silent this long [wall s] stops getting telemetry.
 PEER_TIMEOUT_S = 30.0
-#: Datagrams read per socket per poll at most (a flood cannot starve the loop).
+#: Datagrams read per socket per poll at most (a flood cannot starve the loop: beyond this
+#: the kernel drops them; what is read past the link's flood budget is dropped unparsed).
 MAX_READS_PER_POLL = 64
 #: Check the wall clock for the >= 1 Hz heartbeat every this many ticks.
 WALL_CHECK_TICKS = 64
@@ -154,7 +155,10 @@ class MavlinkEndpoint:
         now = time.monotonic()
         for fd, _ev in events:
             port, link = self._by_fd[fd]
-            for data, addr in port.read():
+            datagrams = port.read()
+            for k, (data, addr) in enumerate(datagrams):
+                if link.over_budget(t_us, len(datagrams) - k):  # a flood: read, counted, dropped
+                    break
                 # the sender gets the replies to this very datagram; it stays a peer only if
                 # the datagram held valid MAVLink
                 new = addr not in port.peers

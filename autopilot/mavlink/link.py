@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from operator import itemgetter
 
+from autopilot.mavlink.budget import FloodBudget
 from autopilot.mavlink.dialect import EXTRA_MESSAGES, decode_extra, mavlink
 from autopilot.mavlink.signing import IFLAG_SIGNED, LinkSigning
 
@@ -139,6 +140,8 @@ class LinkStats:
     rx_dropped: int = 0  #: bad frames: wrong CRC or length, truncated, bad flags, garbage
     rx_unknown: int = 0  #: well-formed frames of message ids this dialect does not know
     rx_ignored: int = 0  #: valid messages not addressed to us or not handled
+    #: dropped undecoded by the flood budget: frames, or whole datagrams once it is spent
+    rx_over_budget: int = 0
     by_reason: dict[str, int] = field(default_factory=dict)
     rx_refused: int = 0  #: valid frames refused by signing (``signing`` module)
     refused: dict[str, int] = field(default_factory=dict)  #: of them, by reason
@@ -158,6 +161,7 @@ class Link:
         self.mav = mavlink.MAVLink(_Writer(self), srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.stats = LinkStats()
+        self.budget = FloodBudget()
         self.tx_bytes = 0
         self.tx_messages = 0
         self.tx_datagrams = 0
@@ -235,11 +239,17 @@ class Link:
 
     # -- parsing ----------------------------------------------------------------------------
 
-    def parse(self, data: bytes) -> list:
-        """The valid messages in one datagram; bad frames are dropped and counted."""
+    def parse(self, data: bytes, t_us: int | None = None) -> list:
+        """The valid messages in one datagram; bad frames are dropped and counted. With the
+        simulation time ``t_us`` (the vehicle's loop), frames over the link's flood budget
+        are dropped undecoded and counted too."""
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
+        budget = None
+        if t_us is not None:
+            budget = self.budget
+            budget.refill(t_us)
         out = []
         n, i = len(data), 0
         failing = False  # count a run of consecutive failures once
@@ -260,6 +270,14 @@ class Link:
                 i = _next_marker(data, i + 1)
                 continue
             frame = data[i : i + frame_len]
+            if budget is not None:
+                over = budget.admit(_msg_id(frame))
+                if over:
+                    st.rx_over_budget += 1
+                    st.by_reason[over] = st.by_reason.get(over, 0) + 1
+                    failing = False
+                    i += frame_len
+                    continue
             msg = self._decode(frame)
             if msg is None:
                 if not failing:
@@ -291,6 +309,18 @@ class Link:
             st.rx_messages += 1
             out.append(msg)
         return out
+
+    def over_budget(self, t_us: int, datagrams: int = 1) -> bool:
+        """Whether the input budget is spent at ``t_us``; if so the ``datagrams`` at hand
+        (the rest of what the host read in this tick: the budget refills only with the next
+        one) are dropped unparsed and counted, which is all a flood may cost."""
+        if not self.budget.spent(t_us):
+            return False
+        st = self.stats
+        st.rx_datagrams += datagrams
+        st.rx_over_budget += datagrams
+        st.by_reason["budget: input"] = st.by_reason.get("budget: input", 0) + datagrams
+        return True
 
     def _decode(self, frame: bytes):
         try:

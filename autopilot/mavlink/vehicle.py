@@ -77,10 +77,13 @@ class MavlinkVehicle(ServiceHandlers):
         self._refused_reported = 0
         self._next_due = 0
         self._next_housekeeping = 0
+        self._last_housekeeping = -HOUSEKEEPING_US
         self._last_hb_wall: dict[int, float] = {}
         self._sent_mission: tuple[int, int, int] | None = None
         self._sent_home = -1
         self._throttle: dict[str, float] = {}
+        self._flood_wall = -1e9  #: wall time of the last flood report
+        self._flood_counts: dict[str, int] = {}  #: rx_over_budget per link at that report
         self._text_id = 0
         self._duplicate_warned = False
         self.t_us = 0
@@ -139,11 +142,16 @@ class MavlinkVehicle(ServiceHandlers):
     def receive(self, link: Link, data: bytes, t_us: int) -> None:
         """Handle one datagram that arrived on ``link``."""
         self.t_us = t_us
-        for msg in link.parse(data):
+        msgs = link.parse(data, t_us)
+        if not msgs:  # garbage, or a flood over budget: nothing to answer
+            return
+        for msg in msgs:
             self._handle(link, msg, t_us)
         self.flush()
-        # whatever it started (a parameter list, an upload, a fold) is served from the next tick
-        self._next_housekeeping = min(self._next_housekeeping, t_us + 1)
+        # whatever it started (a parameter list, an upload, a fold) is served from the next
+        # tick, but the streams keep their pace (HOUSEKEEPING_US) however often one is asked
+        self._next_housekeeping = min(self._next_housekeeping,
+                                      max(t_us + 1, self._last_housekeeping + HOUSEKEEPING_US))
         self._next_due = 0
 
     def tick(self, t_us: int) -> None:
@@ -153,7 +161,7 @@ class MavlinkVehicle(ServiceHandlers):
 
     def wall_heartbeat(self) -> None:
         """Send a heartbeat on every link that has not had one for a wall second (and the
-        news of frames signing refused, at most as often)."""
+        news of frames signing refused and the flood report, at most as often)."""
         now = self.wall_clock()
         for link in self.links:
             if now - self._last_hb_wall.get(id(link), -1e9) >= 1.0:
@@ -164,11 +172,29 @@ class MavlinkVehicle(ServiceHandlers):
             self._throttle["refused"] = now
             self._refused_reported = refused
             self.text(None, refusal_report(self.links), mavlink.MAV_SEVERITY_WARNING)
+        if now - self._flood_wall >= _THROTTLE_S:
+            self._report_flood(now)
         self.flush()
 
     def _signing_changed(self, key: bytes | None) -> None:
         for i, link in enumerate(self.links):
             link.signing = None if key is None else LinkSigning(self.signing, i)
+
+    @property
+    def rx_over_budget(self) -> int:
+        """Frames dropped by the flood budgets of all links, since the start."""
+        return sum(link.stats.rx_over_budget for link in self.links)
+
+    def _report_flood(self, now: float) -> None:
+        """A STATUSTEXT to every link naming the flooded links and what they dropped since
+        the last one (at most one a second)."""
+        counts = {link.name: link.stats.rx_over_budget for link in self.links}
+        new = {name: n - self._flood_counts.get(name, 0) for name, n in counts.items()}
+        flooded = ", ".join(f"{name} {n}" for name, n in new.items() if n > 0)
+        if flooded:
+            self._flood_wall, self._flood_counts = now, counts
+            self.text(None, f"Flood: over budget, dropped {flooded}",
+                      mavlink.MAV_SEVERITY_WARNING)
 
     def flush(self) -> None:
         """Write every link's queued frames."""
@@ -205,6 +231,7 @@ class MavlinkVehicle(ServiceHandlers):
     def _service(self, t_us: int) -> None:
         self.t_us = t_us
         if t_us >= self._next_housekeeping:
+            self._last_housekeeping = t_us
             busy = self.params.streaming() or self.commands.running or self.missions.upload
             self._next_housekeeping = t_us + (HOUSEKEEPING_US if busy else IDLE_HOUSEKEEPING_US)
             self._housekeeping(t_us)

@@ -2,7 +2,9 @@
 
 Sections: ``offline`` (cost of one plant step, one autopilot step, a whole recorded tick, and
 the real-time factor of the paper's scenarios), ``sitl`` (pacing lag, overruns, CPU share and
-the real-time factor with MAVLink on) and ``bus`` (Zenoh publish cost, latency, losses).
+the real-time factor with MAVLink on), ``bus`` (Zenoh publish cost, latency, losses) and
+``flood`` (a hovering ``--speed 1`` vehicle flooded on one link: its speed, lag and drops,
+and the answers a client on the other link still gets).
 Each figure is the median of several repeats in one run; the machine is shared and noisy, so
 compare ratios measured together rather than numbers from different runs.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import sys
 
 import numpy as np
 
@@ -22,6 +25,7 @@ SECTIONS = {
     "offline": ("gcs_scripts.bench.offline", "offline_benchmarks"),
     "sitl": ("gcs_scripts.bench.sitl_process", "sitl_benchmarks"),
     "bus": ("gcs_scripts.bench.state_bus", "bus_benchmarks"),
+    "flood": ("gcs_scripts.bench.flood", "flood_benchmarks"),
 }
 
 
@@ -45,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     unknown = [s for s in wanted if s not in SECTIONS]
     if unknown:
         print(f"morphquad bench: unknown section(s) {', '.join(unknown)} "
-              f"(choose from {', '.join(SECTIONS)})")
+              f"(choose from {', '.join(SECTIONS)})", file=sys.stderr)
         return 2
     np.seterr(all="ignore")
     figures: Figures = {}

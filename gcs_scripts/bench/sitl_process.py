@@ -99,10 +99,14 @@ class _Client:
                     msgs = self.parser.parse_buffer(data) or []
                     self.count += len(msgs)
                     for msg in msgs:
-                        if msg.get_type() == "GLOBAL_POSITION_INT" and msg.relative_alt > 1500:
-                            self.flying = True
+                        self.on_message(msg, s is self.socks[1])
                 s.settimeout(0.0)
             s.settimeout(0.005)
+
+    def on_message(self, msg, api: bool) -> None:  # noqa: ANN001 (a pymavlink message)
+        """A message received (on the API link if ``api``)."""
+        if msg.get_type() == "GLOBAL_POSITION_INT" and msg.relative_alt > 1500:
+            self.flying = True
 
     def fly(self, offboard: bool, until: float) -> None:
         m = self.dialect
@@ -141,6 +145,14 @@ class _Client:
             s.close()
 
 
+def run_summary(sitl: Sitl) -> dict:
+    """The summary a stopped SITL wrote into its status file (RuntimeError if none)."""
+    summary = (sitl.status or {}).get("summary")
+    if summary is None:
+        raise RuntimeError(f"morphquad sitl did not report its run:\n{sitl.output()}")
+    return summary
+
+
 def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
              instance: int = 90) -> RunResult:
     """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client;
@@ -177,9 +189,7 @@ def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
             flyer.join(timeout=5)
         client.close()
         sitl.stop(signal.SIGTERM, 20.0)
-    summary = (sitl.status or {}).get("summary")
-    if summary is None:
-        raise RuntimeError(f"morphquad sitl did not report its run:\n{sitl.output()}")
+    summary = run_summary(sitl)
     return RunResult(summary["sim_s"], summary["wall_s"], summary["real_time_factor"],
                      summary["lag_p50_us"], summary["lag_p99_us"], summary["lag_max_us"],
                      summary["overruns"], cpu, client.flying, client.datagrams)

@@ -145,7 +145,7 @@ def _child(args: argparse.Namespace) -> int:
     ticks = round(args.duration / (TICK_US * 1e-6))
     bus = StateBus(BusOptions(listen=(f"tcp/127.0.0.1:{args.port}",)), sysid=1)
     source = _TimedSource(
-        VehicleSamples(builder, timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0)), ticks
+        VehicleSamples(builder, timing=lambda: (lag_us[0], overruns[0], 0.0, 1.0, 0)), ticks
     )
     cost = np.zeros(ticks, np.int64)
     after = np.zeros(ticks, np.int64)
