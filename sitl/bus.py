@@ -201,9 +201,17 @@ class VehicleSamples:
         return {"state": self.builder.state(t_us)}
 
     def skip(self, t_us: int) -> None:
-        """A tick nobody listens to: the events it had are dropped, not queued forever."""
-        self._events()
+        """A tick nobody listens to: nothing is built, the events it had are dropped (not
+        queued forever), and every sequence number still counts it, so that a subscriber
+        that comes later sees the hole as a gap."""
+        b = self.builder
+        b.skip()
+        events = self._events()
+        if events:
+            b.skip(("event",), len(events))
         self._ticks += 1
+        if self._timing is not None and self._ticks % self._timing_every == 0:
+            b.skip(("timing",))
 
     def records(self, t_us: int) -> dict[str, bytes]:
         b = self.builder
@@ -374,8 +382,9 @@ class StateBus:
         """Publish the samples the source has for the tick that ended at ``t_us``. While no
         subscriber is connected (checked every MATCH_CHECK_TICKS ticks) nothing is built nor
         sent: building the records is most of the bus's cost, and at --speed max it would
-        halve the real-time factor for nobody. Sequence numbers count published samples, so a
-        subscriber that joins later sees no gap."""
+        halve the real-time factor for nobody. Sequence numbers count ticks all the same
+        (``skip``), so a subscriber that was not matched yet sees the samples it missed as a
+        gap, never as a silent hole in time."""
         if self.source is None or self._session is None:
             return
         self._ticks += 1

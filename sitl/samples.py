@@ -63,7 +63,8 @@ class _Record:
 
 
 class SampleBuilder:
-    """Records of one vehicle; sequence numbers count per topic from 0."""
+    """Records of one vehicle; sequence numbers count per topic from 0, every sample made
+    whether built or skipped (``skip``)."""
 
     def __init__(self, plant: Plant, autopilot: Autopilot) -> None:
         self.plant, self.autopilot = plant, autopilot
@@ -85,6 +86,8 @@ class SampleBuilder:
         self._event_tail = packer("event", "kind", "value", "text")
         self._event_at = self._event.offset("kind")
         self._text_len = RECORDS["event"].fields["text"][0].itemsize
+        self._records = {r.topic: r for r in (self._state, self._ref, self._ctl, self._est,
+                                               self._timing, self._event)}
 
     def state(self, t_us: int) -> bytes:
         """The plant's state, stamped ``t_us`` (the time it holds)."""
@@ -124,6 +127,14 @@ class SampleBuilder:
         self._est_f[:] = ap.controller.diag[5:17]
         self._est.stamp(ap.last.t_us)
         return self._est.bytes()
+
+    def skip(self, topics: tuple[str, ...] = ("state", "reference", "control", "estimate"),
+             count: int = 1) -> None:
+        """Count ``count`` samples of ``topics`` that are not built (nobody listens), so that
+        sequence numbers count samples made, and a gap in them is a sample lost."""
+        for topic in topics:
+            rec = self._records[topic]
+            rec.seq = (rec.seq + count) % SEQ_MODULUS
 
     def timing(self, t_us: int, lag_us: int, overruns: int, step_us: float, speed: float,
                over_budget: int = 0) -> bytes:

@@ -264,3 +264,40 @@ def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> N
         assert captured == bytes(offline[topic]), topic
     np.testing.assert_array_equal(run.stream("state")["t_us"], t0 + np.arange(ticks + 1) * 1000)
     assert run.lost_samples("state") == 0
+
+
+def test_seq_counts_every_tick_so_a_late_subscriber_sees_the_hole_as_a_gap() -> None:
+    """Publishing pauses while nobody subscribes, but every sequence number keeps counting
+    the ticks (and the timing samples, and the events): a subscriber that joins late, or one
+    that is not matched yet, finds the samples it missed as a gap in ``seq``."""
+    from sitl.build import mavlink_vehicle
+    from sitl.bus import MATCH_CHECK_TICKS
+
+    port = free_port(tcp=True)
+    sim = mavlink_vehicle()
+    with vehicle_bus(port) as bus:
+        sim.publish_on(bus, lambda: (0, 0, 0.0, 1.0, 0))
+        loop = sim.loop
+        loop.run_until(10 * MATCH_CHECK_TICKS * 1000)  # nobody listens
+        with open_session(client_of(port)) as tool:
+            got: dict[str, list[bytes]] = {"state": [], "timing": [], "control": []}
+            subs = [tool.declare_subscriber(wire.zenoh_key(1, t),
+                                            lambda s, t=t: got[t].append(s.payload.to_bytes()))
+                    for t in got]
+            wait_for(lambda: bus.subscribed, what="the subscriber matched")
+            t_sub = loop.t_us
+            loop.run_until(t_sub + 4 * MATCH_CHECK_TICKS * 1000)
+            bus.flush()
+            wait_for(lambda: len(got["timing"]) >= MATCH_CHECK_TICKS // 10, what="samples")
+            time.sleep(0.3)
+            for s in subs:
+                s.undeclare()
+    state = np.frombuffer(b"".join(got["state"]), dtype=wire.RECORDS["state"])
+    control = np.frombuffer(b"".join(got["control"]), dtype=wire.RECORDS["control"])
+    timing = np.frombuffer(b"".join(got["timing"]), dtype=wire.RECORDS["timing"])
+    assert state.size >= 2 * MATCH_CHECK_TICKS
+    assert int(state["t_us"][0]) > 9 * MATCH_CHECK_TICKS * 1000  # it joined late
+    # the state after tick k is stamped k ms and numbered k, whoever was listening before
+    np.testing.assert_array_equal(state["seq"], state["t_us"] // 1000)
+    np.testing.assert_array_equal(control["seq"], control["t_us"] // 1000)
+    np.testing.assert_array_equal(timing["seq"], timing["t_us"] // 10_000 - 1)
