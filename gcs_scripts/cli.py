@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
+from typing import NoReturn
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -38,8 +40,24 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad command line reported in one line (the usage is --help's)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def subcommand_parser(name: str) -> tuple[argparse.ArgumentParser, ModuleType]:
+    """The parser of ``morphquad NAME`` and the module that runs it."""
+    module_name, text = SUBCOMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = _Parser(prog=f"morphquad {name}", description=text)
+    module.add_arguments(parser)
+    return parser, module
+
+
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="morphquad",
         description="Software-in-the-loop simulator of a foldable quadrotor (X, Y, YI, H, T, O) "
         "with the backstepping + super-twisting autopilot, flown over MAVLink.",
@@ -59,10 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     name = argv[0]
     if name not in SUBCOMMANDS:
         top.error(f"unknown command {name!r} (choose from {', '.join(SUBCOMMANDS)})")
-    module_name, text = SUBCOMMANDS[name]
-    module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"morphquad {name}", description=text)
-    module.add_arguments(parser)
+    parser, module = subcommand_parser(name)
     args = parser.parse_args(argv[1:])
     try:
         return int(module.run(args) or 0)

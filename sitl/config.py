@@ -180,6 +180,10 @@ def load_config(path: str | Path | None = None) -> SimConfig:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ValueError(f"parameter file {path} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"parameter file {path} is not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ValueError(f"parameter file {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"parameter file {path} is not valid TOML: {exc}") from None
     try:

@@ -47,8 +47,8 @@ def _print(section: str, rows: list[Row]) -> None:
 def run(args: argparse.Namespace) -> int:
     wanted = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = [s for s in wanted if s not in SECTIONS]
-    if unknown:
-        print(f"morphquad bench: unknown section(s) {', '.join(unknown)} "
+    if unknown or not wanted:
+        print(f"morphquad bench: unknown section(s) {', '.join(unknown) or '(none given)'} "
               f"(choose from {', '.join(SECTIONS)})", file=sys.stderr)
         return 2
     np.seterr(all="ignore")

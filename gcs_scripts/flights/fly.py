@@ -285,6 +285,10 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if not 0 < args.timeout < math.inf:
+        print(f"morphquad fly: --timeout must be a number of seconds > 0, got {args.timeout}",
+              file=sys.stderr)
+        return 2
     try:
         if args.scenario == COMPARE:
             return _compare(args)

@@ -52,8 +52,13 @@ def run(args: argparse.Namespace) -> int:
     if target is None:
         sys.stdout.write(actions_json())
         return 0
-    target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(actions_json())
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(actions_json())
+    except OSError as exc:
+        print(f"morphquad qgc-actions: cannot write {target}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 1
     print(f"wrote {target}; in QGroundControl pick it under Application Settings > "
           "Fly View > MAVLink Actions", file=sys.stderr)
     return 0

@@ -25,6 +25,7 @@ from typing import Any
 from pymavlink import mavutil
 
 from gcs_scripts.link import GCS_COMPONENT, GCS_SYSTEM
+from gcs_scripts.link.mavconn import open_mavlink
 
 _TIME = struct.Struct(">Q")
 _LINK_BITS = ~3
@@ -145,12 +146,9 @@ class MavlinkRecorder:
     ) -> None:
         self.address = address
         self.heartbeat = heartbeat
-        try:
-            self.conn = mavutil.mavlink_connection(
-                address, source_system=source_system, source_component=source_component
-            )
-        except Exception as exc:  # pymavlink raises bare OSError/ValueError/... per transport
-            raise OSError(f"cannot open MAVLink connection {address!r}: {exc}") from None
+        self.conn = open_mavlink(
+            address, source_system=source_system, source_component=source_component
+        )
         self.tlog = TlogWriter(tlog_path)
         self.tap = TlogTap(self.conn, self.tlog)
         self._stop = threading.Event()

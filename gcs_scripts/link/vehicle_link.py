@@ -24,6 +24,7 @@ from autopilot.wire import (
     px4_mode_parts,
 )
 from gcs_scripts.link import GCS_COMPONENT, GCS_SYSTEM
+from gcs_scripts.link.mavconn import MavlinkOpenError, open_mavlink
 
 M = mavutil.mavlink
 #: SYS_STATUS bits a PX4 vehicle reports healthy when it may arm.
@@ -39,8 +40,11 @@ class VehicleLink:
     """One pymavlink connection to one vehicle (system id learnt from its heartbeat)."""
 
     def __init__(self, address: str, source_system: int = GCS_SYSTEM) -> None:
-        self.conn = mavutil.mavlink_connection(address, source_system=source_system,
-                                               source_component=GCS_COMPONENT)
+        try:
+            self.conn = open_mavlink(address, source_system=source_system,
+                                     source_component=GCS_COMPONENT)
+        except MavlinkOpenError as exc:
+            raise FlightError(str(exc)) from None
         self.sysid = 0
         self.time_boot_ms = 0  #: the vehicle's simulation time, from its telemetry
         self.last: dict[str, object] = {}  #: the latest message of each type

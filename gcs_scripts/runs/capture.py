@@ -25,6 +25,7 @@ import argparse
 import array
 import collections
 import json
+import math
 import signal
 import sys
 import threading
@@ -240,6 +241,9 @@ class Capture:
                     self.mavlink, self.out / TLOG_NAME, heartbeat=self.mavlink_heartbeat
                 ).start()
             except OSError as exc:
+                # nothing was recorded: leave no half-made run directory blocking --out
+                self._writer.discard()
+                self._writer = None
                 raise CaptureError(str(exc)) from None
         elif self.mavlink_connection is not None:
             self._tlog = TlogWriter(self.out / TLOG_NAME)
@@ -488,9 +492,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"morphquad capture: --sysid must be 1..{highest}, got {args.sysid}",
               file=sys.stderr)
         return 2
-    if args.duration is not None and not args.duration > 0:
-        print("morphquad capture: --duration must be > 0", file=sys.stderr)
-        return 2
+    for name, value in (("--duration", args.duration), ("--schema-timeout", args.schema_timeout)):
+        if value is not None and not 0 < value < math.inf:
+            print(f"morphquad capture: {name} must be a number of seconds > 0, got {value}",
+                  file=sys.stderr)
+            return 2
     try:
         options = options_from_args(args, args.sysid)
     except BusError as exc:

@@ -49,6 +49,8 @@ def _read_json(path: Path, what: str) -> Any:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise RunDirError(f"{path.parent}: no {path.name} ({what} missing)") from None
+    except UnicodeDecodeError as exc:
+        raise RunDirError(f"{path}: {what} is not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise RunDirError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
     try:
@@ -281,6 +283,9 @@ class RunWriter:
             p.stat().st_size for p in (self.path / STREAMS_DIR).glob("*.bin")
         ):
             raise RunDirError(f"{self.path}: already holds a run; choose a new directory")
+        #: the directories this writer made, deepest first (``discard`` removes them)
+        self._made = [d for d in (self.path / STREAMS_DIR, self.path, *self.path.parents)
+                      if not d.exists()]
         (self.path / STREAMS_DIR).mkdir(parents=True, exist_ok=True)
         self._created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
         schema = wire.schema() if schema is None else schema
@@ -372,6 +377,20 @@ class RunWriter:
             for f in self._files.values():
                 f.close()
             self.closed = True
+
+    def discard(self) -> None:
+        """Undo the directory of a run that failed to start: close and remove the files this
+        writer made (streams, schema, manifest) and the directories it created if empty, so
+        that the same ``--out`` can be used again."""
+        self.abort()
+        for p in (*(stream_path(self.path, t) for t in self._dtype), self.path / SCHEMA_NAME,
+                  self.path / MANIFEST_NAME):
+            p.unlink(missing_ok=True)
+        for d in self._made:
+            try:
+                d.rmdir()
+            except OSError:  # not empty (someone else's files) or gone: leave it
+                break
 
     def __enter__(self) -> RunWriter:
         return self
