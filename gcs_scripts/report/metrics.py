@@ -97,5 +97,7 @@ def write_metrics(run: Run, path: str | os.PathLike | None = None) -> dict[str, 
     """Compute the metrics and write them to ``path`` (default: ``metrics.json`` in the run
     directory), atomically; non-finite values (a crashed run) are written as null."""
     metrics = compute_metrics(run)
+    if run.incomplete:
+        metrics["incomplete"] = run.incomplete  # type: ignore[assignment]
     write_json_atomic(Path(path) if path is not None else run.path / METRICS_NAME, metrics)
     return metrics

@@ -73,6 +73,8 @@ def summary(run: Run, metrics: dict, figure_count: int) -> str:
     lost = {t: n for t in ("state", "reference", "control") if (n := run.lost_samples(t))}
     if lost:
         lines.append("lost       " + ", ".join(f"{t} {n}" for t, n in lost.items()))
+    if run.incomplete:
+        lines.append(f"INCOMPLETE {run.incomplete}")
     lines.append(f"wrote      {run.path / METRICS_NAME}"
                  + (f" and {figure_count} figures in {run.path / FIGURES_DIR}"
                     if figure_count else ""))
@@ -120,6 +122,8 @@ def _report(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     run = open_run(args.dir)
+    if run.incomplete:
+        warnings.warn(f"{run.path}: {run.incomplete}", stacklevel=1)
     metrics = write_metrics(run)
     figure_count = 0
     others = [open_run(d) for d in args.compare]

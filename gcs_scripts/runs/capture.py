@@ -53,6 +53,10 @@ from gcs_scripts.runs.stream_tally import SequenceTally
 from sitl.bus import BusError
 
 TLOG_NAME = "telemetry.tlog"
+#: What a capture does when its vehicle falls silent.
+ON_SILENCE = ("stop", "warn")
+#: The command's default silence [s]: a running vehicle sends a sample every millisecond.
+SILENCE_S = 5.0
 #: How often the writer thread takes what arrived and appends it to the streams.
 DRAIN_INTERVAL_S = 0.1
 
@@ -129,6 +133,8 @@ class Capture:
         progress_interval_s: float = 1.0,
         track_arrivals: Iterable[str] = (),
         ulog: bool = True,
+        silence_s: float | None = None,
+        on_silence: str = "stop",
     ) -> None:
         if mavlink and mavlink_connection is not None:
             raise ValueError("give either mavlink (an address) or mavlink_connection, not both")
@@ -147,6 +153,18 @@ class Capture:
         self._progress_dirty = False
         self.track_arrivals = frozenset(track_arrivals)
         self.ulog = ulog
+        if on_silence not in ON_SILENCE:
+            raise ValueError(f"on_silence must be one of {', '.join(ON_SILENCE)}")
+        #: No sample and no MAVLink packet for this long [wall s] is a silent vehicle (None:
+        #: never): ``on_silence`` "stop" ends the capture (``silent`` is then True), "warn"
+        #: prints a warning and keeps recording. Each silence is listed in the manifest.
+        self.silence_s = silence_s
+        self.on_silence = on_silence
+        self.silent = False
+        self.silences: list[dict[str, float]] = []
+        self._heard = 0.0  #: wall time [monotonic] of the last sample or MAVLink packet
+        self._heard_mav = -1
+        self._in_silence = False
         #: The final manifest, once stopped.
         self.manifest: dict[str, Any] | None = None
         #: For the topics in ``track_arrivals``: per payload, the sequence number of its last
@@ -309,9 +327,11 @@ class Capture:
 
     def _write_loop(self) -> None:
         next_progress = time.monotonic() + self.progress_interval_s
+        self._heard = time.monotonic()
         try:
             while not self._stop.wait(DRAIN_INTERVAL_S):
                 self._drain()
+                self._check_silence()
                 if self.progress is not None and time.monotonic() >= next_progress:
                     next_progress += self.progress_interval_s
                     self._print_progress()
@@ -321,8 +341,39 @@ class Capture:
         except BaseException as exc:  # keep the thread's failure for stop() to report
             self._writer_error = exc
 
+    def _check_silence(self) -> None:
+        """Note what arrived; a silence of ``silence_s`` stops or warns, once per silence
+        (each listed with when it began and how long it lasted, in wall seconds)."""
+        now = time.monotonic()
+        mav = self._mavlink_counts()
+        received = mav["received"] if mav else 0
+        if received != self._heard_mav:
+            self._heard_mav, self._heard = received, now
+        quiet = now - self._heard
+        ongoing = self.silences[-1] if self.silences and self._in_silence else None
+        if self.silence_s is None or quiet < self.silence_s:
+            self._in_silence = False
+            return
+        if ongoing is not None:
+            ongoing["for_s"] = round(quiet, 3)
+            return
+        self._in_silence = True
+        self.silences.append({"at_s": round(self._heard - self._t0, 3), "for_s": round(quiet, 3)})
+        what = f"vehicle {self.sysid} silent for {self.silence_s:g} s (no sample, no MAVLink)"
+        if self.progress is not None:
+            ending = "stopping" if self.on_silence == "stop" else "still recording"
+            self.progress.write(f"{chr(10) if self._progress_dirty else ''}capture: WARNING "
+                                f"{what}; {ending}\n")
+            self._progress_dirty = False
+            self.progress.flush()
+        if self.on_silence == "stop":
+            self.silent = True
+            self._stop.set()
+
     def _drain(self) -> None:
         inbox = self._inbox
+        if inbox:
+            self._heard = time.monotonic()
         batches: dict[str, list[bytes]] = collections.defaultdict(list)
         timed: dict[str, list[int]] = collections.defaultdict(list)
         prefix, n_prefix = self._prefix, len(self._prefix)
@@ -405,6 +456,7 @@ class Capture:
                 "streams": {t: tally.as_dict() for t, tally in self.tallies.items()},
                 "unknown_topics": dict(self.unknown),
                 "malformed_payloads": dict(self.malformed),
+                "silences": self.silences,
             },
             "lost_samples": self.lost_samples,
             "lost_total": sum(self.lost_samples.values()),
@@ -420,6 +472,9 @@ class Capture:
         n = state.samples if state else 0
         lost = sum(self.lost_samples.values())
         line = f"capture {elapsed:7.1f} s  state {n} ({n / max(elapsed, 1e-9):.0f}/s)  lost {lost}"
+        quiet = time.monotonic() - self._heard
+        if quiet >= 2 * DRAIN_INTERVAL_S + 1.0:
+            line += f"  SILENT {quiet:.0f} s"
         mav = self._mavlink_counts()
         if mav is not None:
             line += f"  mavlink in {mav['received']} out {mav['sent']}"
@@ -480,6 +535,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="how long to wait for the vehicle to answer (default 10)",
     )
+    parser.add_argument(
+        "--silence",
+        type=float,
+        default=SILENCE_S,
+        metavar="S",
+        help="the vehicle is silent after S seconds with no sample and no MAVLink packet "
+        f"(default {SILENCE_S:g}; 0: never)",
+    )
+    parser.add_argument(
+        "--on-silence",
+        choices=ON_SILENCE,
+        default="stop",
+        help="when it is silent: stop the capture (default; exit status 1) or warn and "
+        "keep recording",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     parser.add_argument("--no-ulog", action="store_true",
                         help=f"do not write {ULOG_NAME}, the PX4 log of the capture")
@@ -492,7 +562,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"morphquad capture: --sysid must be 1..{highest}, got {args.sysid}",
               file=sys.stderr)
         return 2
-    for name, value in (("--duration", args.duration), ("--schema-timeout", args.schema_timeout)):
+    for name, value in (("--duration", args.duration), ("--schema-timeout", args.schema_timeout),
+                        ("--silence", args.silence or None)):
         if value is not None and not 0 < value < math.inf:
             print(f"morphquad capture: {name} must be a number of seconds > 0, got {value}",
                   file=sys.stderr)
@@ -511,6 +582,8 @@ def run(args: argparse.Namespace) -> int:
         schema_timeout_s=args.schema_timeout,
         progress=None if args.quiet else sys.stderr,
         ulog=not args.no_ulog,
+        silence_s=args.silence or None,
+        on_silence=args.on_silence,
     )
     reason = ["duration" if args.duration else "stopped"]
 
@@ -535,10 +608,16 @@ def run(args: argparse.Namespace) -> int:
         except BaseException:  # whatever happens while waiting, close the session, keep the run
             cap.stop("error")
             raise
+        if cap.silent:
+            reason[0] = "vehicle silent"
         try:
             cap.stop(reason[0])
         except CaptureError as exc:
             print(f"morphquad capture: {exc}", file=sys.stderr)
+            return 1
+        if cap.silent:
+            print(f"morphquad capture: vehicle {args.sysid} fell silent (no sample, no MAVLink "
+                  f"for {args.silence:g} s); stopped, the run is in {args.out}", file=sys.stderr)
             return 1
         return 0
     finally:

@@ -154,6 +154,36 @@ class Run:
             raise RunDirError(f"{self.path}: topic {topic!r} has no field {name!r} in its schema")
         return records[name]
 
+    @property
+    def incomplete(self) -> str:
+        """'' for a finished run; else what is known of one whose writer never finished (a
+        capture killed outright leaves ``complete: false`` and ``status: running``): the
+        samples on disk, the simulated time they span, the samples missing by ``seq``."""
+        m = self.manifest
+        status = (m.get("capture") or {}).get("status") if isinstance(m.get("capture"),
+                                                                         dict) else None
+        if m.get("complete", True) is not False and status != "running":
+            return ""
+        known = []
+        for topic in ("state", *(t for t in self.dtypes if t != "state")):
+            try:
+                records = self.stream(topic) if topic in self.dtypes else None
+            except RunDirError:
+                continue
+            if records is None or not records.size:
+                continue
+            if topic == "state":
+                t = records["t_us"]
+                known.append(f"state {records.size} samples, t {t[0] / 1e6:.3f}.."
+                             f"{t[-1] / 1e6:.3f} s, {self.lost_samples('state')} lost")
+            else:
+                known.append(f"{topic} {records.size}")
+        started = (m.get("capture") or {}).get("started") if status else m.get("created")
+        what = f"status {status!r}" if status else "complete: false"
+        return (f"incomplete run ({what}: its writer never finished, killed?"
+                + (f"; started {started}" if started else "") + "); on disk: "
+                + (", ".join(known) or "no samples"))
+
     def lost_samples(self, topic: str) -> int:
         """Samples missing from a stream, from the gaps of its sequence numbers."""
         seq = self.stream(topic)["seq"].astype(np.int64)
