@@ -390,7 +390,12 @@ class StateBus:
         self._ticks += 1
         if self._ticks >= MATCH_CHECK_TICKS:
             self._ticks = 0
-            self._listened = any(p.matching_status.matching for p in self._publishers.values())
+            listened = any(p.matching_status.matching for p in self._publishers.values())
+            if self._listened and not listened:
+                # what is still pending goes now (to nobody), not as stale records at the
+                # head of the next subscriber's stream
+                self._flush_with(self._publishers)
+            self._listened = listened
         if self._listened:
             self.publish(self.source.records(t_us))
         else:
