@@ -266,6 +266,7 @@ def test_sitl_loop_at_full_speed_is_captured_whole_and_byte_exact(tmp_path) -> N
     assert run.lost_samples("state") == 0
 
 
+@pytest.mark.slow
 def test_seq_counts_every_tick_so_a_late_subscriber_sees_the_hole_as_a_gap() -> None:
     """Publishing pauses while nobody subscribes, but every sequence number keeps counting
     the ticks (and the timing samples, and the events): a subscriber that joins late, or one

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from _bus_helpers import PacedPublisher, SyntheticSamples, client_of, vehicle_bus, wait_for
 from _sitl_process import ROOT, sitl
 
@@ -34,6 +35,7 @@ def _stop(p: subprocess.Popen) -> None:
         p.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_a_silent_vehicle_ends_the_capture_and_a_killed_capture_is_reported_incomplete(
         tmp_path: Path) -> None:
     zport = free_port(tcp=True)
@@ -78,6 +80,7 @@ def test_a_silent_vehicle_ends_the_capture_and_a_killed_capture_is_reported_inco
     assert not open_run(silent_out).incomplete
 
 
+@pytest.mark.slow
 def test_warn_keeps_recording_through_a_silence_and_lists_it(tmp_path: Path) -> None:
     port = free_port(tcp=True)
     progress = io.StringIO()

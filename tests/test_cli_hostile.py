@@ -18,6 +18,8 @@ import os
 import signal
 from pathlib import Path
 
+import pytest
+
 from gcs_scripts import cli
 from gcs_scripts.link.ports import free_port
 
@@ -192,6 +194,7 @@ def _run(argv: list[str]) -> tuple[int, str]:
     return code, err.getvalue()
 
 
+@pytest.mark.slow
 def test_every_command_answers_hostile_input_with_one_clear_line(tmp_path: Path) -> None:
     cwd = os.getcwd()
     os.chdir(tmp_path)  # nothing a case writes lands in the tree
@@ -252,6 +255,7 @@ def test_report_of_a_non_utf8_manifest_is_one_line(tmp_path: Path) -> None:
                           "UTF-8 text (byte 10)"
 
 
+@pytest.mark.slow
 def test_a_capture_whose_mavlink_fails_leaves_no_run_directory(tmp_path: Path) -> None:
     """The run directory is made once the vehicle's schema is there; a --mavlink that then
     fails to open removes it again, so the same --out works at once."""

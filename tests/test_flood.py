@@ -12,6 +12,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from _sitl_process import sitl
 
 os.environ["MAVLINK20"] = "1"
@@ -106,6 +107,7 @@ def test_a_flooded_link_is_bounded_and_counted_while_another_link_is_answered() 
         assert 1 <= len(texts) <= 2 and "gcs" in texts[0] and "api" not in texts[0], texts
 
 
+@pytest.mark.slow
 def test_a_flood_of_a_real_process_is_counted_and_the_other_link_still_answered() -> None:
     zport = free_port(tcp=True)
     with sitl("--zenoh-listen", f"tcp/127.0.0.1:{zport}", speed="1", zenoh=True) as v:
