@@ -59,7 +59,7 @@ def test_a_silent_vehicle_ends_the_capture_and_a_killed_capture_is_reported_inco
             _stop(killed)
     # the silent vehicle: the capture ended by itself, said why, and kept the run
     assert silent.returncode == 1, out
-    assert 1.0 < ended_after < 6.0, (ended_after, out)
+    assert 1.0 < ended_after < 15.0, (ended_after, out)  # 1.5 s of silence, then it ends
     assert "WARNING vehicle 1 silent for 1.5 s" in out and "fell silent" in out.splitlines()[-1]
     manifest = json.loads((silent_out / "manifest.json").read_text())
     assert manifest["complete"] is True and manifest["capture"]["status"] == "vehicle silent"

@@ -211,11 +211,13 @@ def test_fuzzed_sitl_survives_keeps_flying_and_answers() -> None:
     out = s.output()
     assert code == 0, out
     assert "Traceback" not in out, out
-    m = re.search(r"MAVLink in (\d+) messages, dropped (\d+)", out)
+    m = re.search(r"MAVLink in (\d+) messages, dropped (\d+),.* (\d+) over the flood budget",
+                  out)
     assert m is not None
-    received, dropped = int(m.group(1)), int(m.group(2))
+    received, dropped, over = int(m.group(1)), int(m.group(2)), int(m.group(3))
     # every malformed datagram that reached the vehicle is dropped and counted (once per run
     # of bad bytes; a changed frame can hold a second bad header), every valid frame is a
-    # message (the answers afterwards add a few)
-    assert dropped >= MALFORMED - lost_malformed, (dropped, lost_malformed)
-    assert received >= valid_frames - 3 * lost_valid, (received, valid_frames, lost_valid)
+    # message or counted over the flood budget (the answers afterwards add a few)
+    assert dropped + over >= MALFORMED - lost_malformed, (dropped, over, lost_malformed)
+    assert received + over >= valid_frames - 3 * lost_valid, (received, over, valid_frames,
+                                                              lost_valid)
