@@ -5,7 +5,8 @@ stderr naming itself, no traceback, and a non-zero exit.
 
 Each case changes one option of a baseline command line that cannot start anything lasting
 (no vehicle answers on the ports and endpoints it names, its timeouts are short), so an
-option whose hostile value were silently accepted fails fast too. The cases run in process
+option whose hostile value were silently accepted ends fast too (and, where the baseline
+fails, fails). The cases run in process
 through ``gcs_scripts.cli.main`` under a wall-clock alarm.
 """
 
@@ -95,6 +96,10 @@ def _baseline(name: str, tmp: Path) -> list[str]:
         "router": ["--listen", "no-such-endpoint"],
         "qgc-actions": ["--out", str(tmp)],  # a directory: cannot be written
         "swarm": ["--count", "0"],
+        "view": ["--sysid", "1", "--no-spawn-viewer", "--save", str(tmp / "view.rrd"),
+                 "--zenoh-connect", zenoh,
+                 "--schema-timeout", "0.3", "--duration", "0.5", "--quiet"],
+        "export": [str(tmp / "no-such-run"), "--out", str(tmp / "export-out")],
     }.get(name, [])
 
 
@@ -209,6 +214,10 @@ def test_every_command_answers_hostile_input_with_one_clear_line(tmp_path: Path)
                 failures.append(f"{name} {what} ({label}): raised {type(exc).__name__}: {exc}")
                 continue
             lines = [ln for ln in err.splitlines() if ln.strip()]
+            if what == "baseline":  # may succeed (a view with nobody to view): no traceback
+                if "Traceback" in err:
+                    failures.append(f"{name} baseline: {lines[-3:]!r}")
+                continue
             # one clear line: the last, naming the command (progress may come before it)
             if "Traceback" in err or code == 0 or not lines \
                     or not lines[-1].lstrip().startswith(f"morphquad {name}"):

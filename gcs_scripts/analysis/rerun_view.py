@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
 import signal
 import socket
 import subprocess
@@ -253,8 +254,10 @@ def _check(args: argparse.Namespace) -> str | None:
     highest = wire.sysid_of_instance(wire.MAX_INSTANCE)
     if any(not 1 <= n <= highest for n in args.sysid or ()):
         return f"--sysid must be 1..{highest}"
-    if args.duration is not None and not args.duration > 0:
-        return "--duration must be > 0"
+    if args.duration is not None and not 0 < args.duration < math.inf:
+        return "--duration must be a number of seconds > 0"
+    if not 0 < args.schema_timeout < math.inf:
+        return "--schema-timeout must be a number of seconds > 0"
     if args.no_spawn_viewer and not args.save:
         return "--no-spawn-viewer needs --save FILE.rrd (else nothing would see the view)"
     if args.save and Path(args.save).suffix != ".rrd":
