@@ -11,10 +11,12 @@ of twenty floats in about three (measured), and these run every tick.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numba import njit
+
+from autopilot.ranges import Range, check_fields
 
 # Index of each field in Airframe.packed(); the order is the dataclass's field order.
 A, D, M_BODY, M_SERVO, M_ARM, M_MOTOR, H_BODY, H_MOTOR = range(8)
@@ -30,11 +32,37 @@ ARM_ZERO = np.array([-0.5 * math.pi, 0.0, 0.5 * math.pi, math.pi])
 _CORNER = np.array([[0.5, -0.5], [0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5]])
 
 
+#: The physical range of every Airframe field (a small to large multirotor of this kind).
+AIRFRAME_RANGES: dict[str, Range] = {
+    "a": Range(0.02, 1.0, "m"),
+    "d": Range(0.05, 2.0, "m"),
+    "m_body": Range(0.05, 50.0, "kg"),
+    "m_servo": Range(0.0, 5.0, "kg"),
+    "m_arm": Range(0.0, 5.0, "kg"),
+    "m_motor": Range(0.0, 5.0, "kg"),
+    "h_body": Range(0.0, 1.0, "m"),
+    "h_motor": Range(-0.5, 0.5, "m"),
+    "b": Range(1e-8, 1e-2, "N s^2/rad^2"),
+    "k_d": Range(1e-10, 1e-3, "N m s^2/rad^2"),
+    "j_r": Range(0.0, 1e-2, "kg m^2"),
+    "k_df_x": Range(0.0, 1.0, "N s/m"),
+    "k_df_y": Range(0.0, 1.0, "N s/m"),
+    "k_df_z": Range(0.0, 1.0, "N s/m"),
+    "k_af_x": Range(0.0, 1e-2, "N m s^2/rad^2"),
+    "k_af_y": Range(0.0, 1e-2, "N m s^2/rad^2"),
+    "k_af_z": Range(0.0, 1e-2, "N m s^2/rad^2"),
+    "g": Range(0.1, 30.0, "m/s^2"),
+    "omega_min": Range(0.0, 5000.0, "rad/s"),
+    "omega_max": Range(1.0, 5000.0, "rad/s"),
+}
+
+
 @dataclass(frozen=True)
 class Airframe:
     """Geometry, mass split and aerodynamic coefficients of the foldable quadrotor (SI units).
 
-    Defaults: Table 2 of the paper and the assumptions of model-spec §3.1 and §7.
+    Defaults: Table 2 of the paper and the assumptions of model-spec §3.1 and §7; each field's
+    physical range is in AIRFRAME_RANGES.
     """
 
     a: float = 0.075  #: side of the square central body, servo joints at its corners [m]
@@ -59,15 +87,7 @@ class Airframe:
     omega_max: float = 500.0  #: highest rotor speed [rad/s]
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"airframe.{f.name} must be a finite number, got {value!r}")
-            if f.name != "h_motor" and value < 0:
-                raise ValueError(f"airframe.{f.name} must not be negative, got {value}")
-        for name in ("a", "d", "m_body", "b", "k_d", "g", "omega_max"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"airframe.{name} must be > 0, got {getattr(self, name)}")
+        check_fields("airframe", self, AIRFRAME_RANGES)
         if self.omega_min >= self.omega_max:
             raise ValueError("airframe.omega_min must be below airframe.omega_max")
 

@@ -2,7 +2,9 @@
 
 The defaults are Table 2 of the paper and the assumptions of model-spec §3, §6-§8 (the file
 ``sitl/default.toml`` shows them all with their sources). A TOML file overrides any subset;
-unknown keys and invalid values are refused with a message naming the field.
+unknown keys and invalid values are refused with a message naming the field; every number has
+a physical range (``AIRFRAME_RANGES`` and the ``*_RANGES`` below), and a value outside it is
+refused with the field, the value and the range.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.airframe import Airframe
+from autopilot.ranges import Range, check_fields, check_number
 from autopilot.wire import CONFIG_BY_NAME
 
 DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
@@ -23,9 +26,26 @@ DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
 DEFAULT_TOML = Path(__file__).with_name("default.toml")
 
 
-def _finite(section: str, name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{section}.{name} must be a finite number, got {value!r}")
+#: Physical ranges of the world's sections (the airframe's are ``AIRFRAME_RANGES``).
+#: A rotor lag below 1 ms would be stiffer than the 1 ms RK4 step can integrate.
+ACTUATOR_RANGES = {
+    "motor_tau": Range(0.0, 1.0, "s"),
+    "servo_gain": Range(0.01, 100.0, "rad/(V s)"),
+    "servo_tau": Range(0.001, 1.0, "s"),
+    "servo_v_max": Range(0.1, 48.0, "V"),
+}
+MOTOR_TAU_MIN = 0.001  #: smallest rotor lag other than 0 (algebraic) [s]
+DISTURBANCE_RANGES = {
+    "amplitude": Range(-50.0, 50.0, "m/s^2 (d1) or rad/s^2 (d2)"),
+    "omega": Range(0.0, 100.0, "rad/s"),
+    "omega_max": Range(0.05, 100.0, "rad/s"),
+}
+INITIAL_RANGES = {
+    "velocity": Range(-50.0, 50.0, "m/s"),
+    "yaw": Range(-2.0 * math.pi, 2.0 * math.pi, "rad"),
+}
+#: Horizontal start within this distance of the origin, height up to INITIAL_Z_MAX [m].
+INITIAL_XY_MAX, INITIAL_Z_MAX = 10_000.0, 1_000.0
 
 
 @dataclass(frozen=True)
@@ -36,13 +56,10 @@ class Actuators:
     servo_v_max: float = 6.0  #: drive voltage limit of the servo amplifier [V]
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            _finite("actuators", f.name, getattr(self, f.name))
-        if self.motor_tau < 0:
-            raise ValueError("actuators.motor_tau must not be negative")
-        for name in ("servo_gain", "servo_tau", "servo_v_max"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"actuators.{name} must be > 0")
+        check_fields("actuators", self, ACTUATOR_RANGES)
+        if 0.0 < self.motor_tau < MOTOR_TAU_MIN:
+            raise ValueError(f"actuators.motor_tau = {self.motor_tau:g} is outside its physical "
+                             f"range: 0 (algebraic) or [{MOTOR_TAU_MIN:g}, 1] s")
 
 
 @dataclass(frozen=True)
@@ -63,10 +80,7 @@ class Disturbance:
             )
         if len(self.amplitude) != 3:
             raise ValueError("disturbance amplitude must have three components")
-        for a in self.amplitude:
-            _finite("disturbance", "amplitude", a)
-        for name in ("omega", "omega_max"):
-            _finite("disturbance", name, getattr(self, name))
+        check_fields("disturbance", self, DISTURBANCE_RANGES)
         if not isinstance(self.components, int) or not 1 <= self.components <= 50:
             raise ValueError("disturbance components must be an integer in [1, 50]")
 
@@ -99,8 +113,8 @@ class Initial:
             if len(vec) != 3:
                 raise ValueError(f"initial.{name} must have three components")
             for v in vec:
-                _finite("initial", name, v)
-        _finite("initial", "yaw", self.yaw)
+                check_number("initial", name, v)
+        check_fields("initial", self, INITIAL_RANGES)
         if self.configuration not in CONFIG_BY_NAME:
             raise ValueError(
                 f"initial.configuration {self.configuration!r} unknown "
@@ -108,6 +122,11 @@ class Initial:
             )
         if self.position[2] < 0:
             raise ValueError("initial.position z must not be below the ground (z >= 0)")
+        x, y, z = self.position
+        if math.hypot(x, y) > INITIAL_XY_MAX or z > INITIAL_Z_MAX:
+            raise ValueError(f"initial.position {list(self.position)} is outside its physical "
+                             f"range (within {INITIAL_XY_MAX:g} m of the origin, z up to "
+                             f"{INITIAL_Z_MAX:g} m)")
 
 
 @dataclass(frozen=True)
