@@ -16,6 +16,8 @@ numba 0.68).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -29,8 +31,9 @@ GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1.
 MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_LEN = 0, 4, 7, 16, 28, 44, 60
-# The output block: U, rotor speed commands, saturation flags, grounded.
-OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_LEN = 0, 4, 8, 9, 10
+# The output block: U, rotor speed commands, saturation flags, grounded, and the numerical
+# fault of this tick (0: none, else 1 + the index of the first non-finite output).
+OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_FAULT, OUT_LEN = 0, 4, 8, 9, 10, 11
 
 
 @njit(cache=True)
@@ -71,10 +74,17 @@ def finish(
     armed: bool, af: np.ndarray, model: np.ndarray, out: np.ndarray, servo: np.ndarray,
     cmd: np.ndarray,
 ) -> None:
-    """Mix U (when armed) to rotor speeds and write the actuator commands."""
+    """Mix U (when armed) to rotor speeds and write the actuator commands. A non-finite U or
+    rotor speed never reaches the motors: the outputs are zeroed and OUT_FAULT says which."""
     if armed:
         out[OUT_SAT] = allocate(model[MD_MINV:MD_LEN].reshape((4, 4)), out[OUT_U:OUT_OMEGA], af,
                                 out[OUT_OMEGA:OUT_SAT])
+        for i in range(OUT_SAT):
+            if not math.isfinite(out[i]):
+                out[OUT_FAULT] = i + 1.0
+                for k in range(OUT_SAT + 1):
+                    out[k] = 0.0
+                break
     write_commands(out, servo, cmd)
 
 

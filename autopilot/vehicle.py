@@ -13,7 +13,7 @@ import numpy as np
 
 from autopilot.airframe import Airframe
 from autopilot.controllers import Controller, controller_names, controller_specs, make_controller
-from autopilot.events import INFO, Event, EventHub
+from autopilot.events import CRITICAL, INFO, Event, EventHub
 from autopilot.guidance import Guidance, HoldHere
 from autopilot.io import CMD_LEN, SensorInput
 from autopilot.morphing import FoldState, MorphingManager
@@ -23,6 +23,7 @@ from autopilot.onboard import (
     MD_LEN,
     MD_R,
     MD_SIGMA,
+    OUT_FAULT,
     OUT_GROUNDED,
     OUT_LEN,
     OUT_OMEGA,
@@ -33,7 +34,7 @@ from autopilot.onboard import (
 )
 from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
 from autopilot.reference import REF_LEN
-from autopilot.wire import CONFIG_BY_NAME, EVENT_ARMING
+from autopilot.wire import CONFIG_BY_NAME, EVENT_ARMING, EVENT_NUMERICAL, NUMERICAL_CONTROLLER
 
 
 def onboard_specs() -> tuple[ParamSpec, ...]:
@@ -182,4 +183,20 @@ class Autopilot:
                 ctl.compute(dt, sensors, rec.ref, self._J, float(w[0] - w[1] + w[2] - w[3]),
                             grounded, rec.u)
                 finish(True, self._af, self._model, self._out, morphing.servo, self._cmd)
+        if self._out[OUT_FAULT]:
+            self._numerical_fault(t_us)
         return self._cmd
+
+    def _numerical_fault(self, t_us: int) -> None:
+        """The controller's output was not a number: the motors stay off (the kernel zeroed
+        them), the vehicle disarms and says why, once."""
+        i = int(self._out[OUT_FAULT]) - 1
+        self._out[OUT_FAULT] = 0.0
+        what = f"U{i + 1}" if i < OUT_OMEGA else f"rotor {i - OUT_OMEGA + 1} speed"
+        self.emit(EVENT_NUMERICAL, NUMERICAL_CONTROLLER,
+                  f"Numerical failure t={t_us * 1e-6:.3f} s: {self.controller.name} {what} "
+                  "not finite", CRITICAL,
+                  t_us=t_us)
+        self.disarm(t_us, reason="numerical failure")
+        self.controller.reset()
+        self.controller.diag[:] = 0.0  # what it reports is no number either

@@ -193,6 +193,10 @@ RECORDS: dict[str, np.dtype] = {
 EVENT_MODE, EVENT_ARMING, EVENT_FOLD_START, EVENT_FOLD_DONE, EVENT_FOLD_FAILED = 1, 2, 3, 4, 5
 EVENT_FAILSAFE, EVENT_CRASH, EVENT_MISSION_ITEM, EVENT_LANDED = 6, 7, 8, 9
 EVENT_TEXT = 10  # a message for the operator (refusals, warnings), value = MAV_SEVERITY
+#: A non-finite or diverging number: the text names the quantity, its value and the time;
+#: value = NUMERICAL_PLANT (the simulated state) or NUMERICAL_CONTROLLER (its output).
+EVENT_NUMERICAL = 11
+NUMERICAL_PLANT, NUMERICAL_CONTROLLER = 1.0, 2.0
 
 
 def schema() -> dict:

@@ -71,7 +71,12 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
                           TangentPlane(*home))
     autopilot.guidance = commander  # the flight modes produce the reference
     mavlink = MavlinkVehicle(autopilot, commander, sysid)
-    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot), commander, mavlink)
+
+    def crashed(t_us: int, p: Plant) -> None:
+        commander.report_crash(t_us, p.crash_reason, numerical=bool(p.failure))
+
+    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot, on_crash=crashed), commander,
+                      mavlink)
 
 
 def scenario_vehicle(scenario: Scenario, controller: str | None = None,

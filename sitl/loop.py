@@ -3,8 +3,9 @@
 1. ``poll(t_us)`` of every attachment: take what arrived (MAVLink sockets, non-blocking);
    the disturbance clock restarts at the first arming (``Plant.restart_disturbances``);
 2. ``autopilot.step(t)`` -> actuator commands, from its sensor input;
-3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside; the world's sensors
-   sample the new state into the autopilot's sensor input (``sitl.sensors``);
+3. ``plant.step(dt, commands)``: fixed-step RK4, disturbances inside; a crash or a numerical
+   failure of the state (the plant leaves a finite wreck) goes to ``on_crash``, once; the
+   world's sensors sample the new state into the autopilot's sensor input (``sitl.sensors``);
 4.-5. ``after_tick(t_us)`` of every attachment: Zenoh samples, MAVLink telemetry, recorders;
 6. pacing is the caller's business (``sitl.pacing``); an offline run does not pace at all.
 
@@ -13,10 +14,11 @@ The offline run and the SITL process build the same loop and differ only in atta
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 from autopilot.vehicle import Autopilot
-from sitl.plant import Plant
+from sitl.plant import STATUS_CRASHED, Plant
 from sitl.sensors import PaperSensors
 
 TICK_US = 1000  #: the one step of the plant and the autopilot [us]
@@ -34,8 +36,13 @@ class SimLoop:
     def __init__(
         self, plant: Plant, autopilot: Autopilot, attachments: list[Attachment] | None = None,
         sensors: PaperSensors | None = None,
+        on_crash: Callable[[int, Plant], None] | None = None,
     ) -> None:
         self.plant = plant
+        #: Told ``(t_us, plant)`` when the plant crashes (``plant.crash_reason``, and
+        #: ``plant.failure`` for a numerical failure), once.
+        self.on_crash = on_crash
+        self._crash_told = False
         self.autopilot = autopilot
         self.attachments: list[Attachment] = list(attachments or [])
         self.sensors = sensors or PaperSensors(plant, autopilot.sensors)
@@ -50,7 +57,10 @@ class SimLoop:
         if self.autopilot.armed and not self.plant.disturbance_restarted:
             self.plant.restart_disturbances(t)
         cmd = self.autopilot.step(t)
-        self.plant.step(t, TICK_US, cmd)
+        if self.plant.step(t, TICK_US, cmd) == STATUS_CRASHED and not self._crash_told:
+            self._crash_told = True
+            if self.on_crash is not None:
+                self.on_crash(t + TICK_US, self.plant)
         self.t_us = t + TICK_US
         self.sensors.sample(self.t_us)
         for a in self.attachments:

@@ -12,11 +12,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from autopilot.events import CRITICAL
 from autopilot.vehicle import Autopilot
 from autopilot.wire import (
     CONFIG_BY_NAME,
     EVENT_CRASH,
     EVENT_FOLD_FAILED,
+    EVENT_NUMERICAL,
+    NUMERICAL_PLANT,
     TOPICS,
 )
 from sitl.build import scenario_vehicle
@@ -149,7 +152,10 @@ def run_offline(
         if progress is not None and loop.t_us % 1_000_000 == 0:
             progress(loop.t_us / end_us)
     if plant.crashed:
-        autopilot.emit(EVENT_CRASH, loop.t_us * 1e-6, plant.crash_reason)
+        if plant.failure:
+            autopilot.emit(EVENT_NUMERICAL, NUMERICAL_PLANT, plant.failure, CRITICAL)
+        else:
+            autopilot.emit(EVENT_CRASH, loop.t_us * 1e-6, plant.crash_reason)
     if recorder is not None:
         recorder.record_events()
         recorder.flush()

@@ -45,10 +45,13 @@ P_LEN = 8
 
 #: Touching the ground faster than this, or this tilted, is a crash.
 CRASH_SPEED, CRASH_TILT = 3.0, math.radians(60.0)
+#: Beyond these the state is diverging, not flying: a numerical failure (a multirotor falls at
+#: 20-30 m/s and a racing one rolls at about 35 rad/s).
+SPEED_LIMIT, RATE_LIMIT = 100.0, 200.0
 #: Step of the finite difference for J'(sigma) [s].
 _JDOT_H = 1e-4
 
-STATUS_FLYING, STATUS_GROUND, STATUS_CRASHED = 0, 1, 2
+STATUS_FLYING, STATUS_GROUND, STATUS_CRASHED, STATUS_DIVERGED = 0, 1, 2, 3
 
 
 @njit(cache=True)
@@ -186,8 +189,20 @@ def derivatives(
     ds[9], ds[10], ds[11] = dw[0], dw[1], dw[2]
 
 
-#: Workspace of rk4_step(): derivatives' scratch, the four slopes, the stage state, d(t).
-RK4_WS_LEN = _W_LEN + 5 * STATE_LEN + 6
+#: Workspace of rk4_step(): derivatives' scratch, the four slopes, the stage state, d(t),
+#: the state before the step.
+_WS_BEFORE = _W_LEN + 5 * STATE_LEN + 6
+RK4_WS_LEN = _WS_BEFORE + STATE_LEN
+
+
+@njit(cache=True)
+def _diverged(s: np.ndarray) -> bool:
+    """A non-finite number anywhere, or a speed or body rate beyond the physical limits."""
+    for k in range(s.shape[0]):
+        if not math.isfinite(s[k]):
+            return True
+    return (s[3] * s[3] + s[4] * s[4] + s[5] * s[5] > SPEED_LIMIT * SPEED_LIMIT
+            or s[9] * s[9] + s[10] * s[10] + s[11] * s[11] > RATE_LIMIT * RATE_LIMIT)
 
 
 @njit(cache=True)
@@ -195,9 +210,12 @@ def rk4_step(
     t: float, dt: float, s: np.ndarray, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray,
     terms: np.ndarray, ws: np.ndarray,
 ) -> int:
-    """Advance ``s`` in place by one step of ``dt``; returns STATUS_*. ``terms``: the
-    disturbance (see disturbance_at); ``ws``: scratch space of RK4_WS_LEN floats."""
+    """Advance ``s`` in place by one step of ``dt``; returns STATUS_* (STATUS_DIVERGED: the
+    step left a non-finite or diverging state, the state before it is kept in ``ws``).
+    ``terms``: the disturbance (see disturbance_at); ``ws``: scratch space of RK4_WS_LEN
+    floats."""
     n = s.shape[0]
+    ws[_WS_BEFORE:_WS_BEFORE + n] = s
     if pp[P_MOTOR_TAU] <= 0.0:
         for i in range(4):
             s[12 + i] = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
@@ -225,9 +243,8 @@ def rk4_step(
     for k in range(n):
         s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
 
-    for k in range(n):
-        if not math.isfinite(s[k]):
-            return STATUS_CRASHED
+    if _diverged(s):
+        return STATUS_DIVERGED
     # Servo hard stops: an arm that reaches one stops dead.
     stopped = 0.0
     for i in range(4):
@@ -267,6 +284,38 @@ def rk4_step(
     return STATUS_FLYING
 
 
+_QUANTITIES = (("x", "m"), ("y", "m"), ("z", "m"), ("vx", "m/s"), ("vy", "m/s"), ("vz", "m/s"),
+               ("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"), ("p", "rad/s"),
+               ("q", "rad/s"), ("r", "rad/s"),
+               *((f"rotor {i} speed", "rad/s") for i in range(1, 5)),
+               *((f"arm {i} angle", "rad") for i in range(1, 5)),
+               *((f"arm {i} rate", "rad/s") for i in range(1, 5)))
+
+
+#: Where to look first for the cause: the actuators (a command reaches them directly), then
+#: the derivatives before what integrates them.
+_CAUSE_ORDER = (*range(12, 16), *range(20, 24), *range(16, 20), 9, 10, 11, 3, 4, 5, 6, 7, 8,
+                0, 1, 2)
+
+
+def numerical_failure(before: np.ndarray, s: np.ndarray, t_s: float) -> str:
+    """What made the step from ``before`` to ``s`` a numerical failure at ``t_s``: the
+    quantity and its value (short: it travels in a 64-character event record)."""
+    speed = math.sqrt(s[3] ** 2 + s[4] ** 2 + s[5] ** 2)
+    rate = math.sqrt(s[9] ** 2 + s[10] ** 2 + s[11] ** 2)
+    bad = [k for state in (before, s) for k in _CAUSE_ORDER if not math.isfinite(state[k])]
+    if bad:
+        k = bad[0]
+        name, unit = _QUANTITIES[k]
+        value = before[k] if not math.isfinite(before[k]) else s[k]
+        what = f"{name} = {value} {unit}"
+    elif speed > SPEED_LIMIT:
+        what = f"|v| = {speed:.3g} > {SPEED_LIMIT:g} m/s"
+    else:
+        what = f"|omega| = {rate:.3g} > {RATE_LIMIT:g} rad/s"
+    return f"Numerical failure t={t_s:.3f} s: {what}"
+
+
 class Plant:
     """The true vehicle. ``state`` follows the autopilot.io layout."""
 
@@ -294,6 +343,8 @@ class Plant:
         self.state = np.zeros(STATE_LEN)
         self.status = STATUS_FLYING
         self.crash_reason = ""
+        #: The numerical failure that wrecked the vehicle ("" if none): quantity, value, time.
+        self.failure = ""
         self.reset()
 
     def reset(self) -> None:
@@ -313,7 +364,7 @@ class Plant:
             self.status = STATUS_FLYING
         else:
             self.status = STATUS_GROUND
-        self.crash_reason = ""
+        self.crash_reason = self.failure = ""
 
     @property
     def on_ground(self) -> bool:
@@ -329,17 +380,31 @@ class Plant:
             return self.status
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self._ws)
-        if status == STATUS_CRASHED:
+        if status == STATUS_DIVERGED:
+            self.failure = numerical_failure(self._ws[_WS_BEFORE:], self.state,
+                                             (t_us + dt_us) * 1e-6)
+            self.crash_reason = self.failure
+            self._wreck(self._ws[_WS_BEFORE:])
+            status = STATUS_CRASHED
+        elif status == STATUS_CRASHED:
             s = self.state
-            if not np.all(np.isfinite(s)):
-                self.crash_reason = "numerical blow-up of the plant state"
-            else:
-                self.crash_reason = (
-                    f"hit the ground at {-s[5]:.1f} m/s, tilt "
-                    f"{math.degrees(math.acos(min(1.0, math.cos(s[6]) * math.cos(s[7])))):.0f} deg"
-                )
+            self.crash_reason = (
+                f"hit the ground at {-s[5]:.1f} m/s, tilt "
+                f"{math.degrees(math.acos(min(1.0, math.cos(s[6]) * math.cos(s[7])))):.0f} deg"
+            )
+            self._wreck(s)
         self.status = status
         return status
+
+    def _wreck(self, last: np.ndarray) -> None:
+        """The crashed vehicle at rest on the ground where ``last`` (the last state, or the
+        last finite one) put it: no speed, no rates, rotors stopped, arms where they were."""
+        s = self.state
+        pose = np.where(np.isfinite(last), last, 0.0)
+        s[:] = 0.0
+        s[0:2] = pose[0:2]
+        s[6:9] = np.remainder(pose[6:9] + math.pi, 2.0 * math.pi) - math.pi
+        s[16:20] = np.clip(pose[16:20], SIGMA_MIN, SIGMA_MAX)
 
     def restart_disturbances(self, t_us: int) -> None:
         """Restart the disturbance clock at ``t_us``, once: the loop does it when the vehicle

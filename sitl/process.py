@@ -435,7 +435,6 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
     set_timer_slack_ns(1)
     gc.collect()
     gc.freeze()  # a full collection of the start-up objects would stall the loop ~15 ms
-    crashed_reported = False
     errors = 0
     next_check = time.monotonic() + 0.25
     next_persist = time.monotonic() + SIGNING_PERSIST_S
@@ -472,10 +471,6 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
                 print("morphquad sitl: the loop keeps failing, stopping", file=sys.stderr)
                 return 1
             loop.t_us += 1000
-        if plant.crashed and not crashed_reported:
-            crashed_reported = True
-            commander.report_crash(loop.t_us, getattr(plant, "crash_reason", "") or "crash")
-            vehicle.flush()
         now = time.monotonic()
         if now >= next_check:
             next_check = now + 0.25

@@ -209,8 +209,10 @@ def test_touching_down_tilted_is_a_crash() -> None:
     assert "tilt 75 deg" in plant.crash_reason
 
 
-@pytest.mark.parametrize("where", ["all", "rotor", "servo"])
-def test_nan_command_is_a_detected_crash_not_an_exception(where: str) -> None:
+@pytest.mark.parametrize(("where", "cause"), [("all", "rotor 1 speed = nan rad/s"),
+                                              ("rotor", "rotor 2 speed = nan rad/s"),
+                                              ("servo", "arm 3 rate = nan rad/s")])
+def test_nan_command_is_a_detected_crash_not_an_exception(where: str, cause: str) -> None:
     plant = Plant(quiet(initial=Initial(position=(0.0, 0.0, 2.0))))
     cmd = np.zeros(8)
     cmd[:4] = plant.state[12:16]
@@ -222,7 +224,8 @@ def test_nan_command_is_a_detected_crash_not_an_exception(where: str) -> None:
         cmd[6] = np.nan
     assert plant.step(0, DT_US, cmd) == STATUS_CRASHED
     assert plant.crashed
-    assert "numerical" in plant.crash_reason
+    assert plant.crash_reason == f"Numerical failure t=0.001 s: {cause}"
+    assert np.all(np.isfinite(plant.state))  # the wreck is finite
     assert plant.step(DT_US, DT_US, np.zeros(8)) == STATUS_CRASHED  # and it stays so
 
 

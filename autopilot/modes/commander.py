@@ -51,7 +51,9 @@ from autopilot.wire import (
     EVENT_FOLD_FAILED,
     EVENT_LANDED,
     EVENT_MODE,
+    EVENT_NUMERICAL,
     EVENT_TEXT,
+    NUMERICAL_PLANT,
     px4_custom_mode,
 )
 
@@ -246,12 +248,14 @@ class Commander(FlightRequests):
         """An event (wire EVENT_* kind) on the autopilot's hub."""
         self.ap.events.emit(Event(t_us, kind, value, text, severity))
 
-    def report_crash(self, t_us: int, reason: str) -> None:
-        """The host saw the vehicle crash (the plant's contact model): motors off, latched."""
-        if self.crashed and not self.armed:
-            return
+    def report_crash(self, t_us: int, reason: str, numerical: bool = False) -> None:
+        """The host saw the vehicle crash (the plant's contact model, or a ``numerical``
+        failure of its state): reported even after a flip, motors off, latched."""
         self.crashed = True
-        self.emit(t_us, EVENT_CRASH, 0.0, f"Crash: {reason}", CRITICAL)
+        if numerical:
+            self.emit(t_us, EVENT_NUMERICAL, NUMERICAL_PLANT, reason, CRITICAL)
+        else:
+            self.emit(t_us, EVENT_CRASH, 0.0, f"Crash: {reason}", CRITICAL)
         self.disarm(t_us, force=True, why="crash")
 
     # -- messages ------------------------------------------------------------------------------
