@@ -111,12 +111,20 @@ def test_refused_values_keep_the_old_one_with_a_reason(harness: Harness, value: 
     harness.new()
     harness.send(mavlink.MAVLink_param_set_message(harness.sysid, 1, b"RTL_RETURN_ALT", value,
                                                    mavlink.MAV_PARAM_TYPE_REAL32))
-    msgs = harness.new("PARAM_VALUE", "STATUSTEXT")
+    msgs = harness.new("PARAM_ERROR", "PARAM_VALUE", "STATUSTEXT")
     values = [m for m in msgs if m.get_type() == "PARAM_VALUE"]
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
     assert len(values) == 1 and values[0].param_value == pytest.approx(before)
     assert harness.commander.p["RTL_RETURN_ALT"] == before
     assert any("RTL_RETURN_ALT" in t for t in texts)
+    # PARAM_ERROR first, to the client that asked (MAVSDK ends its request on it), then the
+    # unchanged value for the clients that know only PARAM_VALUE
+    kinds = [m.get_type() for m in msgs if m.get_type() != "STATUSTEXT"]
+    assert kinds == ["PARAM_ERROR", "PARAM_VALUE"]
+    (err,) = [m for m in msgs if m.get_type() == "PARAM_ERROR"]
+    assert (err.target_system, err.target_component) == (255, 190)
+    assert err.param_id == "RTL_RETURN_ALT" and err.param_index == values[0].param_index
+    assert err.error == mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE
 
 
 def test_read_only_and_unknown(harness: Harness) -> None:
@@ -124,13 +132,19 @@ def test_read_only_and_unknown(harness: Harness) -> None:
     harness.send(mavlink.MAVLink_param_set_message(harness.sysid, 1, b"SYS_AUTOSTART",
                                                    _float_bits(10016),
                                                    mavlink.MAV_PARAM_TYPE_INT32))
-    (m,) = harness.new("PARAM_VALUE")
+    msgs = harness.new()
+    (m,) = [m for m in msgs if m.get_type() == "PARAM_VALUE"]
     assert _int_of(m.param_value) == 4001
+    (err,) = [m for m in msgs if m.get_type() == "PARAM_ERROR"]
+    assert err.param_id == "SYS_AUTOSTART" and err.error == mavlink.MAV_PARAM_ERROR_READ_ONLY
     harness.send(mavlink.MAVLink_param_set_message(harness.sysid, 1, b"NO_SUCH_PARAM", 1.0,
                                                    mavlink.MAV_PARAM_TYPE_REAL32))
     msgs = harness.new()
     assert not [m for m in msgs if m.get_type() == "PARAM_VALUE"]
     assert any("NO_SUCH_PARAM" in m.text for m in msgs if m.get_type() == "STATUSTEXT")
+    (err,) = [m for m in msgs if m.get_type() == "PARAM_ERROR"]
+    assert err.param_id == "NO_SUCH_PARAM" and err.param_index == -1
+    assert err.error == mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST
 
 
 def test_not_for_us_is_ignored(harness: Harness) -> None:

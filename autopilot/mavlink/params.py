@@ -7,7 +7,9 @@ sensor pages, battery indicator). Values are REAL32, or INT32 encoded byte-wise 
 (all of QGC, MAVSDK and MAVProxy decode byte-wise for a PX4 autopilot).
 
 PARAM_SET always answers with the value now in effect: the new one, or the old one with a
-STATUSTEXT saying why the new one was refused. Every accepted change, from whichever client or
+STATUSTEXT saying why the new one was refused, preceded by a PARAM_ERROR (MAVLink's
+parameter error: value out of range, read-only, no such parameter) that MAVSDK reports as
+that refusal. Every accepted change, from whichever client or
 from the vehicle itself, is broadcast as PARAM_VALUE on every link.
 """
 
@@ -148,6 +150,7 @@ class ParamService:
         i = self.index.get(name)
         if i is None:
             self.text(link, f"Param: unknown parameter {name!r}", mavlink.MAV_SEVERITY_WARNING)
+            self._error(link, msg, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
         table, spec = self.entries[i]
         value = self._wire_value(msg)
@@ -155,8 +158,20 @@ class ParamService:
             f"{name}: value not representable"
         if reason is not None:
             self.text(link, f"Param refused: {reason}", mavlink.MAV_SEVERITY_WARNING)
+            self._error(link, msg, i, mavlink.MAV_PARAM_ERROR_READ_ONLY if spec.lo == spec.hi
+                        else mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
             link.send(self.value_message(i))
         # an accepted value was broadcast by the table listener
+
+    @staticmethod
+    def _error(link: Link, msg: mavlink.MAVLink_param_set_message, index: int,
+               error: int) -> None:
+        """PARAM_ERROR to the client whose PARAM_SET failed: MAVSDK reports it as a refusal
+        (value out of range, read-only, no such parameter) instead of waiting for a value
+        that will not come; older clients read the PARAM_VALUE that follows."""
+        link.send(mavlink.MAVLink_param_error_message(
+            msg.get_srcSystem(), msg.get_srcComponent(), _param_id(_decode_id(msg.param_id)),
+            index, error))
 
     def service(self, link: Link) -> None:
         """Stream the next part of a requested list on ``link``."""
