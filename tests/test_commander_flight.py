@@ -152,6 +152,42 @@ def test_offboard_velocity_and_yaw_rate_setpoints() -> None:
     assert rate_ned == pytest.approx(0.3, abs=0.05)
 
 
+_VELOCITY_ONLY = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
+
+@pytest.mark.parametrize(("axis", "ned", "bound_m"), [("up", (0.0, 0.0, -1.5), 0.5),
+                                                      ("north", (1.5, 0.0, 0.0), 0.45)])
+def test_offboard_velocity_zero_stops_within_half_a_metre(axis: str, ned, bound_m: float
+                                                          ) -> None:
+    """vz = 0 sent while climbing at 1.5 m/s stops as PX4's velocity control does: the velocity
+    change takes what the acceleration limit (MPC_ACC_UP_MAX / _HOR_MAX) needs, no more."""
+    h = Harness(profile="api")
+    h.take_off(2.0)
+
+    def vel(v):
+        return lambda: M.MAVLink_set_position_target_local_ned_message(
+            0, h.sysid, 1, M.MAV_FRAME_LOCAL_NED, _VELOCITY_ONLY, 0, 0, 0, *v, 0, 0, 0, 0, 0)
+
+    _stream(h, 0.2, vel((0.0, 0.0, 0.0)))
+    h.set_mode(PX4_MAIN_OFFBOARD)
+    _stream(h, 4.0, vel(ned))
+    k = 2 if axis == "up" else 1  # ENU z, or ENU y (north)
+    assert h.plant.state[3 + k] == pytest.approx(1.5, abs=0.05)
+    at_stop, furthest, stopped_after = float(h.plant.state[k]), float(h.plant.state[k]), None
+    for i in range(60):
+        _stream(h, 0.05, vel((0.0, 0.0, 0.0)))
+        furthest = max(furthest, float(h.plant.state[k]))
+        if stopped_after is None and abs(h.plant.state[3 + k]) < 0.05:
+            stopped_after = (i + 1) * 0.05
+    assert furthest - at_stop <= bound_m
+    assert stopped_after is not None and stopped_after <= 1.0
+    assert abs(h.plant.state[3 + k]) < 0.05 and abs(h.plant.state[k] - furthest) < 0.1
+
+
 def test_offboard_body_frame_and_bad_setpoints() -> None:
     h = Harness(profile="api")
     h.take_off(2.0)

@@ -121,13 +121,24 @@ def plan_setpoint(
             g[3] = (y0 + 0.5 * r0 * big_t, 0.0, 0.0)
         return g
 
-    dv = [vel[i] - start[i, 1] for i in range(3) if not math.isnan(vel[i])]
-    if dv:
-        t_floor = max(t_floor, 1.875 * math.sqrt(sum(d * d for d in dv)) / limits.a_xy)
+    # A velocity change takes as long as the acceleration limits need (a smoothstep of the
+    # velocity peaks at 1.5 dv / T), as PX4's velocity control, not the planned moves' pace:
+    # a climb told vz = 0 stops within v^2 / (1.3 a) instead of drifting on.
+    dv_xy = math.hypot(*(vel[i] - start[i, 1] if not math.isnan(vel[i]) else 0.0
+                         for i in range(2)))
+    if not math.isnan(vel[2]):
+        t_floor = max(t_floor, 1.5 * abs(vel[2] - start[2, 1]) / limits.a_z)
+    t_floor = max(t_floor, 1.5 * dv_xy / limits.a_xy)
     # the commanded velocity itself (already clamped) is allowed even above the cruise limit
     fast = math.hypot(*(np.nan_to_num(vel[0:2]) + est[0:2]))
     loose = tj.Limits(**{**limits.__dict__, "v_xy": max(limits.v_xy, 1.1 * fast),
                          "yaw_rate": max(limits.yaw_rate, 1.1 * abs(sp.yaw_rate or 0.0))})
+    if np.all(np.isnan(sp.pos)) and sp.yaw is None:
+        # velocities (or accelerations) only: the velocity change is the whole move, the
+        # acceleration limits fix its duration (a planned move would stretch it as for a
+        # rest-to-rest distance, and a stop would coast on)
+        big_t = max(t_floor, limits.t_min)
+        return tj.quintic_segment(t0, start, goal_at(big_t), big_t)
     return tj.plan_move(t0, start, goal_at, loose, t_floor)
 
 
@@ -194,8 +205,10 @@ class Offboard(FlightMode):
         prev = self._sp_prev if self._sp_prev is not None and self._sp_prev.t_us < sp.t_us \
             else None
         gap_s = host.p["COM_OF_LOSS_T"] * host.link_time_scale
-        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, self._sp_prev2,
-                                nav.limits(speed=host.p["MPC_XY_VEL_MAX"]), gap_s,
+        p = host.p
+        limits = tj.Limits(**{**nav.limits(speed=p["MPC_XY_VEL_MAX"]).__dict__,
+                              "a_xy": p["MPC_ACC_HOR_MAX"], "a_z": p["MPC_ACC_UP_MAX"]})
+        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, self._sp_prev2, limits, gap_s,
                                 same_as_previous=not entering and prev is not None
                                 and prev.same_target(sp) and not nav.idle)
         if segment is not None:
