@@ -14,6 +14,7 @@ from autopilot.airframe import Airframe, frame_at
 from autopilot.controllers import Controller, controller_names, make_controller, register
 from autopilot.controllers.base import D_ATT
 from autopilot.params import ParamTable
+from autopilot.reference import REF_LEN
 from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE, RECORDS
 from gcs_scripts.runs.rundir import stream_path
@@ -178,7 +179,7 @@ def test_the_two_laws_differ_on_the_same_input() -> None:
     x[16:20] = CONFIG_BY_NAME["X"].sigma
     x[2] = 2.0
     x[0], x[3] = 0.3, -0.2  # position and velocity error on x
-    ref = np.zeros(12)
+    ref = np.zeros(REF_LEN)
     ref[2] = 2.0
     _, J, _ = frame_at(x[16:20], af)
     out = {}
@@ -209,7 +210,7 @@ def test_tilt_limit_parameter_takes_effect_live_in_the_controller() -> None:
     x = np.zeros(24)
     x[2] = 2.0
     x[16:20] = CONFIG_BY_NAME["X"].sigma
-    ref = np.zeros(12)
+    ref = np.zeros(REF_LEN)
     ref[0:3] = (50.0, 0.0, 2.0)
     _, J, _ = frame_at(x[16:20], af)
     u = np.zeros(4)

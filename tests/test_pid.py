@@ -21,6 +21,7 @@ from autopilot.controllers import make_controller
 from autopilot.controllers.base import D_ATT
 from autopilot.controllers.pid import unit_torque_acceleration
 from autopilot.params import ParamTable
+from autopilot.reference import REF_LEN
 from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import CONFIG_BY_NAME
 from sitl.config import Disturbance, Initial, SimConfig
@@ -80,7 +81,7 @@ def test_the_torque_is_the_believed_inertia_times_one_angular_acceleration() -> 
     af = Airframe()
     x = np.zeros(24)
     x[2], x[6], x[11] = 2.0, 0.05, 0.2  # roll and yaw-rate errors
-    ref = np.zeros(12)
+    ref = np.zeros(REF_LEN)
     ref[2] = 2.0
     wdot = {}
     for config in ("X", "H"):

@@ -14,6 +14,9 @@ business. A controller is one class, in one module, that declares
 - ``tick`` (optional): a compiled function that runs the whole numeric tick with the
   controller's step inside (``autopilot.onboard``); without one the controller's ``compute``
   runs from Python every tick, which is slower but needs no numba;
+- ``attitude_setpoints`` (optional, default False): whether it flies the reference's attitude
+  block (offboard SET_ATTITUDE_TARGET: roll, pitch, yaw and thrust); one that does not has
+  attitude setpoints refused with its name;
 
 and registers itself with ``@register`` (``controllers.registry``). Nothing else in the tree
 names a controller: the registry finds every module of this package, and every installed
@@ -48,6 +51,10 @@ class Controller(ABC):
     ctl_type: ClassVar[int | None] = None
     #: tick(dt, armed, x, ref, af, block, servo, model, out, cmd), compiled, or None.
     tick: ClassVar[Callable[..., None] | None] = None
+    #: Whether it flies attitude setpoints (the reference's REF_ATTITUDE block: roll, pitch,
+    #: yaw and thrust, offboard SET_ATTITUDE_TARGET); a controller that does not is refused
+    #: them with its name.
+    attitude_setpoints: ClassVar[bool] = False
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         self.params = params

@@ -47,6 +47,7 @@ from autopilot.airframe import (
 from autopilot.controllers.base import D_ATT, D_CORR, D_INT, D_LEN, D_RAW, D_UX, D_UY, Controller
 from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
 from autopilot.params import ParamSpec, ParamTable
+from autopilot.reference import REF_ATTITUDE, REF_PITCH, REF_ROLL, REF_THRUST
 
 LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
 
@@ -151,21 +152,31 @@ def backstepping_step(
     dtheta = cphi * qb - sphi * rb
     dpsi = (sphi * qb + cphi * rb) / cth
 
-    # Translation (eqs. 18-21, 80-83).
-    ax = _channel(0, law, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
-    ay = _channel(1, law, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
-    az = _channel(2, law, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
-    u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
-    u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
-    ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
-    uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
-
-    # Desired roll and pitch (eq. 60), limited to the tilt limit.
     psi_d = ref[9]
-    s_lim = math.sin(settings[S_TILT_MAX])
-    spd, cpd = math.sin(psi_d), math.cos(psi_d)
-    phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
-    theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
+    if ref[REF_ATTITUDE] != 0.0:
+        # Attitude setpoints: the thrust and the desired roll and pitch are given (within the
+        # tilt limit; none while grounded); the inner loop below flies them as it flies eq. 60.
+        u_max = 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2
+        u1 = min(max(ref[REF_THRUST], 0.0), 1.0) * u_max
+        ux = uy = 0.0
+        tilt = settings[S_TILT_MAX]
+        phi_d = 0.0 if grounded else _clip(ref[REF_ROLL], tilt)
+        theta_d = 0.0 if grounded else _clip(ref[REF_PITCH], tilt)
+    else:
+        # Translation (eqs. 18-21, 80-83).
+        ax = _channel(0, law, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
+        ay = _channel(1, law, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
+        az = _channel(2, law, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
+        u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
+        u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
+        ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
+        uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
+
+        # Desired roll and pitch (eq. 60), limited to the tilt limit.
+        s_lim = math.sin(settings[S_TILT_MAX])
+        spd, cpd = math.sin(psi_d), math.cos(psi_d)
+        phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
+        theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
 
     # Command filter: phi_f'' = w^2 (phi_d - phi_f) - 2 zeta w phi_f'.
     w, z = settings[S_FILT_W], settings[S_FILT_Z]
@@ -262,6 +273,7 @@ class KernelController(Controller):
     law: int = LAW_SUPER_TWISTING
     params = SHARED_SPECS
     tick = staticmethod(kernel_tick)
+    attitude_setpoints = True
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         super().__init__(params, airframe_packed)

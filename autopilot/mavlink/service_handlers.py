@@ -125,9 +125,7 @@ class ServiceHandlers:
         self.commander.offboard_setpoint(t_us, sp)
 
     def _attitude_target(self, link: Link, msg, t_us: int) -> None:
-        if self._targets_us(link, msg):
-            self._throttled_text("attitude", link, "Offboard: attitude setpoints are not "
-                                 "supported (use SET_POSITION_TARGET_*)")
+        self._setpoint(link, msg, t_us, setpoints.from_attitude_target)
 
     def _manual_control(self, link: Link, msg, t_us: int) -> None:
         if msg.target != self.sysid:

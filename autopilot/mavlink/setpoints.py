@@ -1,5 +1,7 @@
 """Offboard setpoints from the wire (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the
-commander's world-ENU ``Setpoint``, honouring type_mask per field and the coordinate frame.
+commander's world-ENU ``Setpoint``, honouring type_mask per field and the coordinate frame;
+SET_ATTITUDE_TARGET to an ``AttitudeSetpoint`` as PX4 reads it: the attitude quaternion with
+the thrust unless ATTITUDE_IGNORE, else all three body rates with the thrust.
 
 Frames: LOCAL_NED (origin), LOCAL_OFFSET_NED (offset from the current position), BODY_NED,
 BODY_OFFSET_NED and BODY_FRD (offsets and velocities along the current heading, as PX4 treats
@@ -17,7 +19,7 @@ from autopilot import frames
 from autopilot.mavlink.dialect import mavlink as M
 from autopilot.mavlink.positions import GLOBAL_FRAMES, global_position, within_range
 from autopilot.modes.commander import Commander
-from autopilot.modes.offboard import Setpoint
+from autopilot.modes.offboard import AttitudeSetpoint, Setpoint
 from autopilot.wire import MAX_DISTANCE_M
 
 IGNORE_X, IGNORE_Y, IGNORE_Z = (M.POSITION_TARGET_TYPEMASK_X_IGNORE,
@@ -129,3 +131,45 @@ def from_global_int(m, c: Commander, t_us: int) -> tuple[Setpoint | None, str | 
     return Setpoint(t_us, pos, _to_enu(vel), _to_enu(acc),
                     None if yaw is None else frames.yaw_ned_to_enu(yaw),
                     None if rate is None else frames.yaw_rate_ned_to_enu(rate)), None
+
+
+#: ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (bit 5: use thrust_body), newer than this pymavlink.
+THRUST_BODY_SET = 1 << 5
+RATE_IGNORE = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+               | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+               | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+
+
+def from_attitude_target(m, c: Commander, t_us: int) -> tuple[AttitudeSetpoint | None,
+                                                                str | None]:
+    """SET_ATTITUDE_TARGET -> AttitudeSetpoint (None and the reason when refused)."""
+    ctl = c.ap.controller
+    if not ctl.attitude_setpoints:
+        return None, (f"Offboard: controller {ctl.name} does not fly attitude setpoints "
+                      "(st and backstepping do)")
+    mask = m.type_mask
+    if mask & M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
+        last = c.attitude_target.sp if c.attitude_target is not None else None
+        if last is None:
+            return None, "Offboard: attitude setpoint without thrust"
+        thrust = last.thrust
+    elif mask & THRUST_BODY_SET:
+        thrust = -float(m.thrust_body[2])
+    else:
+        thrust = float(m.thrust)
+    if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+        return None, "Offboard: thrust not in 0..1"
+    if not mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        q = [float(v) for v in m.q]
+        norm = math.sqrt(sum(v * v for v in q)) if all(math.isfinite(v) for v in q) else 0.0
+        if not 0.5 <= norm <= 1.5:
+            return None, "Offboard: attitude quaternion not a rotation"
+        attitude = frames.euler_zyx(frames.rot_ned_frd_to_enu_flu(frames.rot_from_quat(q)))
+        return AttitudeSetpoint(t_us, thrust, attitude=attitude), None
+    if mask & RATE_IGNORE:
+        return None, "Offboard: attitude ignored, body rates incomplete"
+    rates = (float(m.body_roll_rate), float(m.body_pitch_rate), float(m.body_yaw_rate))
+    if not all(math.isfinite(v) for v in rates):
+        return None, "Offboard: body rates not finite"
+    p, q, r = frames.frd_to_flu(rates)
+    return AttitudeSetpoint(t_us, thrust, rates=(float(p), float(q), float(r))), None

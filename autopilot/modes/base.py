@@ -43,6 +43,9 @@ class ModeHost(Protocol):
     home: np.ndarray  #: world ENU [m]
     sensors: np.ndarray | None  #: the vehicle state (None before the first update)
     link_time_scale: float
+    attitude_target: object | None  #: offboard attitude setpoints being flown (Offboard's)
+
+    def attitude_envelope(self) -> tuple[float, float]: ...
 
     @property
     def armed(self) -> bool: ...

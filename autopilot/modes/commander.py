@@ -36,7 +36,7 @@ from autopilot.modes.land_detector import LandDetector
 from autopilot.modes.mission import Mission
 from autopilot.modes.mission_runner import STATE_ACTIVE
 from autopilot.modes.navigator import FlightState, Navigator
-from autopilot.modes.offboard import Offboard
+from autopilot.modes.offboard import AttitudeTarget, Offboard
 from autopilot.modes.orbit import Orbit
 from autopilot.modes.position import Position
 from autopilot.modes.prearm import prearm_problem
@@ -44,6 +44,7 @@ from autopilot.modes.requests import FlightRequests
 from autopilot.modes.rtl import Return
 from autopilot.modes.takeoff import Takeoff
 from autopilot.params import ParamTable
+from autopilot.reference import REF_ATTITUDE
 from autopilot.wire import (
     DEFAULT_HOME,
     EVENT_CRASH,
@@ -102,6 +103,8 @@ class Commander(FlightRequests):
         self._position, self._mission = self._mode(Position), self._mode(Mission)
         self.mission = self._mission.runner
         self.mode: FlightMode = self._hold
+        #: Offboard attitude setpoints being flown (their reference is written every tick).
+        self.attitude_target: AttitudeTarget | None = None
         autopilot.mode = self.mode.key
         autopilot.events.subscribe(self._on_event)
 
@@ -116,6 +119,18 @@ class Commander(FlightRequests):
             self._next_decide_us = t_us + DECIDE_US
             self._decide(t_us, state)
         self.nav.evaluate(t_us, ref)
+        target = self.attitude_target
+        if target is not None:
+            target.write(t_us, state, ref)
+        elif ref[REF_ATTITUDE] != 0.0:
+            ref[REF_ATTITUDE] = 0.0
+
+    def attitude_envelope(self) -> tuple[float, float]:
+        """(hover thrust as a share of the largest, tilt limit [rad]) of attitude setpoints."""
+        af = self.ap.airframe
+        hover = af.mass * af.g / (4.0 * af.b * af.omega_max ** 2)
+        tilt = self.ap.params["CTL_TILT_MAX"] if "CTL_TILT_MAX" in self.ap.params else 30.0
+        return hover, math.radians(tilt)
 
     @property
     def landed(self) -> bool:

@@ -17,8 +17,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autopilot.io import POS, VEL
 from autopilot.modes import trajectory as tj
 from autopilot.modes.base import FlightMode, Refusal, register
+from autopilot.reference import (
+    REF_ACC,
+    REF_ATTITUDE,
+    REF_PITCH,
+    REF_POS,
+    REF_ROLL,
+    REF_THRUST,
+    REF_VEL,
+    REF_YAW,
+    REF_YAW_ACC,
+    REF_YAW_RATE,
+)
 from autopilot.wire import PX4_MAIN_OFFBOARD
 
 #: Consecutive position differences agreeing within this share count as a moving target.
@@ -45,6 +58,62 @@ class Setpoint:
             if np.any(np.abs(a[m] - b[m]) > 1e-6):
                 return False
         return self.yaw == other.yaw and self.yaw_rate == other.yaw_rate
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """An offboard attitude setpoint (SET_ATTITUDE_TARGET) in the paper's frames: the attitude
+    (ZYX roll, pitch, yaw of body FLU in world ENU) or the body rates (p, q, r, FLU), and the
+    collective thrust as a share of the largest (0..1)."""
+
+    t_us: int
+    thrust: float
+    attitude: tuple[float, float, float] | None = None  #: [rad]
+    rates: tuple[float, float, float] | None = None  #: [rad/s]
+
+
+class AttitudeTarget:
+    """The reference of attitude setpoints, every tick: the given attitude, or the attitude
+    the given body rates turn (integrated from where the vehicle was), roll and pitch within
+    the tilt limit; the position reference follows the vehicle."""
+
+    def __init__(self) -> None:
+        self.sp: AttitudeSetpoint | None = None
+        self.angles = np.zeros(3)  #: the attitude flown now (roll, pitch, yaw) [rad]
+        self.tilt = math.radians(30.0)
+        self._t_us: int | None = None
+
+    def start(self, s: np.ndarray) -> None:
+        """Begin from the vehicle's attitude ``s`` (state layout)."""
+        self.angles[:] = s[6:9]
+        self._t_us = None
+
+    def write(self, t_us: int, s: np.ndarray, ref: np.ndarray) -> None:
+        sp = self.sp
+        if sp is None:
+            return
+        a = self.angles
+        yaw_rate = 0.0
+        if sp.attitude is not None:
+            a[0], a[1], a[2] = sp.attitude
+        elif sp.rates is not None and self._t_us is not None:
+            dt = (t_us - self._t_us) * 1e-6
+            p, q, r = sp.rates
+            sf, cf, ct = math.sin(a[0]), math.cos(a[0]), math.cos(a[1])
+            yaw_rate = (sf * q + cf * r) / ct  # eta' = W(eta) Omega
+            a[0] += dt * (p + (sf * q + cf * r) * math.tan(a[1]))
+            a[1] += dt * (cf * q - sf * r)
+            a[2] = tj._wrap(a[2] + dt * yaw_rate)
+        self._t_us = t_us
+        a[0] = min(max(a[0], -self.tilt), self.tilt)
+        a[1] = min(max(a[1], -self.tilt), self.tilt)
+        ref[REF_POS] = s[POS]
+        ref[REF_VEL] = s[VEL]
+        ref[REF_ACC] = 0.0
+        ref[REF_YAW], ref[REF_YAW_RATE], ref[REF_YAW_ACC] = a[2], yaw_rate, 0.0
+        ref[REF_ATTITUDE] = 1.0
+        ref[REF_ROLL], ref[REF_PITCH] = a[0], a[1]
+        ref[REF_THRUST] = sp.thrust
 
 
 def estimated_velocity(sp: Setpoint, prev: Setpoint | None, prev2: Setpoint | None,
@@ -133,11 +202,16 @@ def plan_setpoint(
     fast = math.hypot(*(np.nan_to_num(vel[0:2]) + est[0:2]))
     loose = tj.Limits(**{**limits.__dict__, "v_xy": max(limits.v_xy, 1.1 * fast),
                          "yaw_rate": max(limits.yaw_rate, 1.1 * abs(sp.yaw_rate or 0.0))})
-    if np.all(np.isnan(sp.pos)) and sp.yaw is None:
+    if np.all(np.isnan(sp.pos)):
         # velocities (or accelerations) only: the velocity change is the whole move, the
         # acceleration limits fix its duration (a planned move would stretch it as for a
-        # rest-to-rest distance, and a stop would coast on)
+        # rest-to-rest distance, and a stop would coast on); a heading to turn to takes what
+        # the yaw limits need
         big_t = max(t_floor, limits.t_min)
+        if sp.yaw is not None:
+            turn = abs(tj._wrap(sp.yaw - start[3, 0]))
+            big_t = max(big_t, 1.875 * turn / loose.yaw_rate,
+                        math.sqrt(5.7735 * turn / loose.yaw_acc))
         return tj.quintic_segment(t0, start, goal_at(big_t), big_t)
     return tj.plan_move(t0, start, goal_at, loose, t_floor)
 
@@ -152,11 +226,12 @@ class Offboard(FlightMode):
 
     def __init__(self, host) -> None:  # noqa: ANN001 (ModeHost)
         super().__init__(host)
-        self._sp: Setpoint | None = None
-        self._sp_prev: Setpoint | None = None
-        self._sp_prev2: Setpoint | None = None
+        self._sp: Setpoint | AttitudeSetpoint | None = None
+        self._sp_prev: Setpoint | AttitudeSetpoint | None = None
+        self._sp_prev2: Setpoint | AttitudeSetpoint | None = None
+        self.attitude = AttitudeTarget()
 
-    def receive(self, sp: Setpoint) -> None:
+    def receive(self, sp: Setpoint | AttitudeSetpoint) -> None:
         """A new setpoint (world ENU, converted from the wire), whatever the mode."""
         self._sp_prev2, self._sp_prev, self._sp = self._sp_prev, self._sp, sp
 
@@ -182,12 +257,50 @@ class Offboard(FlightMode):
     def on_armed(self, t_us: int) -> None:
         self.follow(t_us, entering=True)
 
+    def exit(self, t_us: int) -> None:
+        self._end_attitude(t_us)
+
+    def _end_attitude(self, t_us: int) -> None:
+        """Back to the position reference: a stop planned from where the vehicle is."""
+        host = self.host
+        if host.attitude_target is None:
+            return
+        host.attitude_target = None
+        s = host.sensors
+        if s is not None:
+            start = np.zeros((4, 3))
+            start[0:3, 0], start[0:3, 1], start[3, 0] = s[0:3], s[3:6], s[8]
+            self.nav.set_segment(t_us, tj.plan_stop(t_us * 1e-6, start, self.nav.limits()))
+
+    def _follow_attitude(self, t_us: int, sp: AttitudeSetpoint, s: np.ndarray) -> None:
+        host, flight = self.host, self.host.flight
+        hover, tilt = host.attitude_envelope()
+        if flight.landed:
+            if sp.thrust <= hover:
+                return
+            flight.landed = False
+            flight.taking_off = False
+            flight.has_flown = True
+            flight.land_since_us = None
+            self.nav.reset_controller()
+        target = self.attitude
+        if host.attitude_target is None:
+            target.start(s)
+            host.attitude_target = target
+        target.sp, target.tilt = sp, tilt
+        # the position reference the vehicle returns to when attitude setpoints end
+        self.nav.hold_here(t_us)
+
     def follow(self, t_us: int, entering: bool = False) -> None:
         """The move towards the newest setpoint (none if it repeats the previous one)."""
         host, nav, flight = self.host, self.nav, self.host.flight
         sp, s = self._sp, host.sensors
         if sp is None or s is None or not host.armed:
             return
+        if isinstance(sp, AttitudeSetpoint):
+            self._follow_attitude(t_us, sp, s)
+            return
+        self._end_attitude(t_us)
         if flight.landed:
             goes_up = (math.isfinite(sp.pos[2]) and sp.pos[2] > flight.ground_z + 0.3) or (
                 math.isfinite(sp.vel[2]) and sp.vel[2] > 0.1)
@@ -202,13 +315,14 @@ class Offboard(FlightMode):
             start[0:3, 0], start[3, 0] = s[0:3], s[8]
         else:
             start = nav.reference_state(t_us)
-        prev = self._sp_prev if self._sp_prev is not None and self._sp_prev.t_us < sp.t_us \
-            else None
+        prev = self._sp_prev if isinstance(self._sp_prev, Setpoint) \
+            and self._sp_prev.t_us < sp.t_us else None
+        prev2 = self._sp_prev2 if isinstance(self._sp_prev2, Setpoint) else None
         gap_s = host.p["COM_OF_LOSS_T"] * host.link_time_scale
         p = host.p
         limits = tj.Limits(**{**nav.limits(speed=p["MPC_XY_VEL_MAX"]).__dict__,
                               "a_xy": p["MPC_ACC_HOR_MAX"], "a_z": p["MPC_ACC_UP_MAX"]})
-        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, self._sp_prev2, limits, gap_s,
+        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, prev2, limits, gap_s,
                                 same_as_previous=not entering and prev is not None
                                 and prev.same_target(sp) and not nav.idle)
         if segment is not None:

@@ -12,7 +12,7 @@ from autopilot.events import WARNING
 from autopilot.io import POS
 from autopilot.modes.base import Refusal
 from autopilot.modes.mission_runner import MissionItem
-from autopilot.modes.offboard import Setpoint
+from autopilot.modes.offboard import AttitudeSetpoint, Setpoint
 from autopilot.morphing import FoldState
 from autopilot.wire import MAX_DISTANCE_M
 
@@ -145,7 +145,7 @@ class FlightRequests:
     def cancel_fold(self, t_us: int) -> bool:
         return bool(self.ap.morphing.cancel(t_us))
 
-    def offboard_setpoint(self, t_us: int, sp: Setpoint) -> None:
+    def offboard_setpoint(self, t_us: int, sp: Setpoint | AttitudeSetpoint) -> None:
         """A new offboard setpoint (world ENU, already converted from the wire)."""
         self._offboard.receive(sp)
         pending = self.failsafes.pending
