@@ -73,9 +73,10 @@ def last_omega_r(out: np.ndarray) -> float:
 def finish(
     armed: bool, af: np.ndarray, model: np.ndarray, out: np.ndarray, servo: np.ndarray,
     cmd: np.ndarray,
-) -> None:
+) -> float:
     """Mix U (when armed) to rotor speeds and write the actuator commands. A non-finite U or
-    rotor speed never reaches the motors: the outputs are zeroed and OUT_FAULT says which."""
+    rotor speed never reaches the motors: the outputs are zeroed and OUT_FAULT says which;
+    returns OUT_FAULT (a compiled tick returns it, so that Python tests one number)."""
     if armed:
         out[OUT_SAT] = allocate(model[MD_MINV:MD_LEN].reshape((4, 4)), out[OUT_U:OUT_OMEGA], af,
                                 out[OUT_OMEGA:OUT_SAT])
@@ -86,6 +87,7 @@ def finish(
                     out[k] = 0.0
                 break
     write_commands(out, servo, cmd)
+    return out[OUT_FAULT]
 
 
 @njit(cache=True)

@@ -172,9 +172,10 @@ class Autopilot:
         if morphing.state is FoldState.MOVING:
             morphing.update(t_us, sensors)
         tick = ctl.tick
+        fault = 0.0
         if tick is not None:
-            tick(dt, self._armed, sensors, rec.ref, self._af, ctl.block, morphing.servo,
-                 self._model, self._out, self._cmd)
+            fault = tick(dt, self._armed, sensors, rec.ref, self._af, ctl.block, morphing.servo,
+                         self._model, self._out, self._cmd)
         else:
             grounded = prepare(dt, self._armed, sensors, rec.ref, self._af, morphing.servo,
                                self._model, self._out, self._cmd)
@@ -182,8 +183,9 @@ class Autopilot:
                 w = rec.omega_cmd
                 ctl.compute(dt, sensors, rec.ref, self._J, float(w[0] - w[1] + w[2] - w[3]),
                             grounded, rec.u)
-                finish(True, self._af, self._model, self._out, morphing.servo, self._cmd)
-        if self._out[OUT_FAULT]:
+                fault = finish(True, self._af, self._model, self._out, morphing.servo,
+                               self._cmd)
+        if fault:
             self._numerical_fault(t_us)
         return self._cmd
 

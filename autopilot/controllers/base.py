@@ -49,8 +49,9 @@ class Controller(ABC):
     name: ClassVar[str] = ""
     params: ClassVar[tuple[ParamSpec, ...]] = ()
     ctl_type: ClassVar[int | None] = None
-    #: tick(dt, armed, x, ref, af, block, servo, model, out, cmd), compiled, or None.
-    tick: ClassVar[Callable[..., None] | None] = None
+    #: tick(dt, armed, x, ref, af, block, servo, model, out, cmd) -> what ``finish``
+    #: returned (its numerical-fault code), compiled, or None.
+    tick: ClassVar[Callable[..., float] | None] = None
     #: Whether it flies attitude setpoints (the reference's REF_ATTITUDE block: roll, pitch,
     #: yaw and thrust, offboard SET_ATTITUDE_TARGET); a controller that does not is refused
     #: them with its name.

@@ -221,13 +221,13 @@ def backstepping_step(
 def kernel_tick(
     dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, ctl: np.ndarray,
     servo: np.ndarray, model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
-) -> None:
+) -> float:
     """The whole tick of a kernel controller (autopilot.onboard's halves around the step)."""
     grounded = begin(dt, armed, x, ref, af, servo, model, out)
     if armed:
         backstepping_step(int(ctl[C_LAW]), dt, x, ref, believed_inertia(model), af,
                           last_omega_r(out), grounded, ctl, out[0:4])
-    finish(armed, af, model, out, servo, cmd)
+    return finish(armed, af, model, out, servo, cmd)
 
 
 #: Channel suffixes of the six controlled degrees of freedom, in the kernel's order.

@@ -311,12 +311,12 @@ def pid_step(dt: float, x: np.ndarray, ref: np.ndarray, J: np.ndarray, af: np.nd
 def pid_tick(
     dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, blk: np.ndarray,
     servo: np.ndarray, model: np.ndarray, out: np.ndarray, cmd: np.ndarray,
-) -> None:
+) -> float:
     """The whole tick with the cascade inside (autopilot.onboard's halves around the step)."""
     grounded = begin(dt, armed, x, ref, af, servo, model, out)
     if armed:
         pid_step(dt, x, ref, believed_inertia(model), af, grounded, blk, out[0:4])
-    finish(armed, af, model, out, servo, cmd)
+    return finish(armed, af, model, out, servo, cmd)
 
 
 def unit_torque_acceleration(af: np.ndarray) -> np.ndarray:

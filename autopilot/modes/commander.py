@@ -105,6 +105,7 @@ class Commander(FlightRequests):
         self.mode: FlightMode = self._hold
         #: Offboard attitude setpoints being flown (their reference is written every tick).
         self.attitude_target: AttitudeTarget | None = None
+        self._attitude_in_ref = False
         autopilot.mode = self.mode.key
         autopilot.events.subscribe(self._on_event)
 
@@ -122,8 +123,10 @@ class Commander(FlightRequests):
         target = self.attitude_target
         if target is not None:
             target.write(t_us, state, ref)
-        elif ref[REF_ATTITUDE] != 0.0:
+            self._attitude_in_ref = True
+        elif self._attitude_in_ref:  # once, when attitude setpoints end
             ref[REF_ATTITUDE] = 0.0
+            self._attitude_in_ref = False
 
     def attitude_envelope(self) -> tuple[float, float]:
         """(hover thrust as a share of the largest, tilt limit [rad]) of attitude setpoints."""
