@@ -246,3 +246,19 @@ def test_the_sections_validate_on_their_own() -> None:
         Fidelity(rotor_reaction="yes")
     with pytest.raises(ValueError, match="initial.yaw"):
         Initial(yaw=math.nan)
+
+
+def test_no_world_parameter_is_settable_over_mavlink() -> None:
+    """The world is set at start (--params): none of its fields is in the PARAM tables."""
+    from dataclasses import fields
+
+    from autopilot.mavlink.params import identity_specs
+    from autopilot.modes.settings import NAV_PARAM_SPECS
+    from autopilot.vehicle import onboard_specs
+    from sitl.config import SimConfig
+
+    wire_names = {s.name.lower() for s in (*onboard_specs(), *NAV_PARAM_SPECS,
+                                           *identity_specs(1))}
+    world = {f.name.lower() for section in fields(SimConfig) if section.name != "seed"
+             for f in fields(getattr(SimConfig(), section.name))}
+    assert world and not world & wire_names

@@ -27,6 +27,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState  # noqa: E402
 from test_sitl_mavsdk import _connect, _first  # noqa: E402
 
 TIMEOUT = 150.0
+pytestmark = pytest.mark.slow  # a vehicle process each
 
 
 def _mavsdk() -> Mavsdk:

@@ -82,6 +82,7 @@ class _Flight:
         self.client.close()
 
 
+@pytest.mark.slow  # a flight, a Zenoh session
 def test_a_blow_up_in_flight_is_a_numerical_failure_and_nothing_non_finite_leaves() -> None:
     zport = free_port(tcp=True)
     flight = _Flight()
@@ -152,6 +153,7 @@ def test_a_blow_up_in_flight_is_a_numerical_failure_and_nothing_non_finite_leave
         assert _finite_record(topic, payload), topic
     events = np.concatenate([np.frombuffer(p, wire.RECORDS["event"]) for t, p in received
                              if t == "event"])
+    assert wire.EVENT_NUMERICAL == 11  # as the README documents it
     numerical = events[events["kind"] == wire.EVENT_NUMERICAL]
     assert len(numerical) == 1 and numerical["value"][0] == wire.NUMERICAL_PLANT
     assert b"q = inf rad/s" in numerical["text"][0]

@@ -82,6 +82,8 @@ def test_body_rate_setpoints_turn_the_attitude_at_the_given_rates() -> None:
 
 def test_offboard_from_the_ground_lifts_off_only_above_hover_thrust() -> None:
     h = Harness(profile="api")
+    hover, _ = h.commander.attitude_envelope()
+    assert hover == pytest.approx(0.36, abs=0.005)  # m g / (4 b omega_max^2)
     h.run(0.1)
     assert h.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     _stream(h, 0.2, _att(h, 0, 0, 0, 0.0))

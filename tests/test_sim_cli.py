@@ -108,6 +108,8 @@ def test_a_negative_seed_exits_2(capsys, tmp_path) -> None:
         ("[airframe]\nb = nan\n", "airframe.b"),
         ("[d1]\nkind = \"gusty\"\n", "gusty"),
         ("[airframe]\nheft = 2\n", "heft"),
+        ("[airframe]\nk_df_x = 1e4\n",
+         "airframe.k_df_x = 10000 is outside its physical range [0, 1] N s/m"),
     ],
 )
 def test_a_bad_params_file_exits_2_naming_the_field(toml, field, capsys, tmp_path) -> None:

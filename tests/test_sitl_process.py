@@ -81,6 +81,18 @@ def test_refused_options_exit_2_with_the_reason(args: list[str], message: str) -
     assert "Traceback" not in done.stderr
 
 
+def test_a_world_value_out_of_its_range_is_one_line_naming_key_value_and_range(
+        tmp_path) -> None:
+    path = tmp_path / "world.toml"
+    path.write_text("[airframe]\nk_df_x = 1e4\n")
+    done = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "sitl", "--no-zenoh",
+                           "--params", str(path)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"morphquad sitl: {path}: airframe.k_df_x = 10000 is outside its physical range "
+        "[0, 1] N s/m"]
+
+
 @pytest.mark.slow
 def test_port_in_use_is_a_clear_error() -> None:
     port = free_port()
