@@ -154,9 +154,12 @@ def plan_setpoint(
     limits: tj.Limits,
     max_gap_s: float,
     same_as_previous: bool = False,
+    velocity_acc: tuple[float, float] | None = None,
 ) -> np.ndarray | None:
     """The segment that follows setpoint ``sp`` from reference state ``start`` ((4, 3)); None
-    when ``sp`` repeats the previous one (keep the running move)."""
+    when ``sp`` repeats the previous one (keep the running move). ``velocity_acc``: the
+    horizontal and vertical accelerations of a velocity-only setpoint's velocity change
+    (None: planned as a move within ``limits``)."""
     if same_as_previous:
         return None
     est = estimated_velocity(sp, prev, prev2, max_gap_s)
@@ -190,29 +193,30 @@ def plan_setpoint(
             g[3] = (y0 + 0.5 * r0 * big_t, 0.0, 0.0)
         return g
 
-    # A velocity change takes as long as the acceleration limits need (a smoothstep of the
-    # velocity peaks at 1.5 dv / T), as PX4's velocity control, not the planned moves' pace:
-    # a climb told vz = 0 stops within v^2 / (1.3 a) instead of drifting on.
-    dv_xy = math.hypot(*(vel[i] - start[i, 1] if not math.isnan(vel[i]) else 0.0
-                         for i in range(2)))
-    if not math.isnan(vel[2]):
-        t_floor = max(t_floor, 1.5 * abs(vel[2] - start[2, 1]) / limits.a_z)
-    t_floor = max(t_floor, 1.5 * dv_xy / limits.a_xy)
     # the commanded velocity itself (already clamped) is allowed even above the cruise limit
     fast = math.hypot(*(np.nan_to_num(vel[0:2]) + est[0:2]))
     loose = tj.Limits(**{**limits.__dict__, "v_xy": max(limits.v_xy, 1.1 * fast),
                          "yaw_rate": max(limits.yaw_rate, 1.1 * abs(sp.yaw_rate or 0.0))})
-    if np.all(np.isnan(sp.pos)):
-        # velocities (or accelerations) only: the velocity change is the whole move, the
-        # acceleration limits fix its duration (a planned move would stretch it as for a
-        # rest-to-rest distance, and a stop would coast on); a heading to turn to takes what
-        # the yaw limits need
-        big_t = max(t_floor, limits.t_min)
+    if np.all(np.isnan(sp.pos)) and velocity_acc is not None:
+        # Velocities (or accelerations) only: the velocity change is the whole move and lasts
+        # what the acceleration limits need (a smoothstep of the velocity peaks at 1.5 dv / T),
+        # as PX4's velocity control; a planned move would stretch it as for a rest-to-rest
+        # distance, and a climb told vz = 0 would coast on. A heading to turn to takes what
+        # the yaw limits need.
+        a_xy, a_z = velocity_acc
+        dv_xy = math.hypot(*(vel[i] - start[i, 1] if not math.isnan(vel[i]) else 0.0
+                             for i in range(2)))
+        big_t = max(t_floor, limits.t_min, 1.5 * dv_xy / a_xy)
+        if not math.isnan(vel[2]):
+            big_t = max(big_t, 1.5 * abs(vel[2] - start[2, 1]) / a_z)
         if sp.yaw is not None:
             turn = abs(tj._wrap(sp.yaw - start[3, 0]))
             big_t = max(big_t, 1.875 * turn / loose.yaw_rate,
                         math.sqrt(5.7735 * turn / loose.yaw_acc))
         return tj.quintic_segment(t0, start, goal_at(big_t), big_t)
+    dv = [vel[i] - start[i, 1] for i in range(3) if not math.isnan(vel[i])]
+    if dv:
+        t_floor = max(t_floor, 1.875 * math.sqrt(sum(d * d for d in dv)) / limits.a_xy)
     return tj.plan_move(t0, start, goal_at, loose, t_floor)
 
 
@@ -320,10 +324,10 @@ class Offboard(FlightMode):
         prev2 = self._sp_prev2 if isinstance(self._sp_prev2, Setpoint) else None
         gap_s = host.p["COM_OF_LOSS_T"] * host.link_time_scale
         p = host.p
-        limits = tj.Limits(**{**nav.limits(speed=p["MPC_XY_VEL_MAX"]).__dict__,
-                              "a_xy": p["MPC_ACC_HOR_MAX"], "a_z": p["MPC_ACC_UP_MAX"]})
-        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, prev2, limits, gap_s,
+        segment = plan_setpoint(t_us * 1e-6, start, sp, prev, prev2,
+                                nav.limits(speed=p["MPC_XY_VEL_MAX"]), gap_s,
                                 same_as_previous=not entering and prev is not None
-                                and prev.same_target(sp) and not nav.idle)
+                                and prev.same_target(sp) and not nav.idle,
+                                velocity_acc=(p["MPC_ACC_HOR_MAX"], p["MPC_ACC_UP_MAX"]))
         if segment is not None:
             nav.set_segment(t_us, segment)
