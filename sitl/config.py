@@ -32,7 +32,7 @@ ACTUATOR_RANGES = {
     "motor_tau": Range(0.0, 1.0, "s"),
     "servo_gain": Range(0.01, 100.0, "rad/(V s)"),
     "servo_tau": Range(0.001, 1.0, "s"),
-    "servo_v_max": Range(0.1, 48.0, "V"),
+    "servo_v_max": Range(0.01, 48.0, "V"),  # down to a failing amplifier
 }
 MOTOR_TAU_MIN = 0.001  #: smallest rotor lag other than 0 (algebraic) [s]
 DISTURBANCE_RANGES = {
