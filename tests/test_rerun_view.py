@@ -257,6 +257,9 @@ def test_the_spawned_viewer_runs_with_analytics_off_on_loopback(tmp_path: Path,
         assert os.getsid(process.pid) == process.pid
         assert rerun_view.spawn_viewer(port, command=command) is None  # one is there: reused
     finally:
+        # `python -m rerun_cli` runs the viewer binary as its child, in the session the
+        # spawner opened: stop the whole group, or the binary outlives the test
+        os.killpg(process.pid, signal.SIGTERM)
         stop_process(process)
 
 
