@@ -35,6 +35,7 @@ from gcs_scripts.link.zenoh_config import (
 )
 from gcs_scripts.runs.capture import CaptureError, fetch_schema
 from gcs_scripts.runs.rundir import RunDirError, check_schema
+from gcs_scripts.signals import stop_signals
 from sitl.bus import BusError
 
 DEFAULT_VIEWER_PORT = 9876  #: Rerun's own default
@@ -303,27 +304,26 @@ def run(args: argparse.Namespace) -> int:
     view = LiveView(rec, options, args.sysid, schema_timeout_s=args.schema_timeout, out=out)
     reason = ["duration" if args.duration else "stopped"]
 
-    def on_signal(signum: int, _frame: object) -> None:
+    def on_signal(signum: int) -> None:
         reason[0] = signal.Signals(signum).name
         view.request_stop()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        view.start()
-        if out is not None:
-            where = ", ".join(options.connect or options.listen)
-            print(f"view: listening on the bus ({where}); the 3-D scene at "
-                  f"{rerun_log.SCENE_HZ} Hz, the series at {rerun_log.SERIES_HZ} Hz", file=out)
-        view.run(args.duration)
-    except ViewError as exc:
-        print(f"morphquad view: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        view.close()
-        rec.flush()
-        rec.disconnect()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    with stop_signals(on_signal):
+        try:
+            view.start()
+            if out is not None:
+                where = ", ".join(options.connect or options.listen)
+                print(f"view: listening on the bus ({where}); the 3-D scene at "
+                      f"{rerun_log.SCENE_HZ} Hz, the series at {rerun_log.SERIES_HZ} Hz",
+                      file=out)
+            view.run(args.duration)
+        except ViewError as exc:
+            print(f"morphquad view: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            view.close()
+            rec.flush()
+            rec.disconnect()
     if out is not None:
         counts = ", ".join(f"{t} {n}" for t, n in view.samples.items()) or "no samples"
         print(f"view: {reason[0]}: {counts}" + (f"; saved {args.save}" if args.save else ""),

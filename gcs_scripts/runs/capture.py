@@ -50,6 +50,7 @@ from gcs_scripts.link.zenoh_config import (
 )
 from gcs_scripts.runs.rundir import MANIFEST_NAME, RunDirError, RunWriter, check_schema
 from gcs_scripts.runs.stream_tally import SequenceTally
+from gcs_scripts.signals import stop_signals
 from sitl.bus import BusError
 
 TLOG_NAME = "telemetry.tlog"
@@ -587,12 +588,11 @@ def run(args: argparse.Namespace) -> int:
     )
     reason = ["duration" if args.duration else "stopped"]
 
-    def on_signal(signum: int, _frame: object) -> None:
+    def on_signal(signum: int) -> None:
         reason[0] = signal.Signals(signum).name
         cap.request_stop()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_signals(on_signal):
         try:
             cap.start()
         except CaptureError as exc:
@@ -620,6 +620,3 @@ def run(args: argparse.Namespace) -> int:
                   f"for {args.silence:g} s); stopped, the run is in {args.out}", file=sys.stderr)
             return 1
         return 0
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
