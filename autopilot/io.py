@@ -30,6 +30,27 @@ BAT_LEN = 4
 #: Magnetometer reading: the field in the body frame (FLU) [gauss].
 MAG_LEN = 3
 
+# The realistic world's readings (written by ``sitl.sensors``; the paper world leaves them at
+# t_us = -1). Body vectors are FLU, world vectors ENU, as the state layout.
+#: IMU: angular rate [rad/s] and specific force (acceleration minus gravity) [m/s^2], body FLU.
+IMU_GYRO, IMU_ACCEL = slice(0, 3), slice(3, 6)
+IMU_LEN = 6
+#: Barometer: static pressure [Pa] and temperature [degC].
+BARO_PRESSURE, BARO_TEMPERATURE = 0, 1
+BARO_LEN = 2
+#: GNSS receiver: WGS84 latitude and longitude [deg], altitude AMSL [m], velocity NED [m/s]
+#: (as the receiver reports it), horizontal and vertical accuracy [m], fix type (GPS_FIX_TYPE),
+#: satellites used.
+GPS_LAT, GPS_LON, GPS_ALT = 0, 1, 2
+GPS_VEL_NED = slice(3, 6)
+GPS_EPH, GPS_EPV, GPS_FIX, GPS_SATS = 6, 7, 8, 9
+GPS_LEN = 10
+#: Motion capture / vision position: CoG position [m] world ENU and ZYX Euler angles [rad].
+VISION_POS, VISION_EULER = slice(0, 3), slice(3, 6)
+VISION_LEN = 6
+#: Arm-angle sensors (the servo potentiometers) [rad].
+ARMS_LEN = 4
+
 # Actuator command vector layout, float64.
 CMD_OMEGA = slice(0, 4)  #: commanded rotor speeds [rad/s]
 CMD_SERVO = slice(4, 8)  #: servo drive voltages [V]
@@ -57,3 +78,8 @@ class SensorInput:
         self.state = Reading(STATE_LEN)  #: the exact state (state layout)
         self.battery = Reading(BAT_LEN)  #: BAT_* layout
         self.mag = Reading(MAG_LEN)  #: body FLU [gauss]
+        self.imu = Reading(IMU_LEN)  #: IMU_* layout
+        self.baro = Reading(BARO_LEN)  #: BARO_* layout
+        self.gps = Reading(GPS_LEN)  #: GPS_* layout
+        self.vision = Reading(VISION_LEN)  #: VISION_* layout
+        self.arms = Reading(ARMS_LEN)  #: arm angles [rad]
