@@ -53,6 +53,12 @@ _JDOT_H = 1e-4
 
 STATUS_FLYING, STATUS_GROUND, STATUS_CRASHED, STATUS_DIVERGED = 0, 1, 2, 3
 
+# The world's inputs to the kernel, read each tick (``Plant.ext``): the wind velocity (world
+# ENU, m/s; the drag acts on the air-relative velocity v - v_wind) and the supply voltage as a
+# share of the full pack's (1.0: full; it caps the rotor speed when actuators.voltage_limit).
+EXT_WIND, EXT_SUPPLY = 0, 3
+EXT_LEN = 4
+
 
 @njit(cache=True)
 def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
@@ -100,11 +106,12 @@ _W_LEN = 39
 
 @njit(cache=True)
 def derivatives(
-    s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, af: np.ndarray, pp: np.ndarray,
-    ws: np.ndarray, ds: np.ndarray,
+    s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, ext: np.ndarray, af: np.ndarray,
+    pp: np.ndarray, ws: np.ndarray, ds: np.ndarray,
 ) -> None:
-    """ds = ds/dt of the state ``s`` under actuator commands ``cmd`` and disturbance ``dist``
-    (``ws``: scratch space of _W_LEN floats, so that nothing is allocated per call)."""
+    """ds = ds/dt of the state ``s`` under actuator commands ``cmd``, disturbance ``dist`` and
+    the world's inputs ``ext`` (EXT_*); ``ws``: scratch space of _W_LEN floats, so that
+    nothing is allocated per call."""
     m, g = total_mass(af), af[GRAVITY]
     cog = ws[_W_COG:_W_J]
     J = ws[_W_J:_W_R].reshape((3, 3))
@@ -140,14 +147,16 @@ def derivatives(
         arm_acc += ds[20 + i]
         arm_rate += s[20 + i]
 
-    # Translation: m v' = R e3 U1 - m g e3 - K_df v + m d1.
+    # Translation: m v' = R e3 U1 - m g e3 - K_df (v - v_wind) + m d1 (v - 0.0 is v exactly,
+    # so the paper world's still air leaves every float as it was).
     phi, theta, psi = s[6], s[7], s[8]
     sf, cf, st, ct, sp, cp = (math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta),
                               math.sin(psi), math.cos(psi))
     ds[0], ds[1], ds[2] = s[3], s[4], s[5]
-    ds[3] = (u1 * (cf * st * cp + sf * sp) - af[K_DF_X] * s[3]) / m + dist[0]
-    ds[4] = (u1 * (cf * st * sp - sf * cp) - af[K_DF_Y] * s[4]) / m + dist[1]
-    ds[5] = (u1 * cf * ct - af[K_DF_Z] * s[5]) / m - g + dist[2]
+    ds[3] = (u1 * (cf * st * cp + sf * sp) - af[K_DF_X] * (s[3] - ext[EXT_WIND])) / m + dist[0]
+    ds[4] = (u1 * (cf * st * sp - sf * cp) - af[K_DF_Y] * (s[4] - ext[EXT_WIND + 1])) / m \
+        + dist[1]
+    ds[5] = (u1 * cf * ct - af[K_DF_Z] * (s[5] - ext[EXT_WIND + 2])) / m - g + dist[2]
 
     # Attitude kinematics: eta' = W(eta) Omega.
     p, q, rr = s[9], s[10], s[11]
@@ -208,12 +217,12 @@ def _diverged(s: np.ndarray) -> bool:
 @njit(cache=True)
 def rk4_step(
     t: float, dt: float, s: np.ndarray, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray,
-    terms: np.ndarray, ws: np.ndarray,
+    terms: np.ndarray, ext: np.ndarray, ws: np.ndarray,
 ) -> int:
     """Advance ``s`` in place by one step of ``dt``; returns STATUS_* (STATUS_DIVERGED: the
     step left a non-finite or diverging state, the state before it is kept in ``ws``).
-    ``terms``: the disturbance (see disturbance_at); ``ws``: scratch space of RK4_WS_LEN
-    floats."""
+    ``terms``: the disturbance (see disturbance_at); ``ext``: the world's inputs over this
+    step (EXT_*, held constant through it); ``ws``: RK4_WS_LEN floats of scratch space."""
     n = s.shape[0]
     ws[_WS_BEFORE:_WS_BEFORE + n] = s
     if pp[P_MOTOR_TAU] <= 0.0:
@@ -228,18 +237,18 @@ def rk4_step(
     tmp = ws[_W_LEN + 4 * n:_W_LEN + 5 * n]
     dist = ws[_W_LEN + 5 * n:_W_LEN + 5 * n + 6]
     disturbance_at(t, terms, dist)
-    derivatives(s, cmd, dist, af, pp, scratch, k1)
+    derivatives(s, cmd, dist, ext, af, pp, scratch, k1)
     disturbance_at(t + 0.5 * dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k1[k]
-    derivatives(tmp, cmd, dist, af, pp, scratch, k2)
+    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k2)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k2[k]
-    derivatives(tmp, cmd, dist, af, pp, scratch, k3)
+    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k3)
     disturbance_at(t + dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + dt * k3[k]
-    derivatives(tmp, cmd, dist, af, pp, scratch, k4)
+    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k4)
     for k in range(n):
         s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
 
@@ -340,6 +349,9 @@ class Plant:
         self.disturbance_origin_us = 0
         self.disturbance_restarted = False
         self._ws = np.zeros(RK4_WS_LEN)
+        #: The world's inputs over the next step (EXT_*): still air, a full pack.
+        self.ext = np.zeros(EXT_LEN)
+        self.ext[EXT_SUPPLY] = 1.0
         self.state = np.zeros(STATE_LEN)
         self.status = STATUS_FLYING
         self.crash_reason = ""
@@ -379,7 +391,7 @@ class Plant:
         if self.status == STATUS_CRASHED:
             return self.status
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
-                          cmd, self.af, self.pp, self._terms, self._ws)
+                          cmd, self.af, self.pp, self._terms, self.ext, self._ws)
         if status == STATUS_DIVERGED:
             self.failure = numerical_failure(self._ws[_WS_BEFORE:], self.state,
                                              (t_us + dt_us) * 1e-6)

@@ -8,6 +8,7 @@ Every run here is a few thousand RK4 steps of 1 ms; bounds are stated beside eac
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -422,3 +423,23 @@ def test_disturbance_clock_restarts_at_the_first_arming() -> None:
     autopilot.arm()
     loop.tick()
     assert plant.disturbance_origin_us == 1_500_000  # only the first arming
+
+
+def test_drag_acts_on_the_air_relative_velocity() -> None:
+    """The plant's drag is K_df (v - v_wind): hovering in a 10 m/s wind (ext), the vehicle
+    is pushed downwind at K_df 10 / m per axis; moving with the wind, it feels no drag."""
+    from sitl.plant import EXT_WIND
+
+    cfg = quiet(initial=Initial(position=(0.0, 0.0, 10.0)))
+    af = cfg.airframe
+    plant = Plant(cfg)
+    hover = np.concatenate([plant.state[12:16], np.zeros(4)])
+    plant.ext[EXT_WIND:EXT_WIND + 3] = (10.0, -4.0, 2.0)
+    fly(plant, hover, 100)
+    expected = np.array([af.k_df_x * 10.0, -af.k_df_y * 4.0, af.k_df_z * 2.0]) / af.mass
+    assert plant.state[3:6] / 0.1 == pytest.approx(expected, rel=1e-3)
+    moving = Plant(replace(cfg, initial=Initial(position=(0.0, 0.0, 10.0),
+                                                velocity=(10.0, -4.0, 2.0))))
+    moving.ext[EXT_WIND:EXT_WIND + 3] = (10.0, -4.0, 2.0)
+    fly(moving, hover, 100)
+    assert moving.state[3:6] == pytest.approx([10.0, -4.0, 2.0], abs=1e-12)
