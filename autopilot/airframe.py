@@ -23,6 +23,7 @@ A, D, M_BODY, M_SERVO, M_ARM, M_MOTOR, H_BODY, H_MOTOR = range(8)
 B_THRUST, K_DRAG, J_ROTOR = 8, 9, 10
 K_DF_X, K_DF_Y, K_DF_Z, K_AF_X, K_AF_Y, K_AF_Z = 11, 12, 13, 14, 15, 16
 GRAVITY, OMEGA_MIN, OMEGA_MAX = 17, 18, 19
+BODY_X, BODY_Y, INERTIA_FACTOR = 20, 21, 22
 
 #: Rotor spin about +z_b: +1 counter-clockwise (model-spec §1); diagonal rotors spin alike.
 SPIN = np.array([1.0, -1.0, 1.0, -1.0])
@@ -54,6 +55,9 @@ AIRFRAME_RANGES: dict[str, Range] = {
     "g": Range(0.1, 30.0, "m/s^2"),
     "omega_min": Range(0.0, 5000.0, "rad/s"),
     "omega_max": Range(1.0, 5000.0, "rad/s"),
+    "body_x": Range(-0.5, 0.5, "m"),
+    "body_y": Range(-0.5, 0.5, "m"),
+    "inertia_factor": Range(0.2, 5.0, "1"),
 }
 
 
@@ -85,6 +89,14 @@ class Airframe:
     g: float = 9.81  #: gravity [m/s^2]
     omega_min: float = 0.0  #: lowest rotor speed [rad/s]
     omega_max: float = 500.0  #: highest rotor speed [rad/s]
+    #: Where the central body's mass (battery, payload) sits in the structural frame [m]; 0:
+    #: at the centre of the servo square, as the paper. An offset moves the CoG in every
+    #: configuration (the model mismatch's CoG error is made of it).
+    body_x: float = 0.0
+    body_y: float = 0.0
+    #: True inertia about the CoG over the lumped-mass model's (wires, frame and propellers
+    #: the point masses miss); 1: the model, as the paper.
+    inertia_factor: float = 1.0
 
     def __post_init__(self) -> None:
         check_fields("airframe", self, AIRFRAME_RANGES)
@@ -139,6 +151,10 @@ def mass_properties(
     J[0, 0] = box * (a * a + af[H_BODY] ** 2)
     J[1, 1] = J[0, 0]
     J[2, 2] = box * 2.0 * a * a
+    bx, by = af[BODY_X], af[BODY_Y]
+    if bx != 0.0 or by != 0.0:  # skipped at the centre: the paper's numbers, bit for bit
+        _add_point(J, af[M_BODY], bx, by, 0.0)
+        cog[0], cog[1] = af[M_BODY] * bx, af[M_BODY] * by
     for i in range(4):
         cx, cy = a * _CORNER[i, 0], a * _CORNER[i, 1]
         ang = ARM_ZERO[i] + sigma[i]
@@ -161,6 +177,10 @@ def mass_properties(
     for k in range(3):
         cog[k] /= m
     _add_point(J, -m, cog[0], cog[1], cog[2])
+    if af[INERTIA_FACTOR] != 1.0:
+        for k in range(3):
+            for j in range(k, 3):
+                J[k, j] *= af[INERTIA_FACTOR]
     J[1, 0], J[2, 0], J[2, 1] = J[0, 1], J[0, 2], J[1, 2]
     for i in range(4):
         for k in range(3):

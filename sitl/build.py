@@ -3,7 +3,9 @@ loop and, for a vehicle flown over MAVLink, its commander (the flight modes, as 
 autopilot's guidance) and its MAVLink component; the Zenoh state bus rides on the loop.
 
 The SITL process, the offline run and the benches all build their vehicle here, so a bench
-measures the vehicle that flies.
+measures the vehicle that flies. The plant flies the configuration's true airframe, the
+autopilot the one it is told (``SimConfig.believed_airframe``: the same unless the parameters
+give it a model error).
 """
 
 from __future__ import annotations
@@ -64,9 +66,11 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     """A vehicle flown over MAVLink (``morphquad sitl``): on the ground, disarmed, its
     commander as the autopilot's guidance, home (the origin of its local frame) at ``home``.
     ``params`` (on-board) and ``nav`` (flight-mode) parameter tables default to fresh ones."""
-    plant = Plant(config or SimConfig())
+    config = config or SimConfig()
+    plant = Plant(config)
     autopilot = Autopilot(params=params if params is not None else ParamTable(onboard_specs()),
-                          controller=controller, sigma0=plant.state[16:20].copy())
+                          controller=controller, airframe=config.believed_airframe,
+                          sigma0=plant.state[16:20].copy())
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
     autopilot.guidance = commander  # the flight modes produce the reference
@@ -85,10 +89,12 @@ def scenario_vehicle(scenario: Scenario, controller: str | None = None,
     """A vehicle that flies ``scenario`` by itself (the offline run): the plant at the
     scenario's start, its trajectory as the guidance (mode Mission), armed. ``params``
     override on-board parameters by name (ValueError naming a refused one)."""
-    plant = Plant(replace(config or SimConfig(), initial=scenario.initial))
+    config = replace(config or SimConfig(), initial=scenario.initial)
+    plant = Plant(config)
     table = ParamTable(onboard_specs())
     table.update(params or {})
-    autopilot = Autopilot(params=table, controller=controller, sigma0=plant.state[16:20].copy())
+    autopilot = Autopilot(params=table, controller=controller, airframe=config.believed_airframe,
+                          sigma0=plant.state[16:20].copy())
     autopilot.guidance = ScenarioGuidance(scenario)
     autopilot.mode = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
     autopilot.arm()

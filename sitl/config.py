@@ -20,6 +20,7 @@ import numpy as np
 from autopilot.airframe import Airframe
 from autopilot.ranges import Range, check_fields, check_number
 from autopilot.wire import CONFIG_BY_NAME
+from sitl.mismatch import Mismatch
 
 DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
 #: Every field at its default, with units and sources: the template of a --params file.
@@ -131,7 +132,11 @@ class Initial:
 
 @dataclass(frozen=True)
 class SimConfig:
-    airframe: Airframe = field(default_factory=Airframe)
+    airframe: Airframe = field(default_factory=Airframe)  #: the plant's: the true vehicle
+    #: the airframe the autopilot is told; None: the true one (no model error)
+    believed: Airframe | None = None
+    #: the relative errors that made ``airframe`` from ``believed`` (a record; zero: none)
+    mismatch: Mismatch = field(default_factory=Mismatch)
     actuators: Actuators = field(default_factory=Actuators)
     d1: Disturbance = field(default_factory=Disturbance)  #: translation [m/s^2]
     d2: Disturbance = field(
@@ -141,10 +146,22 @@ class SimConfig:
     initial: Initial = field(default_factory=Initial)
     seed: int = 0  #: seed of the random disturbance
 
+    @property
+    def believed_airframe(self) -> Airframe:
+        """What the autopilot believes of the vehicle."""
+        return self.believed if self.believed is not None else self.airframe
+
+    @property
+    def specified_airframe(self) -> Airframe:
+        """The vehicle as ``[airframe]`` specifies it, before any ``[mismatch]``."""
+        return self.airframe if self.mismatch.exact else self.believed_airframe
+
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+#: Sections built by ``_airframes`` (the truth and the autopilot's belief), not one by one.
+_MODEL_SECTIONS = ("airframe", "believed", "mismatch")
 _SECTIONS = {
     "airframe": Airframe, "actuators": Actuators, "d1": Disturbance, "d2": Disturbance,
     "fidelity": Fidelity, "initial": Initial,
@@ -175,19 +192,40 @@ def _build(cls: type, section: str, values: dict, base: Any) -> Any:
 def config_from_dict(data: dict, base: SimConfig | None = None) -> SimConfig:
     """A SimConfig from nested dicts (the TOML layout); ValueError naming a bad field."""
     base = base or SimConfig()
-    unknown = set(data) - set(_SECTIONS) - {"seed"}
+    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed"]
+    unknown = set(data) - set(valid)
     if unknown:
         raise ValueError(
-            f"unknown section(s) {', '.join(sorted(unknown))} "
-            f"(valid: {', '.join([*_SECTIONS, 'seed'])})"
+            f"unknown section(s) {', '.join(sorted(unknown))} (valid: {', '.join(valid)})"
         )
-    parts = {}
+    parts: dict[str, Any] = dict(zip(_MODEL_SECTIONS, _airframes(data, base), strict=True))
     for section, cls in _SECTIONS.items():
-        parts[section] = _build(cls, section, data.get(section, {}), getattr(base, section))
+        if section not in parts:
+            parts[section] = _build(cls, section, data.get(section, {}), getattr(base, section))
     seed = data.get("seed", base.seed)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return SimConfig(**parts, seed=seed)
+
+
+def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, Mismatch]:
+    """The plant's airframe, the autopilot's and the mismatch between them: ``[airframe]`` is
+    the vehicle; ``[mismatch]`` makes the plant's differ from it (the autopilot keeps it),
+    ``[believed]`` makes the autopilot's differ (the plant keeps it); not both."""
+    if "believed" in data and "mismatch" in data:
+        raise ValueError("[believed] and [mismatch] both give the autopilot a wrong model: use "
+                         "one of them")
+    spec = _build(Airframe, "airframe", data.get("airframe", {}), base.specified_airframe)
+    if "believed" in data:
+        return spec, _build(Airframe, "believed", data["believed"], spec), Mismatch()
+    mismatch = base.mismatch
+    if "mismatch" in data:
+        mismatch = _build(Mismatch, "mismatch", data["mismatch"], base.mismatch)
+    if not mismatch.exact:
+        return mismatch.true_airframe(spec), spec, mismatch
+    if base.believed is not None:  # the base's [believed] keeps its difference
+        return spec, _build(Airframe, "believed", data.get("airframe", {}), base.believed), mismatch
+    return spec, None, mismatch
 
 
 def load_config(path: str | Path | None = None) -> SimConfig:
