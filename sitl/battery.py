@@ -2,8 +2,9 @@
 
 The current is the idle draw plus the hover current scaled by (thrust / weight)^1.5, the
 thrust being the rotors' true one (b w^2 summed over the plant's rotor speeds); the voltage
-falls with the charge used and the current. It does not act on the dynamics (the rotors'
-speed limit ignores it); the autopilot sees it only through its battery sensor reading
+falls with the charge used and the current. With ``actuators.voltage_limit`` it caps the
+rotors' speed (``sitl.plant``: omega_max at the full pack's voltage, proportional below); the
+autopilot sees it only through its battery sensor reading
 (``autopilot.io`` BAT_*). Cells and capacity match the vehicle's BAT1_N_CELLS and
 BAT1_CAPACITY parameters (a test checks it), as a PX4 setup must.
 """
@@ -37,6 +38,11 @@ class Battery:
     def remaining(self) -> float:
         """Share of the capacity left, 0..1."""
         return max(0.0, 1.0 - self.consumed_mah / self.capacity_mah)
+
+    @property
+    def full_voltage(self) -> float:
+        """Voltage of the full pack at rest [V]: the rotors reach omega_max on it."""
+        return self.cells * 4.2
 
     @property
     def voltage(self) -> float:

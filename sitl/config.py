@@ -34,8 +34,12 @@ ACTUATOR_RANGES = {
     "servo_gain": Range(0.01, 100.0, "rad/(V s)"),
     "servo_tau": Range(0.001, 1.0, "s"),
     "servo_v_max": Range(0.01, 48.0, "V"),  # down to a failing amplifier
+    "motor_tau_down": Range(0.0, 1.0, "s"),
+    "esc_rate": Range(0.0, 1000.0, "Hz"),  # at 1 kHz or more the ESC follows every tick
+    "esc_steps": Range(0, 65535, "steps"),
 }
 MOTOR_TAU_MIN = 0.001  #: smallest rotor lag other than 0 (algebraic) [s]
+ESC_RATE_MIN, ESC_STEPS_MIN = 10.0, 2  #: slowest ESC update other than 0, coarsest resolution
 DISTURBANCE_RANGES = {
     "amplitude": Range(-50.0, 50.0, "m/s^2 (d1) or rad/s^2 (d2)"),
     "omega": Range(0.0, 100.0, "rad/s"),
@@ -55,12 +59,29 @@ class Actuators:
     servo_gain: float = 1.0  #: servo plant K_s in sigma/U = K_s / (s (tau_s s + 1)) [rad/(V s)]
     servo_tau: float = 0.0222  #: servo plant time constant tau_s [s]
     servo_v_max: float = 6.0  #: drive voltage limit of the servo amplifier [V]
+    motor_tau_down: float = 0.0  #: rotor lag when slowing down [s]; 0: motor_tau both ways
+    esc_rate: float = 0.0  #: ESC command update rate [Hz], held between; 0: every tick
+    esc_steps: int = 0  #: ESC command resolution over [0, omega_max]; 0: continuous
+    voltage_limit: bool = False  #: the reachable rotor speed falls with the battery voltage
 
     def __post_init__(self) -> None:
         check_fields("actuators", self, ACTUATOR_RANGES)
-        if 0.0 < self.motor_tau < MOTOR_TAU_MIN:
-            raise ValueError(f"actuators.motor_tau = {self.motor_tau:g} is outside its physical "
-                             f"range: 0 (algebraic) or [{MOTOR_TAU_MIN:g}, 1] s")
+        for name in ("motor_tau", "motor_tau_down"):
+            if 0.0 < getattr(self, name) < MOTOR_TAU_MIN:
+                raise ValueError(f"actuators.{name} = {getattr(self, name):g} is outside its "
+                                 f"physical range: 0 (algebraic) or [{MOTOR_TAU_MIN:g}, 1] s")
+        if self.motor_tau_down > 0.0 and self.motor_tau == 0.0:
+            raise ValueError("actuators.motor_tau_down needs a rotor lag: set motor_tau "
+                             "(the spin-up time constant) too")
+        if 0.0 < self.esc_rate < ESC_RATE_MIN:
+            raise ValueError(f"actuators.esc_rate = {self.esc_rate:g} is outside its physical "
+                             f"range: 0 (every tick) or [{ESC_RATE_MIN:g}, 1000] Hz")
+        if (isinstance(self.esc_steps, bool) or not isinstance(self.esc_steps, int)
+                or 0 < self.esc_steps < ESC_STEPS_MIN):
+            raise ValueError(f"actuators.esc_steps must be 0 (continuous) or an integer in "
+                             f"[{ESC_STEPS_MIN}, 65535], got {self.esc_steps!r}")
+        if not isinstance(self.voltage_limit, bool):
+            raise ValueError("actuators.voltage_limit must be true or false")
 
 
 @dataclass(frozen=True)

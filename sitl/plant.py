@@ -36,12 +36,14 @@ from autopilot.airframe import (
 from autopilot.allocation import hover_speeds
 from autopilot.io import STATE_LEN
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
+from sitl.battery import Battery
 from sitl.config import SimConfig, disturbance_terms
 
 # Plant settings vector.
 P_MOTOR_TAU, P_SERVO_K, P_SERVO_TAU, P_SERVO_V = 0, 1, 2, 3
 P_JDOT, P_ARM_MOMENTUM, P_ROTOR_REACTION, P_QUAD_FRICTION = 4, 5, 6, 7
-P_LEN = 8
+P_MOTOR_TAU_DOWN, P_ESC_PERIOD, P_ESC_STEPS, P_VOLTAGE_LIMIT = 8, 9, 10, 11
+P_LEN = 12
 
 #: Touching the ground faster than this, or this tilted, is a crash.
 CRASH_SPEED, CRASH_TILT = 3.0, math.radians(60.0)
@@ -133,7 +135,10 @@ def derivatives(
         omega_r += SPIN[i] * w
         if pp[P_MOTOR_TAU] > 0.0:
             w_cmd = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
-            ds[12 + i] = (w_cmd - w) / pp[P_MOTOR_TAU]
+            if w_cmd < w and pp[P_MOTOR_TAU_DOWN] > 0.0:  # a propeller slows by drag alone
+                ds[12 + i] = (w_cmd - w) / pp[P_MOTOR_TAU_DOWN]
+            else:
+                ds[12 + i] = (w_cmd - w) / pp[P_MOTOR_TAU]
             spin_up += SPIN[i] * ds[12 + i]
         else:
             ds[12 + i] = 0.0
@@ -199,9 +204,37 @@ def derivatives(
 
 
 #: Workspace of rk4_step(): derivatives' scratch, the four slopes, the stage state, d(t),
-#: the state before the step.
+#: the state before the step, the commands the actuators act on; then what persists from one
+#: step to the next: the ESC's held rotor commands and the time to its next update.
 _WS_BEFORE = _W_LEN + 5 * STATE_LEN + 6
-RK4_WS_LEN = _WS_BEFORE + STATE_LEN
+_WS_CMD = _WS_BEFORE + STATE_LEN
+_WS_ESC_HELD = _WS_CMD + 8
+_WS_ESC_CLOCK = _WS_ESC_HELD + 4
+RK4_WS_LEN = _WS_ESC_CLOCK + 1
+
+
+@njit(cache=True)
+def esc_output(dt: float, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray, ext: np.ndarray,
+               ws: np.ndarray, out: np.ndarray) -> None:
+    """out[0:4] = the rotor speed commands the motors act on over the next ``dt``: ``cmd``
+    sampled at the ESC's rate and held between updates (P_ESC_PERIOD), quantised to its
+    resolution over [0, omega_max] (P_ESC_STEPS), capped by the speed the supply voltage can
+    reach (P_VOLTAGE_LIMIT: a motor's speed is proportional to its voltage, Kv)."""
+    held = ws[_WS_ESC_HELD:_WS_ESC_HELD + 4]
+    period, steps, w_max = pp[P_ESC_PERIOD], pp[P_ESC_STEPS], af[OMEGA_MAX]
+    if period <= 0.0 or ws[_WS_ESC_CLOCK] <= 1e-9:  # an update falls in this step
+        if period > 0.0:
+            ws[_WS_ESC_CLOCK] += period
+        for i in range(4):
+            w = cmd[i]
+            if steps > 0.0:
+                w = round(min(max(w, 0.0), w_max) / w_max * steps) * w_max / steps
+            held[i] = w
+    if period > 0.0:
+        ws[_WS_ESC_CLOCK] -= dt
+    ceiling = w_max * min(ext[EXT_SUPPLY], 1.0) if pp[P_VOLTAGE_LIMIT] > 0.0 else w_max
+    for i in range(4):
+        out[i] = min(held[i], ceiling)
 
 
 @njit(cache=True)
@@ -225,9 +258,14 @@ def rk4_step(
     step (EXT_*, held constant through it); ``ws``: RK4_WS_LEN floats of scratch space."""
     n = s.shape[0]
     ws[_WS_BEFORE:_WS_BEFORE + n] = s
+    u = ws[_WS_CMD:_WS_CMD + 8]  # the commands the actuators act on
+    for k in range(8):
+        u[k] = cmd[k]
+    if pp[P_ESC_PERIOD] > 0.0 or pp[P_ESC_STEPS] > 0.0 or pp[P_VOLTAGE_LIMIT] > 0.0:
+        esc_output(dt, cmd, af, pp, ext, ws, u)
     if pp[P_MOTOR_TAU] <= 0.0:
         for i in range(4):
-            s[12 + i] = min(max(cmd[i], af[OMEGA_MIN]), af[OMEGA_MAX])
+            s[12 + i] = min(max(u[i], af[OMEGA_MIN]), af[OMEGA_MAX])
     x0, y0, yaw0 = s[0], s[1], s[8]
     scratch = ws[0:_W_LEN]
     k1 = ws[_W_LEN:_W_LEN + n]
@@ -237,18 +275,18 @@ def rk4_step(
     tmp = ws[_W_LEN + 4 * n:_W_LEN + 5 * n]
     dist = ws[_W_LEN + 5 * n:_W_LEN + 5 * n + 6]
     disturbance_at(t, terms, dist)
-    derivatives(s, cmd, dist, ext, af, pp, scratch, k1)
+    derivatives(s, u, dist, ext, af, pp, scratch, k1)
     disturbance_at(t + 0.5 * dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k1[k]
-    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k2)
+    derivatives(tmp, u, dist, ext, af, pp, scratch, k2)
     for k in range(n):
         tmp[k] = s[k] + 0.5 * dt * k2[k]
-    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k3)
+    derivatives(tmp, u, dist, ext, af, pp, scratch, k3)
     disturbance_at(t + dt, terms, dist)
     for k in range(n):
         tmp[k] = s[k] + dt * k3[k]
-    derivatives(tmp, cmd, dist, ext, af, pp, scratch, k4)
+    derivatives(tmp, u, dist, ext, af, pp, scratch, k4)
     for k in range(n):
         s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
 
@@ -336,6 +374,12 @@ class Plant:
         self.pp[P_MOTOR_TAU] = act.motor_tau
         self.pp[P_SERVO_K], self.pp[P_SERVO_TAU] = act.servo_gain, act.servo_tau
         self.pp[P_SERVO_V] = act.servo_v_max
+        self.pp[P_MOTOR_TAU_DOWN] = act.motor_tau_down
+        self.pp[P_ESC_PERIOD] = 1.0 / act.esc_rate if act.esc_rate > 0.0 else 0.0
+        self.pp[P_ESC_STEPS] = act.esc_steps
+        self.pp[P_VOLTAGE_LIMIT] = act.voltage_limit
+        #: The pack that feeds the rotors (and the battery monitor, ``sitl.sensors``).
+        self.battery = Battery()
         self.pp[P_JDOT] = fid.inertia_rate
         self.pp[P_ARM_MOMENTUM] = fid.arm_momentum
         self.pp[P_ROTOR_REACTION] = fid.rotor_reaction
@@ -363,6 +407,7 @@ class Plant:
         """Back to the configured initial state: at rest on the ground, or flying if the
         initial position is above it (rotors then start at their hover speeds)."""
         ini = self.config.initial
+        self._ws[_WS_ESC_HELD:] = 0.0  # the ESC updates at the first step
         s = self.state
         s[:] = 0.0
         s[0:3] = ini.position
@@ -390,13 +435,15 @@ class Plant:
         """Advance by ``dt_us`` from time ``t_us`` under ``cmd``; a crashed plant stays put."""
         if self.status == STATUS_CRASHED:
             return self.status
+        if self.pp[P_VOLTAGE_LIMIT] > 0.0:
+            self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
         if status == STATUS_DIVERGED:
-            self.failure = numerical_failure(self._ws[_WS_BEFORE:], self.state,
+            self.failure = numerical_failure(self._ws[_WS_BEFORE:_WS_CMD], self.state,
                                              (t_us + dt_us) * 1e-6)
             self.crash_reason = self.failure
-            self._wreck(self._ws[_WS_BEFORE:])
+            self._wreck(self._ws[_WS_BEFORE:_WS_CMD])
             status = STATUS_CRASHED
         elif status == STATUS_CRASHED:
             s = self.state
