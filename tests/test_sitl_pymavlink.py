@@ -5,6 +5,7 @@ judged on the vehicle's own (simulated) telemetry, never on wall-clock durations
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import time
@@ -261,6 +262,17 @@ def test_a_crash_of_the_plant_reaches_the_process_and_its_ground_station() -> No
         assert s.stop() == 0, s.output()
 
 
+def _take_off_then_fall_silent(c: Client) -> None:
+    """Take off to 2 m with the ground station's heartbeat going, then send its last one."""
+    def heartbeat() -> None:
+        c.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 2.0, tick=heartbeat).result == 0
+    assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, tick=heartbeat).result == 0
+    c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.8, tick=heartbeat)
+    heartbeat()  # the last one
+
+
 def test_ground_station_loss_at_speed_10_is_px4s_timeout_times_ten() -> None:
     """``--speed 10`` and COM_DL_LOSS_T = 2 s: the failsafe comes 20 s of simulated time (2 s of
     the wall) after the last heartbeat of the ground station, judged on the vehicle's own
@@ -269,14 +281,7 @@ def test_ground_station_loss_at_speed_10_is_px4s_timeout_times_ten() -> None:
               speed="10") as s:
         c = Client(s.gcs)
         try:
-            def heartbeat() -> None:
-                c.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-
-            assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 2.0,
-                         tick=heartbeat).result == 0
-            assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, tick=heartbeat).result == 0
-            c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.8, tick=heartbeat)
-            heartbeat()  # the last one
+            _take_off_then_fall_silent(c)
             t0 = c.wait("LOCAL_POSITION_NED").time_boot_ms
             c.wait("STATUSTEXT", lambda m: "ground station link lost" in m.text)
             t1 = c.wait("LOCAL_POSITION_NED").time_boot_ms
@@ -285,3 +290,61 @@ def test_ground_station_loss_at_speed_10_is_px4s_timeout_times_ten() -> None:
             assert mode == px4_custom_mode(PX4_MAIN_AUTO, 6), mode  # Land (NAV_DLL_ACT 3)
         finally:
             c.close()
+
+
+
+def _speeds(stamps: list[tuple[float, int]], window_s: float = 0.25) -> list[float]:
+    """The vehicle's speed over each ``window_s`` of the receiver's clock: its own simulated
+    time (time_boot_ms) gone by, per wall second (``stamps``: (wall s, time_boot_ms))."""
+    walls = [w for w, _ in stamps]
+    out = []
+    for i, (w, boot) in enumerate(stamps):
+        j = bisect.bisect_left(walls, w + window_s, i)
+        if j < len(stamps):
+            out.append((stamps[j][1] - boot) / 1000 / (stamps[j][0] - w))
+    return out
+
+
+def test_ground_station_loss_at_speed_max_is_the_timeout_times_twice_the_measured_speed() -> None:
+    """``--speed max`` and COM_DL_LOSS_T = 2 s: the timeout is scaled by MAX_SPEED_MARGIN (2)
+    times the speed the vehicle measured over its last quarter second of wall time, so the
+    failsafe comes 2 x 2 s x that speed of simulated time after the ground station's last
+    heartbeat. An unpaced run's speed follows the machine's load, so the gap is judged against
+    the speeds the vehicle ran at during it: its own clock (time_boot_ms) over quarter seconds
+    of the receiver's, the slowest and the fastest, with 20 % for the receiver's own jitter.
+    Measured at load 8 to 9 on 2 cores: speeds 5.7x to 43x within one gap, the gap inside the
+    band each time. Unscaled the gap would be 2 s; scaled by the start-up guess of 200, 800 s."""
+    from sitl.process import MAX_SPEED_MARGIN
+
+    loss_s = 2.0
+    stamps: list[tuple[float, int]] = []
+    with sitl("--set", f"COM_DL_LOSS_T={loss_s:g}", "--set", "COM_FAIL_ACT_T=0",
+              "--set", "NAV_DLL_ACT=3") as s:
+        c = Client(s.gcs)
+        try:
+            _take_off_then_fall_silent(c)
+            # a command right behind the last heartbeat: the first position after its answer
+            # is stamped after the vehicle took the heartbeat in
+            assert c.ack(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == 0
+            t0 = c.wait("LOCAL_POSITION_NED").time_boot_ms
+            end = time.monotonic() + WALL_TIMEOUT
+            while True:
+                assert time.monotonic() < end, "no link-loss failsafe"
+                m = c.conn.recv_match(blocking=True, timeout=1.0)
+                if m is None:
+                    continue
+                if getattr(m, "time_boot_ms", None) is not None:
+                    stamps.append((time.monotonic(), m.time_boot_ms))
+                if m.get_type() == "STATUSTEXT" and "ground station link lost" in m.text:
+                    break
+            t1 = c.wait("LOCAL_POSITION_NED").time_boot_ms
+            mode = c.heartbeat_mode()
+            assert mode == px4_custom_mode(PX4_MAIN_AUTO, 6), mode  # Land (NAV_DLL_ACT 3)
+        finally:
+            c.close()
+    speeds = _speeds(stamps)
+    gap_s = (t1 - t0) / 1000
+    low, high = (loss_s * MAX_SPEED_MARGIN * v for v in (min(speeds), max(speeds)))
+    print(f"--speed max: gap {gap_s:.1f} s simulated; speeds {min(speeds):.1f}x to "
+          f"{max(speeds):.1f}x: band {low:.1f} to {high:.1f} s")
+    assert 0.8 * low <= gap_s <= 1.25 * high, (gap_s, low, high)
