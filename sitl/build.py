@@ -25,6 +25,7 @@ from sitl.loop import SimLoop
 from sitl.plant import Plant
 from sitl.samples import SampleBuilder
 from sitl.scenarios import Scenario
+from sitl.sensors import world_sensors
 
 
 class ScenarioGuidance:
@@ -79,8 +80,9 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     def crashed(t_us: int, p: Plant) -> None:
         commander.report_crash(t_us, p.crash_reason, numerical=bool(p.failure))
 
-    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot, on_crash=crashed), commander,
-                      mavlink)
+    sensors = world_sensors(plant, autopilot.sensors, home)
+    return SimVehicle(plant, autopilot, SimLoop(plant, autopilot, sensors=sensors,
+                                                on_crash=crashed), commander, mavlink)
 
 
 def scenario_vehicle(scenario: Scenario, controller: str | None = None,

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -151,6 +151,194 @@ class Initial:
                              f"{INITIAL_Z_MAX:g} m)")
 
 
+#: Ranges of the realistic world's sensor models (``sitl.sensors``; sources in default.toml).
+SENSOR_RATE = Range(1.0, 1000.0, "Hz")  #: a whole number of 1 ms ticks per sample
+SENSOR_LATENCY = Range(0.0, 1.0, "s")  #: rounded to the 1 ms tick
+IMU_RANGES = {
+    "gyro_noise_density": Range(0.0, 0.1, "rad/s/sqrt(Hz)"),
+    "gyro_bias_instability": Range(0.0, 1.0, "rad/s"),
+    "gyro_bias_tau": Range(0.01, 1e5, "s"),
+    "gyro_turn_on_bias": Range(0.0, 1.0, "rad/s"),
+    "gyro_resolution": Range(0.0, 0.1, "rad/s"),
+    "gyro_range": Range(1.0, 100.0, "rad/s"),
+    "accel_noise_density": Range(0.0, 1.0, "m/s^2/sqrt(Hz)"),
+    "accel_bias_instability": Range(0.0, 5.0, "m/s^2"),
+    "accel_bias_tau": Range(0.01, 1e5, "s"),
+    "accel_turn_on_bias": Range(0.0, 5.0, "m/s^2"),
+    "accel_resolution": Range(0.0, 1.0, "m/s^2"),
+    "accel_range": Range(10.0, 2000.0, "m/s^2"),
+}
+BARO_RANGES = {
+    "noise": Range(0.0, 1000.0, "Pa"),
+    "offset": Range(-5000.0, 5000.0, "Pa"), "drift_rate": Range(-100.0, 100.0, "Pa/s"),
+    "resolution": Range(0.0, 100.0, "Pa"), "temperature_offset": Range(-50.0, 50.0, "degC"),
+}
+MAG_RANGES = {
+    "noise_density": Range(0.0, 0.1, "gauss/sqrt(Hz)"),
+    "bias_instability": Range(0.0, 1.0, "gauss"), "bias_tau": Range(0.01, 1e5, "s"),
+    "offset": Range(-2.0, 2.0, "gauss"), "resolution": Range(0.0, 0.1, "gauss"),
+    "wmm_year": Range(2025.0, 2030.0, "year"),
+}
+GPS_RANGES = {
+    "position_sigma_h": Range(0.0, 100.0, "m"), "position_sigma_v": Range(0.0, 100.0, "m"),
+    "position_tau": Range(0.01, 1e5, "s"),
+    "velocity_sigma_h": Range(0.0, 10.0, "m/s"), "velocity_sigma_v": Range(0.0, 10.0, "m/s"),
+    "velocity_tau": Range(0.01, 1e5, "s"),
+    "eph": Range(0.0, 1000.0, "m"), "epv": Range(0.0, 1000.0, "m"),
+    "satellites": Range(0.0, 64.0, ""),
+}
+VISION_RANGES = {
+    "position_sigma": Range(0.0, 1.0, "m"), "attitude_sigma": Range(0.0, 0.5, "rad"),
+}
+ARMS_RANGES = {
+    "noise": Range(0.0, 0.5, "rad"),
+    "resolution": Range(0.0, 0.5, "rad"),
+}
+
+
+@dataclass(frozen=True)
+class SampledSensorConfig:
+    """What every sensor model has: on or off, its rate and its latency; a subclass names its
+    section and ranges and sets its own defaults."""
+
+    section: ClassVar[str] = "sensors"
+    ranges: ClassVar[dict[str, Range]] = {}
+    enabled: bool = False
+    rate: float = 1000.0  #: [Hz], every tick unless set
+    latency: float = 0.0  #: [s]
+
+    def __post_init__(self) -> None:
+        """``enabled`` a bool, every number in range, the rate a whole number of ticks."""
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"{self.section}.enabled must be true or false")
+        check_fields(self.section, self, {"rate": SENSOR_RATE, "latency": SENSOR_LATENCY,
+                                          **self.ranges})
+        period_us = 1e6 / self.rate
+        if abs(period_us - 1000.0 * round(period_us / 1000.0)) > 1e-6:
+            raise ValueError(f"{self.section}.rate = {self.rate:g} Hz is not a whole number of "
+                             "1 ms ticks per sample (1000 Hz divided by an integer: 1000, 500, "
+                             "250, 200, ...)")
+
+
+@dataclass(frozen=True)
+class ImuSensor(SampledSensorConfig):
+    """Gyro and accelerometer: white noise, turn-on bias, Gauss-Markov in-run bias."""
+
+    section: ClassVar[str] = "sensors.imu"
+    ranges: ClassVar[dict[str, Range]] = IMU_RANGES
+    gyro_noise_density: float = 3.394e-4  #: [rad/s/sqrt(Hz)]
+    gyro_bias_instability: float = 8.67e-4  #: stationary sigma of the in-run bias [rad/s]
+    gyro_bias_tau: float = 1000.0  #: correlation time of the in-run bias [s]
+    gyro_turn_on_bias: float = 8.73e-3  #: sigma of the per-run constant bias [rad/s]
+    gyro_resolution: float = 1.065e-3  #: one LSB [rad/s]; 0: not quantised
+    gyro_range: float = 34.9  #: full scale, +- [rad/s]
+    accel_noise_density: float = 4.0e-3  #: [m/s^2/sqrt(Hz)]
+    accel_bias_instability: float = 0.0735  #: [m/s^2]
+    accel_bias_tau: float = 300.0  #: [s]
+    accel_turn_on_bias: float = 0.196  #: [m/s^2]
+    accel_resolution: float = 4.79e-3  #: [m/s^2]
+    accel_range: float = 156.9  #: [m/s^2]
+
+
+@dataclass(frozen=True)
+class BaroSensor(SampledSensorConfig):
+    """Static pressure of the ISA troposphere at the vehicle's altitude, with noise, a constant
+    offset and a drift."""
+
+    section: ClassVar[str] = "sensors.baro"
+    ranges: ClassVar[dict[str, Range]] = BARO_RANGES
+    rate: float = 50.0  #: [Hz]
+    noise: float = 3.0  #: sigma per sample [Pa]
+    offset: float = 0.0  #: [Pa]
+    drift_rate: float = 0.0  #: [Pa/s]
+    resolution: float = 0.016  #: [Pa]
+    temperature_offset: float = 0.0  #: [degC]
+
+
+@dataclass(frozen=True)
+class MagSensor(SampledSensorConfig):
+    """Earth's field at home (WMM) in the body frame, with offset, noise and a drifting bias."""
+
+    section: ClassVar[str] = "sensors.mag"
+    ranges: ClassVar[dict[str, Range]] = MAG_RANGES
+    rate: float = 100.0  #: [Hz]
+    noise_density: float = 4.0e-4  #: [gauss/sqrt(Hz)]
+    bias_instability: float = 1.1e-4  #: [gauss]
+    bias_tau: float = 600.0  #: [s]
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: hard iron, body FLU [gauss]
+    resolution: float = 0.0015  #: [gauss]
+    wmm_year: float = 2026.0  #: the date of the World Magnetic Model field [decimal year]
+
+    def __post_init__(self) -> None:
+        if len(self.offset) != 3:
+            raise ValueError("sensors.mag.offset must have three components")
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
+class GpsSensor(SampledSensorConfig):
+    """GNSS receiver: Gauss-Markov position and velocity errors, a latency, fix and
+    satellites."""
+
+    section: ClassVar[str] = "sensors.gps"
+    ranges: ClassVar[dict[str, Range]] = GPS_RANGES
+    rate: float = 5.0  #: [Hz]
+    latency: float = 0.12  #: [s]
+    position_sigma_h: float = 1.0  #: stationary sigma per horizontal axis [m]
+    position_sigma_v: float = 2.0  #: [m]
+    position_tau: float = 12.0  #: [s]
+    velocity_sigma_h: float = 0.024  #: [m/s]
+    velocity_sigma_v: float = 0.029  #: [m/s]
+    velocity_tau: float = 0.2  #: [s]
+    eph: float = 0.9  #: reported horizontal accuracy [m]
+    epv: float = 1.78  #: reported vertical accuracy [m]
+    satellites: int = 10  #: used; below 4 there is no fix
+
+    def __post_init__(self) -> None:
+        if isinstance(self.satellites, bool) or not isinstance(self.satellites, int):
+            raise ValueError("sensors.gps.satellites must be an integer")
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
+class VisionSensor(SampledSensorConfig):
+    """Motion capture: CoG position and attitude with white noise and a latency."""
+
+    section: ClassVar[str] = "sensors.vision"
+    ranges: ClassVar[dict[str, Range]] = VISION_RANGES
+    rate: float = 100.0  #: [Hz]
+    latency: float = 0.01  #: [s]
+    position_sigma: float = 0.001  #: per axis [m]
+    attitude_sigma: float = 0.002  #: per Euler angle [rad]
+
+
+@dataclass(frozen=True)
+class ArmSensors(SampledSensorConfig):
+    """The servo potentiometers: arm angles with white noise and ADC quantisation."""
+
+    section: ClassVar[str] = "sensors.arms"
+    ranges: ClassVar[dict[str, Range]] = ARMS_RANGES
+    noise: float = 0.0035  #: sigma per sample [rad]
+    resolution: float = 0.00115  #: one ADC step [rad]
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """The realistic world's sensor models, each on or off by itself; all off is the paper
+    world (its exact state, battery monitor and exact magnetometer only)."""
+
+    imu: ImuSensor = field(default_factory=ImuSensor)
+    baro: BaroSensor = field(default_factory=BaroSensor)
+    mag: MagSensor = field(default_factory=MagSensor)
+    gps: GpsSensor = field(default_factory=GpsSensor)
+    vision: VisionSensor = field(default_factory=VisionSensor)
+    arms: ArmSensors = field(default_factory=ArmSensors)
+
+    @property
+    def any_enabled(self) -> bool:
+        return any(getattr(self, f.name).enabled for f in fields(self))
+
+
 @dataclass(frozen=True)
 class SimConfig:
     airframe: Airframe = field(default_factory=Airframe)  #: the plant's: the true vehicle
@@ -165,7 +353,8 @@ class SimConfig:
     )  #: rotation [rad/s^2]
     fidelity: Fidelity = field(default_factory=Fidelity)
     initial: Initial = field(default_factory=Initial)
-    seed: int = 0  #: seed of the random disturbance
+    sensors: Sensors = field(default_factory=Sensors)
+    seed: int = 0  #: seed of the random disturbance and of the sensors' noise
 
     @property
     def believed_airframe(self) -> Airframe:
@@ -185,11 +374,14 @@ class SimConfig:
 _MODEL_SECTIONS = ("airframe", "believed", "mismatch")
 _SECTIONS = {
     "airframe": Airframe, "actuators": Actuators, "d1": Disturbance, "d2": Disturbance,
-    "fidelity": Fidelity, "initial": Initial,
+    "fidelity": Fidelity, "initial": Initial, "sensors": Sensors,
 }
 
 
-def _build(cls: type, section: str, values: dict, base: Any) -> Any:
+def _build(cls: type, section: str, values: Any, base: Any) -> Any:
+    """``base`` with ``values`` (a TOML table) over it; a sub-table builds its own section."""
+    if not isinstance(values, dict):
+        raise ValueError(f"[{section}] must be a table of keys, got {values!r}")
     known = {f.name for f in fields(cls)}
     unknown = set(values) - known
     if unknown:
@@ -197,10 +389,13 @@ def _build(cls: type, section: str, values: dict, base: Any) -> Any:
             f"unknown key(s) {', '.join(sorted(unknown))} in [{section}] "
             f"(valid: {', '.join(sorted(known))})"
         )
-    merged = {**asdict(base), **values}
-    for key, value in merged.items():
-        if isinstance(value, list):
-            merged[key] = tuple(value)
+    merged = {f.name: getattr(base, f.name) for f in fields(cls)}
+    for key, value in values.items():
+        current = merged[key]
+        if is_dataclass(current):
+            merged[key] = _build(type(current), f"{section}.{key}", value, current)
+        else:
+            merged[key] = tuple(value) if isinstance(value, list) else value
     try:
         return cls(**merged)
     except ValueError as exc:

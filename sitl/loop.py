@@ -19,7 +19,7 @@ from typing import Protocol
 
 from autopilot.vehicle import Autopilot
 from sitl.plant import STATUS_CRASHED, Plant
-from sitl.sensors import PaperSensors
+from sitl.sensors import PaperSensors, RealisticSensors, world_sensors
 
 TICK_US = 1000  #: the one step of the plant and the autopilot [us]
 
@@ -35,7 +35,7 @@ class Attachment(Protocol):
 class SimLoop:
     def __init__(
         self, plant: Plant, autopilot: Autopilot, attachments: list[Attachment] | None = None,
-        sensors: PaperSensors | None = None,
+        sensors: PaperSensors | RealisticSensors | None = None,
         on_crash: Callable[[int, Plant], None] | None = None,
     ) -> None:
         self.plant = plant
@@ -45,7 +45,7 @@ class SimLoop:
         self._crash_told = False
         self.autopilot = autopilot
         self.attachments: list[Attachment] = list(attachments or [])
-        self.sensors = sensors or PaperSensors(plant, autopilot.sensors, battery=plant.battery)
+        self.sensors = sensors or world_sensors(plant, autopilot.sensors)
         self.t_us = 0  #: simulation time of the state the plant holds
         self.sensors.sample(self.t_us)
 

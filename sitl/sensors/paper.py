@@ -4,13 +4,11 @@ would publish their samples.
 
 The paper world has three: an exact-state sensor every tick (the state the paper's
 controllers are fed), the battery monitor and the magnetometer, each at its own rate in
-simulation time. A realistic world (IMU, barometer, GPS with noise, bias and latency) adds
-sensors beside these and fills the same input.
+simulation time. The realistic world's models (``sitl.sensors.world``) sample beside these
+and fill the same input; its magnetometer model then replaces the exact one.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -25,6 +23,7 @@ from autopilot.io import (
     SensorInput,
 )
 from sitl.battery import Battery
+from sitl.sensors.kernels import body_from_world
 
 #: Earth's magnetic field at the default home, NED [gauss] (WMM, Zurich, rounded).
 EARTH_FIELD_NED = (0.21, 0.01, 0.43)
@@ -35,10 +34,13 @@ BATTERY_PERIOD_US, MAG_PERIOD_US = 100_000, 20_000
 
 class PaperSensors:
     """The exact state, the battery monitor and the magnetometer of ``plant`` into
-    ``inputs``."""
+    ``inputs`` (``exact_mag`` False: no magnetometer, a model of the realistic world reads
+    it)."""
 
-    def __init__(self, plant, inputs: SensorInput, battery: Battery | None = None) -> None:  # noqa: ANN001 (sitl.plant.Plant)
+    def __init__(self, plant, inputs: SensorInput, battery: Battery | None = None,  # noqa: ANN001 (sitl.plant.Plant)
+                 exact_mag: bool = True) -> None:
         self.plant = plant
+        self.exact_mag = exact_mag
         self.airframe: Airframe = plant.config.airframe
         self.inputs = inputs
         self.battery = battery or Battery()
@@ -52,7 +54,7 @@ class PaperSensors:
         """The samples due at ``t_us``: the plant holds the state of that time."""
         self._state[:] = self._src
         self._state_reading.t_us = t_us
-        if t_us >= self._next_mag_us:
+        if self.exact_mag and t_us >= self._next_mag_us:
             self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
             self._magnetometer(t_us)
         if t_us >= self._next_battery_us:
@@ -60,17 +62,12 @@ class PaperSensors:
             self._battery(t_us)
 
     def _magnetometer(self, t_us: int) -> None:
-        """R^T m: the world field into the body frame, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+        """R^T m: the world field into the body frame (FLU)."""
         roll, pitch, yaw = self._src[6:9].tolist()
-        mx, my, mz = self._field_enu
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        ax, ay = cy * mx + sy * my, -sy * mx + cy * my  # Rz^T m
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        bx, bz = cp * ax - sp * mz, sp * ax + cp * mz  # Ry^T
-        cr, sr = math.cos(roll), math.sin(roll)
         mag = self.inputs.mag
-        mag.values[0], mag.values[1], mag.values[2] = bx, cr * ay + sr * bz, -sr * ay + cr * bz
-        mag.t_us = t_us  # body FLU
+        mag.values[0], mag.values[1], mag.values[2] = body_from_world(roll, pitch, yaw,
+                                                                      *self._field_enu)
+        mag.t_us = t_us
 
     def _battery(self, t_us: int) -> None:
         bat = self.battery

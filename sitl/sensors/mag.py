@@ -1,0 +1,47 @@
+"""The magnetometer: the World Magnetic Model's field at the home position, turned into the
+body frame, plus a hard-iron offset, white noise, a Gauss-Markov bias and quantisation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.frames import NED_TO_ENU
+from autopilot.io import EULER, MAG_LEN, Reading
+from sitl.config import MagSensor
+from sitl.sensors.kernels import ErrorProcess, body_from_world, quantise
+from sitl.sensors.sampled import SampledSensor
+
+NT_TO_GAUSS = 1e-5
+
+
+def wmm_field_ned(lat_deg: float, lon_deg: float, alt_m: float, year: float) -> np.ndarray:
+    """Earth's main field [gauss], NED, at a place and date (WMM2025, pygeomag)."""
+    from pygeomag import GeoMag  # imported only when a realistic magnetometer is built
+
+    r = GeoMag(coefficients_file="wmm/WMM_2025.COF").calculate(
+        glat=lat_deg, glon=lon_deg, alt=alt_m * 1e-3, time=year)
+    return np.array([r.x, r.y, r.z]) * NT_TO_GAUSS
+
+
+class Magnetometer(SampledSensor):
+    """The field of ``home`` (lat, lon, alt) in the body frame of ``state`` into ``reading``."""
+
+    def __init__(self, cfg: MagSensor, state: np.ndarray, home: tuple[float, float, float],
+                 reading: Reading, rng: np.random.Generator) -> None:
+        super().__init__(reading, cfg.rate, cfg.latency)
+        dt = self.period_us * 1e-6
+        self.field_enu = (NED_TO_ENU @ wmm_field_ned(*home, cfg.wmm_year)).tolist()
+        self.errors = ErrorProcess(rng, dt, np.full(3, cfg.noise_density / np.sqrt(dt)),
+                                   np.full(3, cfg.bias_instability), np.full(3, cfg.bias_tau))
+        self.cfg, self._state = cfg, state
+        self._offset = np.array(cfg.offset)
+        self._out = np.zeros(MAG_LEN)
+
+    def measure(self, t_us: int) -> np.ndarray:
+        roll, pitch, yaw = self._state[EULER].tolist()
+        body = body_from_world(roll, pitch, yaw, *self.field_enu)
+        err = self.errors.next() + self._offset
+        lsb = self.cfg.resolution
+        for i in range(3):
+            self._out[i] = quantise(body[i] + err[i], lsb, 0.0)
+        return self._out

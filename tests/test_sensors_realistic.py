@@ -1,0 +1,219 @@
+"""The realistic world's sensor models (sitl.sensors): readings at their rates and latencies,
+noise, bias and quantisation as configured, reproducible by seed, and the paper world
+untouched (no model, no random number)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.atmosphere import isa_pressure
+from autopilot.frames import TangentPlane
+from autopilot.io import (
+    BARO_PRESSURE,
+    GPS_ALT,
+    GPS_FIX,
+    GPS_LAT,
+    GPS_LON,
+    GPS_SATS,
+    GPS_VEL_NED,
+    IMU_ACCEL,
+    IMU_GYRO,
+    SensorInput,
+)
+from autopilot.wire import DEFAULT_HOME
+from sitl.config import SimConfig, config_from_dict
+from sitl.plant import Plant
+from sitl.sensors import PaperSensors, RealisticSensors, world_sensors
+from sitl.sensors.mag import wmm_field_ned
+
+ALL = ("imu", "baro", "mag", "gps", "vision", "arms")
+NEW = ("imu", "baro", "gps", "vision", "arms")  #: readings the paper world leaves alone
+G = 9.81
+
+
+def _world(sensors: dict, seed: int = 0, initial: dict | None = None,
+           ) -> tuple[Plant, SensorInput, RealisticSensors]:
+    cfg = config_from_dict({"seed": seed, "sensors": sensors, "initial": initial or {}})
+    plant, inputs = Plant(cfg), SensorInput()
+    world = world_sensors(plant, inputs)
+    assert isinstance(world, RealisticSensors)
+    return plant, inputs, world
+
+
+def _record(world: RealisticSensors, inputs: SensorInput, name: str, t_end_us: int,
+            t0_us: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Every new sample of the reading ``name`` from ``t0_us`` to ``t_end_us``: (t_us, values)."""
+    reading = getattr(inputs, name)
+    times, values = [], []
+    last = -1
+    for t in range(t0_us, t_end_us + 1, 1000):
+        world.sample(t)
+        if reading.t_us != last:
+            last = reading.t_us
+            times.append(last)
+            values.append(reading.values.copy())
+    return np.array(times), np.array(values)
+
+
+def test_the_paper_world_builds_no_model_and_leaves_the_new_readings_unwritten() -> None:
+    plant, inputs = Plant(SimConfig()), SensorInput()
+    world = world_sensors(plant, inputs)
+    assert type(world) is PaperSensors  # holds no random generator at all
+    for t in range(0, 200_001, 1000):
+        world.sample(t)
+    for name in NEW:
+        assert getattr(inputs, name).t_us == -1
+    assert inputs.mag.t_us == 200_000 and inputs.state.t_us == 200_000
+
+
+def test_each_model_is_switched_on_by_itself() -> None:
+    for name in ALL:
+        _, inputs, world = _world({name: {"enabled": True}})
+        world.sample(0)
+        written = {n for n in NEW if getattr(inputs, n).t_us >= 0}
+        assert written == ({name} & {"imu", "baro", "vision", "arms"}) - {"vision"}
+        # (gps: 120 ms latency, vision: 10 ms; mag: both worlds write it)
+        assert list(world.models) == [name]
+        assert world.paper.exact_mag == (name != "mag")
+
+
+def test_rates_and_latencies_are_as_configured() -> None:
+    sensors = {
+        "imu": {"enabled": True, "rate": 500.0, "latency": 0.003},
+        "baro": {"enabled": True, "rate": 20.0, "latency": 0.0},
+        "gps": {"enabled": True, "rate": 8.0, "latency": 0.11},
+        "vision": {"enabled": True, "rate": 100.0, "latency": 0.02},
+    }
+    _, inputs, world = _world(sensors)
+    seen: dict[str, list[tuple[int, int]]] = {n: [] for n in sensors}
+    for t in range(0, 2_000_001, 1000):
+        world.sample(t)
+        for n in sensors:
+            r = getattr(inputs, n)
+            if r.t_us >= 0 and (not seen[n] or seen[n][-1][0] != r.t_us):
+                seen[n].append((r.t_us, t))  # (measured, delivered)
+    for n, s in sensors.items():
+        measured = np.array([m for m, _ in seen[n]])
+        delivered = np.array([d for _, d in seen[n]])
+        assert np.all(np.diff(measured) == round(1e6 / s["rate"])), n
+        assert np.all(delivered - measured == round(s["latency"] * 1e6)), n
+
+
+def test_imu_at_rest_reads_gravity_and_its_biases_with_the_configured_noise() -> None:
+    _, inputs, world = _world({"imu": {"enabled": True}})
+    errors = world.models["imu"].errors
+    bias = errors.turn_on + errors.bias  # the run's constant and the in-run bias at the start
+    _, x = _record(world, inputs, "imu", 20_000_000)
+    gyro, accel = x[:, IMU_GYRO], x[:, IMU_ACCEL]
+    # the in-run bias moves only by ~sigma_b sqrt(2 t / tau) over 20 s: the mean is the bias
+    assert gyro.mean(axis=0) == pytest.approx(bias[0:3], abs=2e-3)
+    assert accel.mean(axis=0) == pytest.approx(bias[3:6] + [0.0, 0.0, G], abs=0.06)
+    n_g, n_a = 3.394e-4, 4.0e-3  # default densities, 1 kHz: sigma = N sqrt(1000)
+    assert gyro.std(axis=0) == pytest.approx(np.full(3, n_g * math.sqrt(1000.0)), rel=0.05)
+    assert accel.std(axis=0) == pytest.approx(np.full(3, n_a * math.sqrt(1000.0)), rel=0.05)
+
+
+def test_quantisation_is_visible_and_the_range_clips() -> None:
+    lsb, fs = 0.01, 2.0
+    _, inputs, world = _world({"imu": {"enabled": True, "gyro_resolution": lsb,
+                                       "gyro_range": fs, "accel_resolution": 0.5,
+                                       "accel_range": 10.0}},
+                              initial={"velocity": [0.0, 0.0, 0.0]})
+    _, x = _record(world, inputs, "imu", 200_000)
+    steps = x[:, IMU_GYRO] / lsb
+    assert np.allclose(steps, np.round(steps), atol=1e-9)
+    assert np.allclose(x[:, IMU_ACCEL] / 0.5, np.round(x[:, IMU_ACCEL] / 0.5), atol=1e-9)
+    assert len(np.unique(x[:, 3])) <= 5  # few levels of 0.5 m/s^2 at sigma 0.13
+    assert np.all(x[:, 5] <= 10.0) and np.isclose(x[:, 5].max(), 10.0)  # g is clipped to 10
+    plant, inputs, world = _world({"imu": {"enabled": True, "gyro_range": fs}})
+    plant.state[9] = 5.0  # rolling faster than full scale
+    world.sample(0)
+    assert inputs.imu.values[0] == fs
+
+
+def test_barometer_reads_isa_at_home_altitude_with_its_noise_offset_and_drift() -> None:
+    cfg = {"enabled": True, "noise": 2.0, "offset": 30.0, "drift_rate": 0.5}
+    _, inputs, world = _world({"baro": cfg}, initial={"position": [0.0, 0.0, 10.0]})
+    t, x = _record(world, inputs, "baro", 60_000_000)
+    truth = isa_pressure(DEFAULT_HOME[2] + 10.0)  # the plant rests at 10 m (no steps here)
+    error = x[:, BARO_PRESSURE] - truth - 30.0 - 0.5 * t * 1e-6
+    assert abs(error.mean()) < 0.2 and error.std() == pytest.approx(2.0, rel=0.05)
+    assert len(t) == 60 * 50 + 1
+
+
+def test_magnetometer_reads_the_wmm_field_of_home_with_its_noise() -> None:
+    cfg = {"enabled": True, "offset": [0.01, -0.02, 0.03], "bias_instability": 0.0}
+    _, inputs, world = _world({"mag": cfg})
+    _, x = _record(world, inputs, "mag", 20_000_000)
+    field = wmm_field_ned(*DEFAULT_HOME, 2026.0)
+    assert field == pytest.approx([0.21, 0.01, 0.43], abs=0.01)  # WMM at Zurich
+    want_flu = np.array([field[1], field[0], -field[2]])  # level, yaw 0 faces east: FLU
+    assert x.mean(axis=0) == pytest.approx(want_flu + [0.01, -0.02, 0.03], abs=5e-4)
+    assert x.std(axis=0) == pytest.approx(np.full(3, 4.0e-4 * math.sqrt(100.0)), rel=0.06)
+
+
+def test_gps_reports_lat_lon_on_the_tangent_plane_with_its_errors() -> None:
+    cfg = {"enabled": True, "position_tau": 0.5, "velocity_tau": 0.5, "latency": 0.0}
+    _, inputs, world = _world({"gps": cfg})
+    _, x = _record(world, inputs, "gps", 400_000_000)
+    plane = TangentPlane(*DEFAULT_HOME)
+    enu = np.array([plane.to_local(*row) for row in x[:, [GPS_LAT, GPS_LON, GPS_ALT]]])
+    # errors of the truth (at rest at the origin): stationary sigma and the AR(1) correlation
+    assert enu.std(axis=0) == pytest.approx([1.0, 1.0, 2.0], rel=0.06)
+    assert np.all(np.abs(enu.mean(axis=0)) < [0.15, 0.15, 0.3])
+    lag1 = np.mean([np.corrcoef(enu[:-1, i], enu[1:, i])[0, 1] for i in range(3)])
+    assert lag1 == pytest.approx(math.exp(-0.2 / 0.5), abs=0.03)
+    vel = x[:, GPS_VEL_NED]
+    assert vel.std(axis=0) == pytest.approx([0.024, 0.024, 0.029], rel=0.1)
+    assert np.all(x[:, GPS_FIX] == 3) and np.all(x[:, GPS_SATS] == 10)
+    steps = x[:, GPS_LAT] / 1e-7
+    assert np.allclose(steps, np.round(steps), atol=1e-3)  # the receiver's 1e-7 deg
+
+
+def test_gps_has_no_fix_below_four_satellites() -> None:
+    _, inputs, world = _world({"gps": {"enabled": True, "satellites": 3, "latency": 0.0}})
+    world.sample(0)
+    assert inputs.gps.values[GPS_FIX] == 1  # GPS_FIX_TYPE_NO_FIX
+
+
+def test_vision_and_arm_angles_carry_their_noise_and_steps() -> None:
+    _, inputs, world = _world({"vision": {"enabled": True, "latency": 0.0},
+                               "arms": {"enabled": True}})
+    _, v = _record(world, inputs, "vision", 20_000_000)
+    assert v[:, 0:3].std(axis=0) == pytest.approx(np.full(3, 0.001), rel=0.06)
+    assert v[:, 3:6].std(axis=0) == pytest.approx(np.full(3, 0.002), rel=0.06)
+    arms = world.models["arms"]
+    _, a = _record(world, inputs, "arms", 22_000_000, 20_001_000)
+    assert a.std(axis=0) == pytest.approx(np.full(4, 0.0035), rel=0.06)
+    assert np.allclose(a / 0.00115, np.round(a / 0.00115), atol=1e-9)
+    assert arms.period_us == 1000
+
+
+def test_the_same_seed_reproduces_every_reading_and_another_seed_does_not() -> None:
+    runs = []
+    for seed in (4, 4, 5):
+        _, inputs, world = _world({n: {"enabled": True} for n in ALL}, seed=seed)
+        runs.append(np.concatenate([_record(world, inputs, n, 1_000_000)[1].ravel()
+                                    for n in ("imu",)]
+                                   + [getattr(inputs, n).values for n in ALL]))
+    assert np.array_equal(runs[0], runs[1])
+    assert not np.allclose(runs[0], runs[2])
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"gps": {"rate": 3.0}}, "sensors.gps.rate = 3 Hz is not a whole number"),
+    ({"imu": {"enabled": "yes"}}, "sensors.imu.enabled must be true or false"),
+    ({"imu": {"gyro_noise_density": -1.0}}, "sensors.imu.gyro_noise_density = -1"),
+    ({"baro": {"latency": 2.0}}, "sensors.baro.latency = 2 is outside"),
+    ({"mag": {"offset": [0.0, 1.0]}}, "sensors.mag.offset must have three components"),
+    ({"gps": {"satellites": 4.5}}, "sensors.gps.satellites must be an integer"),
+    ({"vision": {"speed": 1.0}}, "unknown key(s) speed in [sensors.vision]"),
+    ({"arms": 1}, "[sensors.arms] must be a table"),
+])
+def test_bad_sensor_settings_are_refused_with_the_field(bad: dict, message: str) -> None:
+    with pytest.raises(ValueError) as err:
+        config_from_dict({"sensors": bad})
+    assert message in str(err.value)
