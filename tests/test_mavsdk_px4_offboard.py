@@ -4,13 +4,14 @@ and its rate variant: ``set_attitude`` / ``set_attitude_rate``, ``start``, timed
 ``stop``, ``land``), a velocity stop, and parameter sets that are refused as refusals.
 
 The thrusts are this airframe's (it hovers at 36 % of its largest thrust, PX4's x500 nearer
-60 %); the client code is otherwise the examples'. The attitude flight runs at --speed 1, as
-the examples time their phases with asyncio.sleep on the wall clock."""
+60 %); the client code is otherwise the examples'. The examples time their phases with
+asyncio.sleep on the wall clock; here each phase lasts the same time on the vehicle's clock
+(its telemetry's timestamps), so that the flight runs at --speed 4 and means what it means at
+real time."""
 
 from __future__ import annotations
 
 import asyncio
-import time
 
 import pytest
 from _sitl_process import sitl
@@ -35,31 +36,42 @@ def _mavsdk() -> Mavsdk:
 
 
 class _Recorder:
-    """Attitude and position samples, stamped with the wall clock, in background tasks."""
+    """Attitude and position samples, stamped with the vehicle's clock, in background tasks."""
 
     def __init__(self, tel: TelemetryAsync) -> None:
-        #: wall t, roll, pitch, yaw [deg], the vehicle's time of the sample [s]
-        self.attitude: list[tuple[float, float, float, float, float]] = []
-        self.position: list[tuple[float, float, float]] = []  # t, down m, down speed m/s
+        #: the vehicle's time of the sample [s], roll, pitch, yaw [deg]
+        self.attitude: list[tuple[float, float, float, float]] = []
+        #: the vehicle's time of the latest attitude [s], down m, down speed m/s
+        self.position: list[tuple[float, float, float]] = []
         self._tasks = [asyncio.ensure_future(self._att(tel)),
                        asyncio.ensure_future(self._pos(tel))]
 
     async def _att(self, tel: TelemetryAsync) -> None:
         async for a in tel.subscribe_attitude_euler():
-            self.attitude.append((time.monotonic(), a.roll_deg, a.pitch_deg, a.yaw_deg,
-                                  a.timestamp_us * 1e-6))
+            self.attitude.append((a.timestamp_us * 1e-6, a.roll_deg, a.pitch_deg, a.yaw_deg))
 
     async def _pos(self, tel: TelemetryAsync) -> None:
         async for pv in tel.subscribe_position_velocity_ned():
-            self.position.append((time.monotonic(), pv.position.down_m, pv.velocity.down_m_s))
+            self.position.append((self.now(), pv.position.down_m, pv.velocity.down_m_s))
+
+    def now(self) -> float:
+        """The vehicle's time [s] of the newest sample (0 before the first)."""
+        return self.attitude[-1][0] if self.attitude else 0.0
+
+    async def sleep(self, seconds: float) -> None:
+        """Until ``seconds`` have gone by on the vehicle's clock (the examples' asyncio.sleep
+        at real time)."""
+        until = self.now() + seconds
+        while self.now() < until:
+            await asyncio.sleep(0.01)
 
     def attitude_between(self, t0: float, t1: float) -> list[tuple]:
         return [a for a in self.attitude if t0 <= a[0] <= t1]
 
     def rate(self, k: int, t0: float, t1: float) -> float:
-        """Least-squares slope of angle ``k`` over the vehicle's clock between wall t0 and t1
-        [deg/s] (the vehicle's clock: the wall pace of a loaded machine does not matter)."""
-        pts = [(a[4], a[k]) for a in self.attitude_between(t0, t1)]
+        """Least-squares slope of angle ``k`` over the vehicle's clock between t0 and t1
+        [deg/s]."""
+        pts = [(a[0], a[k]) for a in self.attitude_between(t0, t1)]
         assert len(pts) > 5
         mt = sum(p[0] for p in pts) / len(pts)
         ma = sum(p[1] for p in pts) / len(pts)
@@ -115,10 +127,15 @@ def test_mavsdk_velocity_stop_then_attitude_and_attitude_rate_examples() -> None
             await _first(tel.subscribe_position_velocity_ned(),
                          lambda pv: pv.velocity.down_m_s < -1.45)
             await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-            t_stop = time.monotonic()
-            down_at_stop = rec.position[-1][1]
-            await asyncio.sleep(3.0)
+            t_sent = rec.now()
+            await _first(tel.subscribe_position_velocity_ned(),
+                         lambda pv: pv.velocity.down_m_s > -1.0)
+            # braking starts where the vehicle took the stop in: the last sample still at the
+            # climb speed (at --speed 4, the script's answer takes 4x its wall time to arrive)
+            t_stop, down_at_stop, _ = [p for p in rec.position if p[2] < -1.45][-1]
+            await rec.sleep(t_stop + 3.0 - rec.now())
             after = [p for p in rec.position if p[0] > t_stop]
+            measured["stop_after_s"] = t_stop - t_sent
             measured["overshoot_m"] = down_at_stop - min(p[1] for p in after)
             settled = [p for p in after if p[0] > t_stop + 1.5]
             assert measured["overshoot_m"] <= 0.5, measured
@@ -131,18 +148,18 @@ def test_mavsdk_velocity_stop_then_attitude_and_attitude_rate_examples() -> None
                                    ("roll -30", Attitude(-30.0, 0.0, 0.0, 0.40)),
                                    ("hover", Attitude(0.0, 0.0, 0.0, 0.37))):
                 await off.set_attitude(attitude)
-                t0 = time.monotonic()
-                await asyncio.sleep(2)
-                phases.append((what, t0, time.monotonic()))
+                t0 = rec.now()
+                await rec.sleep(2)
+                phases.append((what, t0, rec.now()))
             # its rate variant: roll over and back, then turn
             for what, rate in (("roll rate +30", AttitudeRate(30.0, 0.0, 0.0, 0.38)),
                                ("roll rate -30", AttitudeRate(-30.0, 0.0, 0.0, 0.38)),
                                ("roll rate +30 back", AttitudeRate(30.0, 0.0, 0.0, 0.38)),
                                ("yaw rate 45", AttitudeRate(0.0, 0.0, 45.0, 0.37))):
                 await off.set_attitude_rate(rate)
-                t0 = time.monotonic()
-                await asyncio.sleep(2 if what.startswith(("roll rate -", "yaw")) else 1)
-                phases.append((what, t0, time.monotonic()))
+                t0 = rec.now()
+                await rec.sleep(2 if what.startswith(("roll rate -", "yaw")) else 1)
+                phases.append((what, t0, rec.now()))
             assert await tel.flight_mode() == FlightMode.OFFBOARD
             assert await tel.armed()
             await off.stop()
@@ -174,7 +191,7 @@ def test_mavsdk_velocity_stop_then_attitude_and_attitude_rate_examples() -> None
             assert got == pytest.approx(want, abs=4.0)
         assert measured["yaw_rate_deg_s"] == pytest.approx(45.0, abs=5.0)
 
-    with sitl(speed="1") as s:
+    with sitl(speed="4") as s:
         asyncio.run(asyncio.wait_for(flight(s.api), TIMEOUT))
         out = s.output()
     assert "not supported" not in out and "does not fly" not in out
