@@ -105,15 +105,30 @@ def test_capture_of_a_flight_is_complete(sitl_flights) -> None:
 
 def test_offboard_flight_flies_the_square(tmp_path: Path) -> None:
     """Setpoints streamed at 20 Hz of simulation time while the vehicle runs at 20x: it flies
-    the square through the six configurations and lands (its tracking is looser than the
-    mission's: the setpoints of a script reading telemetry at 20x arrive late)."""
+    the square through the six configurations and lands.
+
+    The tracking is judged against the vehicle's own reference, the setpoints as they arrived:
+    a script that answers late on a loaded machine moves the reference, not the error. Measured:
+    MSE_position 0.0049 on a quieter machine, 0.00505 to 0.0051 in three flights at load 10 on 2
+    cores (the vehicle itself held only 8x to 15x); three quarters of it are the first 5 s, the
+    vehicle on the ground until the setpoint is 0.3 m above it (PX4's rule: its largest error is
+    exactly that), a fifth the touchdown. In flight (5 s to 50 s) the error's rms was 0.0219 m
+    and its largest 0.0373 m in all three. Bounds: those plus 20 %."""
+    from gcs_scripts.report.metrics import tracking
+
     out = tmp_path / "offboard"
     done = fly("square", "--spawn", "--speed", SPEED, "--offboard", "--out", str(out),
                "--no-figures")
     assert done.returncode == 0, done.stderr[-3000:]
     metrics = _metrics(out)
-    assert metrics["mse_position"] < 0.02 and metrics["max_position_error"] < 0.5
-    events = open_run(out).stream("event")
+    assert metrics["mse_position"] < 0.0061 and metrics["max_position_error"] < 0.31, metrics
+    run = open_run(out)
+    tr = tracking(run)
+    error = np.linalg.norm(tr.e_pos, axis=1)
+    in_flight = error[(tr.t_s - tr.t_s[0] >= 5.0) & (tr.t_s - tr.t_s[0] < 50.0)]
+    rms, largest = float(np.sqrt(np.mean(in_flight**2))), float(in_flight.max())
+    assert rms < 0.0263 and largest < 0.0448, (rms, largest)
+    events = run.stream("event")
     assert int((events["kind"] == EVENT_FOLD_DONE).sum()) == 5
 
 
