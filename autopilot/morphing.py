@@ -37,6 +37,8 @@ SETTLE_ANGLE, SETTLE_RATE = 0.02, 0.1
 SETTLE_TIMEOUT_S = 3.0
 #: Points along the path at which hover feasibility is checked.
 PATH_CHECKS = 16
+#: Where the arm angles and rates start in the sensor vector (for the compiled kernels).
+SIGMA_AT, SIGMA_RATE_AT = SIGMA.start, SIGMA_RATE.start
 
 
 class FoldState(Enum):
@@ -74,6 +76,38 @@ def servo_pid(dt: float, sensors: np.ndarray, servo: np.ndarray) -> None:
         volts[i] = v
 
 
+# The running transition's block: where it started, its goal, its start time [us] and
+# duration [s], and how far the arms have come (0..1, 1 when settled).
+MV_START, MV_GOAL, MV_T0_US, MV_DURATION, MV_PROGRESS, MV_LEN = 0, 4, 8, 9, 10, 11
+#: What ramp_setpoints found: still moving, the arms settled at the goal, or timed out.
+MOVE_ON, MOVE_SETTLED, MOVE_TIMED_OUT = 0, 1, 2
+
+
+@njit(cache=True)
+def ramp_setpoints(t_us: int, sensors: np.ndarray, move: np.ndarray, servo: np.ndarray) -> int:
+    """Advance a running transition to ``t_us``: the servo set points along the linear ramp
+    from ``move``'s start to its goal, its progress; returns MOVE_*. The same inputs give the
+    same result, so a caller may look ahead and let another caller take the tick."""
+    elapsed = (t_us - move[MV_T0_US]) * 1e-6
+    duration = move[MV_DURATION]
+    ramp = 1.0 if duration <= 0.0 else min(elapsed / duration, 1.0)
+    settled = ramp >= 1.0
+    travel = moved = 0.0
+    for i in range(4):
+        start, goal = move[MV_START + i], move[MV_GOAL + i]
+        servo[SV_SETPOINT + i] = start + (goal - start) * ramp
+        sigma = sensors[SIGMA_AT + i]
+        settled = (settled and abs(sigma - goal) < SETTLE_ANGLE
+                   and abs(sensors[SIGMA_RATE_AT + i]) < SETTLE_RATE)
+        travel = max(travel, abs(goal - start))
+        moved = max(moved, abs(sigma - start))
+    if settled:
+        move[MV_PROGRESS] = 1.0
+        return MOVE_SETTLED
+    move[MV_PROGRESS] = min(moved / travel, 0.99) if travel > 0 else 0.99
+    return MOVE_TIMED_OUT if elapsed > duration + SETTLE_TIMEOUT_S else MOVE_ON
+
+
 def config_of(sigma: np.ndarray, tol: float = SETTLE_ANGLE) -> int:
     """Id of the configuration whose arm angles are all within ``tol`` of ``sigma``, else 0."""
     for c in CONFIGURATIONS:
@@ -99,12 +133,13 @@ class MorphingManager:
         self._servo_gains = self.servo[SV_GAINS:SV_INT]
         self._load_gains()
         params.subscribe(lambda name, _v: self._load_gains() if name.startswith("SRV_") else None)
-        self._start = self.sigma_setpoint.copy()
-        self._goal = self.sigma_setpoint.copy()
-        self._t0_us = 0
-        self._duration_s = 0.0
+        #: The running transition (MV_* block): ``ramp_setpoints`` advances it every tick.
+        self.move = np.zeros(MV_LEN)
+        self._start = self.move[MV_START:MV_GOAL]
+        self._goal = self.move[MV_GOAL:MV_T0_US]
+        self._start[:] = self._goal[:] = self.sigma_setpoint
+        self.move[MV_PROGRESS] = 1.0
         self.state = FoldState.IDLE
-        self.progress = 1.0
         self.target_config = config_of(self.sigma_setpoint)
         self.current_config = self.target_config
         self.reason = ""  #: why the last transition failed
@@ -143,7 +178,7 @@ class MorphingManager:
         """Stop a running transition where the set points are; True if one was running."""
         if self.state is not FoldState.MOVING:
             return False
-        self._goal = self.sigma_setpoint.copy()
+        self._goal[:] = self.sigma_setpoint
         self._fail(t_us, "cancelled")
         return True
 
@@ -163,14 +198,14 @@ class MorphingManager:
             if not ok:
                 where = "the target" if k == PATH_CHECKS else f"{k / PATH_CHECKS:.0%} of the way"
                 return f"cannot hover at {where}: {why}"
-        self._start = self.sigma_setpoint.copy()
-        self._goal = goal
-        self._t0_us = t_us
-        self._duration_s = float(duration_s)
+        self._start[:] = self.sigma_setpoint
+        self._goal[:] = goal
+        self.move[MV_T0_US] = t_us
+        self.move[MV_DURATION] = float(duration_s)
         self.target_config = config_id
         self.current_config = CONFIG_NONE
         self.state = FoldState.MOVING
-        self.progress = 0.0
+        self.move[MV_PROGRESS] = 0.0
         self.reason = ""
         self._what = what
         self.events.emit(Event(t_us, EVENT_FOLD_START, config_id, f"{what} started", INFO))
@@ -188,22 +223,16 @@ class MorphingManager:
         """Advance the set points of a running transition and its state (the servo PIDs run
         in the autopilot's compiled step: ``servo_pid``)."""
         if self.state is FoldState.MOVING:
-            sigma, rate = sensors[SIGMA], sensors[SIGMA_RATE]
-            elapsed = (t_us - self._t0_us) * 1e-6
-            ramp = 1.0 if self._duration_s <= 0.0 else min(elapsed / self._duration_s, 1.0)
-            self.sigma_setpoint[:] = self._start + (self._goal - self._start) * ramp
-            settled = bool(
-                ramp >= 1.0
-                and np.all(np.abs(sigma - self._goal) < SETTLE_ANGLE)
-                and np.all(np.abs(rate) < SETTLE_RATE)
-            )
-            travel = float(np.max(np.abs(self._goal - self._start)))
-            moved = float(np.max(np.abs(sigma - self._start)))
-            self.progress = 1.0 if settled else min(moved / travel, 0.99) if travel > 0 else 0.99
-            if settled:
+            found = ramp_setpoints(t_us, sensors, self.move, self.servo)
+            if found == MOVE_SETTLED:
                 self.state = FoldState.DONE
-                self.current_config = config_of(sigma)
+                self.current_config = config_of(sensors[SIGMA])
                 self.events.emit(Event(t_us, EVENT_FOLD_DONE, self.current_config,
                                        f"{self._what} done", INFO))
-            elif elapsed > self._duration_s + SETTLE_TIMEOUT_S:
+            elif found == MOVE_TIMED_OUT:
                 self._fail(t_us, "the arms did not reach the target in time")
+
+    @property
+    def progress(self) -> float:
+        """How far the arms have come in the last transition, 0..1 (1 when settled)."""
+        return float(self.move[MV_PROGRESS])

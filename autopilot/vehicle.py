@@ -186,10 +186,31 @@ class Autopilot:
                 fault = finish(True, self._af, self._model, self._out, morphing.servo,
                                self._cmd)
         if fault:
-            self._numerical_fault(t_us)
+            self.numerical_fault(t_us)
         return self._cmd
 
-    def _numerical_fault(self, t_us: int) -> None:
+    def compiled_tick(self) -> tuple | None:
+        """For a driver that runs many steps in one compiled call (``sitl.flight_kernel``):
+        the controller's compiled ``tick`` and what it is given after ``dt`` and ``armed``
+        (sensors, reference, airframe, block, servo, model, output, commands), in its order,
+        then the controller's diagnostics; None for a controller without a compiled tick."""
+        ctl = self.controller
+        if ctl.tick is None:
+            return None
+        return (ctl.tick, self.state, self.last.ref, self._af, ctl.block, self.morphing.servo,
+                self._model, self._out, self._cmd, ctl.diag)
+
+    def ran_steps(self, t_last_us: int) -> None:
+        """A compiled driver ran the steps up to ``t_last_us`` (the time of the last)."""
+        self._t_prev_us = t_last_us
+        self.last.t_us = t_last_us
+
+    @property
+    def last_step_us(self) -> int | None:
+        """The time of the last step (None before the first)."""
+        return self._t_prev_us
+
+    def numerical_fault(self, t_us: int) -> None:
         """The controller's output was not a number: the motors stay off (the kernel zeroed
         them), the vehicle disarms and says why, once."""
         i = int(self._out[OUT_FAULT]) - 1

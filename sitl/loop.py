@@ -52,12 +52,21 @@ class SimLoop:
     def tick(self) -> None:
         """Advance the world by one tick; afterwards ``t_us`` is the time of the new state."""
         t = self.t_us
+        self.begin_tick(t)
+        cmd = self.autopilot.step(t)
+        self.end_tick(t, self.plant.step(t, TICK_US, cmd))
+
+    def begin_tick(self, t: int) -> None:
+        """Steps 1 of the tick from ``t``: the attachments' polls, the disturbance clock."""
         for a in self.attachments:
             a.poll(t)
         if self.autopilot.armed and not self.plant.disturbance_restarted:
             self.plant.restart_disturbances(t)
-        cmd = self.autopilot.step(t)
-        if self.plant.step(t, TICK_US, cmd) == STATUS_CRASHED and not self._crash_told:
+
+    def end_tick(self, t: int, status: int) -> None:
+        """The rest of the tick from ``t`` once the plant has stepped (its ``status``): the
+        crash report, the clock, the sensors, the attachments."""
+        if status == STATUS_CRASHED and not self._crash_told:
             self._crash_told = True
             if self.on_crash is not None:
                 self.on_crash(t + TICK_US, self.plant)

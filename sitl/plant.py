@@ -439,6 +439,17 @@ class Plant:
             self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
+        return self.settle(t_us, dt_us, status)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """What ``rk4_step`` is given besides the time, the step and the commands, in its
+        order (state, airframe, settings, disturbance terms, the world's inputs, workspace):
+        a compiled driver that runs many steps in one call (``sitl.flight_kernel``)."""
+        return self.state, self.af, self.pp, self._terms, self.ext, self._ws
+
+    def settle(self, t_us: int, dt_us: int, status: int) -> int:
+        """Take the STATUS_* of the ``rk4_step`` from ``t_us`` over ``dt_us``: a divergence or
+        a crash becomes the wreck and its reason; returns the plant's status."""
         if status == STATUS_DIVERGED:
             self.failure = numerical_failure(self._ws[_WS_BEFORE:_WS_CMD], self.state,
                                              (t_us + dt_us) * 1e-6)

@@ -2,9 +2,11 @@
 the plant and the autopilot. One builder serves the Zenoh bus and the offline recorder, so a
 capture and an offline run hold the same bytes.
 
-Filling a numpy structured record field by field costs about a microsecond a field; these run
-every tick, so each record is a preallocated byte buffer with float64 views onto its fields and
-``struct`` packers for the rest, all derived from the layouts (no offset is written here).
+The four 1 kHz records (state, reference, control, estimate) are filled by compiled kernels
+(``fill_*``), one row of an array of the record's dtype each: the builder fills its one-row
+arrays with them every tick, and the compiled whole-flight driver (``sitl.flight_kernel``)
+fills the rows of a whole flight's arrays with the same kernels. The timing and event records
+are rare: a preallocated byte buffer and ``struct`` packers derived from the layouts.
 """
 
 from __future__ import annotations
@@ -12,7 +14,10 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+from numba import njit
 
+from autopilot.controllers.base import D_ATT, D_CORR, D_INT, D_UX, D_UY
+from autopilot.onboard import OUT_OMEGA, OUT_SAT, OUT_U
 from autopilot.vehicle import Autopilot
 from autopilot.wire import RECORDS, SEQ_MODULUS
 from sitl.plant import Plant
@@ -36,27 +41,75 @@ def packer(topic: str, *names: str) -> struct.Struct:
 _HEADER = packer("state", "t_us", "seq")  # the start of every record
 
 
+@njit(cache=True)
+def fill_state(recs: np.ndarray, i: int, t_us: int, seq: int, s: np.ndarray) -> None:
+    """Row ``i`` of state records: the plant's state ``s`` (autopilot.io layout)."""
+    r = recs[i]
+    r.t_us, r.seq = t_us, seq
+    for k in range(3):
+        r.pos[k], r.vel[k], r.euler[k], r.rates[k] = s[k], s[3 + k], s[6 + k], s[9 + k]
+    for k in range(4):
+        r.sigma[k], r.omega[k] = s[16 + k], s[12 + k]
+
+
+@njit(cache=True)
+def fill_reference(recs: np.ndarray, i: int, t_us: int, seq: int, ref: np.ndarray,
+                   sigma_setpoint: np.ndarray, config: int, mode: int, sub_mode: int) -> None:
+    """Row ``i`` of reference records: the reference vector, the arm set points, the target
+    configuration and the PX4 mode."""
+    r = recs[i]
+    r.t_us, r.seq = t_us, seq
+    for k in range(3):
+        r.pos[k], r.vel[k], r.acc[k] = ref[k], ref[3 + k], ref[6 + k]
+    r.yaw, r.yaw_rate = ref[9], ref[10]
+    for k in range(4):
+        r.sigma[k] = sigma_setpoint[k]
+    r.config, r.mode, r.sub_mode = config, mode, sub_mode
+
+
+@njit(cache=True)
+def fill_control(recs: np.ndarray, i: int, t_us: int, seq: int, out: np.ndarray,
+                 diag: np.ndarray, servo_v: np.ndarray) -> None:
+    """Row ``i`` of control records: U, rotor speed commands and saturation from the step's
+    output block (autopilot.onboard OUT_*), ux, uy and the desired attitude from the
+    controller's diagnostics, the servo voltages."""
+    r = recs[i]
+    r.t_us, r.seq = t_us, seq
+    for k in range(4):
+        r.u[k], r.omega_cmd[k], r.servo_v[k] = out[OUT_U + k], out[OUT_OMEGA + k], servo_v[k]
+    r.ux, r.uy = diag[D_UX], diag[D_UY]
+    for k in range(3):
+        r.att_d[k] = diag[D_ATT + k]
+    r.saturation = int(out[OUT_SAT])
+
+
+@njit(cache=True)
+def fill_estimate(recs: np.ndarray, i: int, t_us: int, seq: int, diag: np.ndarray) -> None:
+    """Row ``i`` of estimate records: the controller's corrections and integrals."""
+    r = recs[i]
+    r.t_us, r.seq = t_us, seq
+    for k in range(6):
+        r.correction[k], r.integral[k] = diag[D_CORR + k], diag[D_INT + k]
+
+
 class _Record:
     def __init__(self, topic: str) -> None:
         self.topic = topic
-        dt = RECORDS[topic]
-        self.buf = np.zeros(dt.itemsize, dtype=np.uint8)
+        self.row = np.zeros(1, dtype=RECORDS[topic])
+        self.buf = self.row.view(np.uint8)
         self.mem = memoryview(self.buf)  # type: ignore[arg-type]
         self.seq = 0
-
-    def floats(self, first_field: str, last_field: str) -> np.ndarray:
-        """A float64 view of the fields from ``first_field`` to ``last_field`` (all float64)."""
-        dt = RECORDS[self.topic]
-        start = RECORDS_OFFSETS[self.topic][first_field]
-        end = RECORDS_OFFSETS[self.topic][last_field] + dt.fields[last_field][0].itemsize
-        return self.buf[start:end].view("<f8")
 
     def offset(self, field: str) -> int:
         return RECORDS_OFFSETS[self.topic][field]
 
     def stamp(self, t_us: int) -> None:
         _HEADER.pack_into(self.mem, 0, t_us, self.seq)
-        self.seq = (self.seq + 1) % SEQ_MODULUS
+        self.advance()
+
+    def advance(self, count: int = 1) -> None:
+        """``count`` more samples made."""
+        self.seq = (self.seq + count) % SEQ_MODULUS
 
     def bytes(self) -> bytes:
         return self.buf.tobytes()
@@ -69,15 +122,9 @@ class SampleBuilder:
     def __init__(self, plant: Plant, autopilot: Autopilot) -> None:
         self.plant, self.autopilot = plant, autopilot
         self._state = _Record("state")
-        self._state_f = self._state.floats("pos", "omega")
         self._ref = _Record("reference")
-        self._ref_f = self._ref.floats("pos", "sigma")
-        self._ref_tail = self._ref.offset("config")  # config, mode, sub_mode: one byte each
         self._ctl = _Record("control")
-        self._ctl_f = self._ctl.floats("u", "servo_v")
-        self._ctl_sat = self._ctl.offset("saturation")
         self._est = _Record("estimate")
-        self._est_f = self._est.floats("correction", "integral")
         self._timing = _Record("timing")
         self._timing_tail = packer("timing", "lag_us", "overruns", "step_us", "speed",
                                    "mav_over_budget")
@@ -91,50 +138,44 @@ class SampleBuilder:
 
     def state(self, t_us: int) -> bytes:
         """The plant's state, stamped ``t_us`` (the time it holds)."""
-        s, f = self.plant.state, self._state_f
-        f[0:12] = s[0:12]
-        f[12:16] = s[16:20]
-        f[16:20] = s[12:16]
-        self._state.stamp(t_us)
-        return self._state.bytes()
+        rec = self._state
+        fill_state(rec.row, 0, t_us, rec.seq, self.plant.state)
+        rec.advance()
+        return rec.bytes()
 
     def reference(self) -> bytes:
         """The reference of the autopilot's last step, stamped with that step's time."""
-        ap = self.autopilot
-        f = self._ref_f
-        f[0:11] = ap.last.ref[0:11]
-        f[11:15] = ap.morphing.sigma_setpoint
-        tail = self._ref.buf
-        tail[self._ref_tail] = ap.morphing.target_config
-        tail[self._ref_tail + 1] = ap.mode[0]
-        tail[self._ref_tail + 2] = ap.mode[1]
-        self._ref.stamp(ap.last.t_us)
-        return self._ref.bytes()
+        ap, rec = self.autopilot, self._ref
+        fill_reference(rec.row, 0, ap.last.t_us, rec.seq, ap.last.ref,
+                       ap.morphing.sigma_setpoint, ap.morphing.target_config, ap.mode[0],
+                       ap.mode[1])
+        rec.advance()
+        return rec.bytes()
 
     def control(self) -> bytes:
-        ap = self.autopilot
-        last, diag, f = ap.last, ap.controller.diag, self._ctl_f
-        f[0:4] = last.u
-        f[4:9] = diag[0:5]  # ux, uy, desired roll, pitch, yaw
-        f[9:13] = last.omega_cmd
-        f[13:17] = last.servo_v
-        self._ctl.buf[self._ctl_sat] = last.saturation
-        self._ctl.stamp(last.t_us)
-        return self._ctl.bytes()
+        ap, rec = self.autopilot, self._ctl
+        fill_control(rec.row, 0, ap.last.t_us, rec.seq, ap.last.out, ap.controller.diag,
+                     ap.last.servo_v)
+        rec.advance()
+        return rec.bytes()
 
     def estimate(self) -> bytes:
-        ap = self.autopilot
-        self._est_f[:] = ap.controller.diag[5:17]
-        self._est.stamp(ap.last.t_us)
-        return self._est.bytes()
+        ap, rec = self.autopilot, self._est
+        fill_estimate(rec.row, 0, ap.last.t_us, rec.seq, ap.controller.diag)
+        rec.advance()
+        return rec.bytes()
+
+    def seq(self, topic: str) -> int:
+        """The sequence number of ``topic``'s next sample."""
+        return self._records[topic].seq
 
     def skip(self, topics: tuple[str, ...] = ("state", "reference", "control", "estimate"),
              count: int = 1) -> None:
-        """Count ``count`` samples of ``topics`` that are not built (nobody listens), so that
-        sequence numbers count samples made, and a gap in them is a sample lost."""
+        """Count ``count`` samples of ``topics`` that this builder did not build (nobody
+        listens, or the compiled driver filled them), so that sequence numbers count samples
+        made, and a gap in them is a sample lost."""
         for topic in topics:
-            rec = self._records[topic]
-            rec.seq = (rec.seq + count) % SEQ_MODULUS
+            self._records[topic].advance(count)
 
     def timing(self, t_us: int, lag_us: int, overruns: int, step_us: float, speed: float,
                over_budget: int = 0) -> bytes:

@@ -59,6 +59,25 @@ def circle_reference(t: float, radius: float, w: float, altitude: float,
     ref[6], ref[7] = -radius * w * w * c, -radius * w * w * s
 
 
+#: How a scenario's reference is made (``reference_at``): straight legs, or a circle.
+GUIDE_LEGS, GUIDE_CIRCLE = 0, 1
+
+
+@njit(cache=True)
+def reference_at(t: float, kind: int, legs: np.ndarray, circle: np.ndarray,
+                 ref: np.ndarray) -> None:
+    """Fill ``ref`` at time ``t`` [s] from a scenario's ``guide`` (kind, legs table, circle's
+    radius, angular rate and altitude): what both the per-tick guidance and the compiled
+    whole-flight driver call."""
+    if kind == GUIDE_LEGS:
+        legs_reference(t, legs, ref)
+    else:
+        circle_reference(t, circle[0], circle[1], circle[2], ref)
+
+
+_NO_LEGS, _NO_CIRCLE = np.zeros((1, 8)), np.zeros(3)
+
+
 @dataclass(frozen=True)
 class Segment:
     """A straight leg to ``end``, flown in ``duration_s`` by a quintic blend, in configuration
@@ -105,9 +124,14 @@ class WaypointScenario:
             t0, begin = t0 + segment.duration_s, segment.end
         return np.array(rows, dtype=np.float64)
 
+    @cached_property
+    def guide(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """``reference_at``'s description of this trajectory."""
+        return GUIDE_LEGS, self.legs, _NO_CIRCLE
+
     def reference(self, t: float, ref: np.ndarray) -> None:
         """Fill the autopilot.reference vector at time ``t`` [s]."""
-        legs_reference(t, self.legs, ref)
+        reference_at(t, *self.guide, ref)
 
 
 @dataclass(frozen=True)
@@ -133,9 +157,15 @@ class CircleScenario:
     def fold_schedule(self) -> tuple[tuple[float, str], ...]:
         return ()
 
+    @cached_property
+    def guide(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """``reference_at``'s description of this trajectory."""
+        return GUIDE_CIRCLE, _NO_LEGS, np.array(
+            [self.radius, 2 * math.pi / self.period_s, self.altitude])
+
     def reference(self, t: float, ref: np.ndarray) -> None:
         """Fill the autopilot.reference vector at time ``t`` [s]."""
-        circle_reference(t, self.radius, 2 * math.pi / self.period_s, self.altitude, ref)
+        reference_at(t, *self.guide, ref)
 
 
 Scenario = WaypointScenario | CircleScenario

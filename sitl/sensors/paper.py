@@ -10,6 +10,8 @@ and fill the same input; its magnetometer model then replaces the exact one.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from autopilot.airframe import Airframe
@@ -30,6 +32,8 @@ EARTH_FIELD_NED = (0.21, 0.01, 0.43)
 #: Sample periods [us of simulation time]: the battery monitor at 10 Hz, the magnetometer at
 #: 50 Hz (every HIGHRES_IMU of the default API profile carries a fresh sample).
 BATTERY_PERIOD_US, MAG_PERIOD_US = 100_000, 20_000
+#: Every battery and magnetometer sample falls on a multiple of this [us].
+PERIODIC_GRID_US = math.gcd(BATTERY_PERIOD_US, MAG_PERIOD_US)
 
 
 class PaperSensors:
@@ -54,25 +58,30 @@ class PaperSensors:
         """The samples due at ``t_us``: the plant holds the state of that time."""
         self._state[:] = self._src
         self._state_reading.t_us = t_us
+        self.sample_periodic(t_us, self._src)
+
+    def sample_periodic(self, t_us: int, state: np.ndarray) -> None:
+        """The battery and magnetometer samples due at ``t_us``, of the plant's ``state`` of
+        that time (a compiled driver hands over the states of PERIODIC_GRID_US afterwards)."""
         if self.exact_mag and t_us >= self._next_mag_us:
             self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
-            self._magnetometer(t_us)
+            self._magnetometer(t_us, state)
         if t_us >= self._next_battery_us:
             self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
-            self._battery(t_us)
+            self._battery(t_us, state)
 
-    def _magnetometer(self, t_us: int) -> None:
+    def _magnetometer(self, t_us: int, state: np.ndarray) -> None:
         """R^T m: the world field into the body frame (FLU)."""
-        roll, pitch, yaw = self._src[6:9].tolist()
+        roll, pitch, yaw = state[6:9].tolist()
         mag = self.inputs.mag
         mag.values[0], mag.values[1], mag.values[2] = body_from_world(roll, pitch, yaw,
                                                                       *self._field_enu)
         mag.t_us = t_us
 
-    def _battery(self, t_us: int) -> None:
+    def _battery(self, t_us: int, state: np.ndarray) -> None:
         bat = self.battery
         if self._battery_t_us is not None:
-            bat.drain((t_us - self._battery_t_us) * 1e-6, self._src[OMEGA], self.airframe)
+            bat.drain((t_us - self._battery_t_us) * 1e-6, state[OMEGA], self.airframe)
         self._battery_t_us = t_us
         reading = self.inputs.battery.values
         reading[BAT_VOLTAGE], reading[BAT_CURRENT] = bat.voltage, bat.current_a
