@@ -12,6 +12,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from autopilot.events import CRITICAL
 from autopilot.vehicle import Autopilot
 from autopilot.wire import (
@@ -86,6 +88,11 @@ class Recorder:
                 self.sink(topic, bytes(data))
                 data.clear()
 
+    def rows(self, topic: str, records: np.ndarray) -> None:
+        """Records built elsewhere (the compiled path), after those of the ticks before."""
+        self.flush()
+        self.sink(topic, records.tobytes())
+
 
 @dataclass
 class OfflineResult:
@@ -97,6 +104,8 @@ class OfflineResult:
     crashed: bool
     crash_reason: str
     refused_folds: list[str] = field(default_factory=list)
+    #: "compiled" (sitl.flight_kernel), or "per-tick" and why the compiled path was not taken.
+    path: str = "per-tick"
 
     @property
     def real_time_factor(self) -> float:
@@ -105,8 +114,9 @@ class OfflineResult:
 
 def compile_kernels() -> float:
     """Compile (or load from numba's cache) every kernel a flight uses, every registered
-    controller's tick among them (the SITL may switch to any in flight), so that a flight's
-    timing measures flying; returns the seconds it took (about 30 s the very first time)."""
+    controller's tick among them (the SITL may switch to any in flight) and the compiled
+    whole-flight driver with each, so that a flight's timing measures flying; returns the
+    seconds it took (a few minutes the very first time)."""
     t0 = time.perf_counter()
     from autopilot.allocation import hover_feasible
     from autopilot.controllers import controller_names
@@ -123,7 +133,17 @@ def compile_kernels() -> float:
                 type(exc).__name__, exc)
     hover_feasible(vehicle.plant.state[16:20], vehicle.autopilot.airframe)
     vehicle.samples().state(0)
+    from sitl.flight_kernel import CompiledFlight
+
+    for name in controller_names():  # the compiled path: its driver with each compiled tick
+        vehicle = scenario_vehicle(SQUARE, name)
+        if CompiledFlight.why_not(vehicle) is None:
+            CompiledFlight(vehicle).run_to(2 * TICK_US)
     return time.perf_counter() - t0
+
+
+#: How run_offline flies: the compiled path whenever the flight allows it, or always per tick.
+PATHS = ("auto", "per-tick")
 
 
 def run_offline(
@@ -133,9 +153,14 @@ def run_offline(
     params: dict[str, float] | None = None,
     sink: Sink | None = None,
     progress: Callable[[float], None] | None = None,
+    path: str = "auto",
 ) -> OfflineResult:
     """Fly ``scenario`` with ``controller``; ``params`` override on-board parameters by name
-    (ValueError naming a refused one); ``progress(fraction)`` is called every simulated second."""
+    (ValueError naming a refused one); ``progress(fraction)`` is called every simulated second.
+    ``path`` "auto" flies on the compiled path (``sitl.flight_kernel``) when the controller
+    and the world allow it, else per tick (the result's ``path`` says which and why)."""
+    if path not in PATHS:
+        raise ValueError(f"unknown path {path!r} (choose from {', '.join(PATHS)})")
     vehicle = scenario_vehicle(scenario, controller, config, params)
     plant, autopilot, loop = vehicle.plant, vehicle.autopilot, vehicle.loop
     schedule = FoldSchedule(scenario, autopilot)
@@ -145,10 +170,27 @@ def run_offline(
     if recorder is not None:
         loop.attachments.append(recorder)
         sink("state", builder.state(0))  # the initial state, so every step has its pair
+    flight, how = None, "per-tick: asked for"
+    if path == "auto":
+        from sitl.flight_kernel import CompiledFlight
+
+        why = CompiledFlight.why_not(vehicle, (FoldSchedule, Recorder))
+        if why is None:
+            flight, how = CompiledFlight(vehicle, recorder and builder,
+                                         recorder and recorder.rows), "compiled"
+        else:
+            how = f"per-tick: {why}"
     end_us = round(scenario.duration_s * 1e6)
     t0 = time.perf_counter()
     while loop.t_us < end_us and not plant.crashed:
-        loop.tick()
+        t = loop.t_us
+        stop = min(end_us, t - t % 1_000_000 + 1_000_000) if progress is not None else end_us
+        if schedule.pending:
+            stop = min(stop, schedule.pending[0][0])
+        if flight is None or stop <= t:
+            loop.tick()  # the per-tick path, or the tick of a fold (the schedule's poll)
+        else:
+            flight.run_to(stop)
         if progress is not None and loop.t_us % 1_000_000 == 0:
             progress(loop.t_us / end_us)
     if plant.crashed:
@@ -163,5 +205,5 @@ def run_offline(
     return OfflineResult(
         scenario=scenario.name, controller=autopilot.controller_name, ticks=loop.t_us // TICK_US,
         sim_s=loop.t_us * 1e-6, wall_s=wall, crashed=plant.crashed,
-        crash_reason=plant.crash_reason, refused_folds=schedule.refused,
+        crash_reason=plant.crash_reason, refused_folds=schedule.refused, path=how,
     )

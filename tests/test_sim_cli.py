@@ -38,6 +38,7 @@ def test_sim_writes_a_complete_run_directory(circle_st) -> None:
     assert manifest["scenario"] == "circle" and manifest["controller"] == "st"
     assert manifest["result"]["crashed"] is False
     assert manifest["result"]["ticks"] == 40_000
+    assert manifest["result"]["path"] == "compiled"
     assert manifest["samples"]["state"] == 40_001
     assert json.loads((out / "schema.json").read_text()) == wire.schema()
     for topic in wire.TOPICS:

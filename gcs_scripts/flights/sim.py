@@ -99,6 +99,7 @@ def fly_to_directory(
             "ticks": result.ticks, "sim_s": result.sim_s, "wall_s": round(result.wall_s, 3),
             "real_time_factor": round(result.real_time_factor, 1), "crashed": result.crashed,
             "crash_reason": result.crash_reason, "refused_folds": result.refused_folds,
+            "path": result.path,
         }
         writer.close(manifest)
     if ulog:
@@ -120,7 +121,8 @@ def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
     return (f"{result.scenario}/{result.controller}: {result.sim_s:.0f} s simulated in "
             f"{result.wall_s:.1f} s ({result.real_time_factor:.0f}x real time), "
             f"MSE_position {metrics['mse_position']:.3g}, MSE_attitude "
-            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f} [{state}] -> {out}")
+            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f} [{state}] -> {out}"
+            f"\n  path: {result.path}")
 
 
 def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:

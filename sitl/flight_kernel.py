@@ -1,0 +1,211 @@
+"""The compiled whole-flight path: a second driver of the same kernels, many ticks per call.
+
+``fly_ticks`` runs the offline loop's ticks (``sitl.loop``) in one compiled call: the
+scenario's reference (``scenarios.reference_at``), the running arm transition
+(``morphing.ramp_setpoints``), the controller's compiled tick (servo PIDs, model, controller,
+mixer: ``Controller.tick``), the plant's RK4 step (``plant.rk4_step``), the exact-state sensor,
+and the four 1 kHz records (``samples.fill_*``) into preallocated arrays. No equation is
+written here: only the order of the calls, which is the per-tick path's.
+
+It stops, leaving the tick to the per-tick path (Python), wherever something happens that
+Python handles: the time given (a fold of the schedule is due, a second of progress), a
+transition that settles or times out (an event), the controller's output not finite, the plant
+crashing or diverging. ``CompiledFlight`` drives a ``SimVehicle`` through both, so the
+events, the crash report and the records of those ticks are the per-tick path's own code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numba import from_dtype, njit, types
+
+from autopilot.morphing import (
+    MOVE_ON,
+    SV_GAINS,
+    SV_LEN,
+    SV_SETPOINT,
+    SV_VOLTS,
+    FoldState,
+    ramp_setpoints,
+)
+from autopilot.wire import RECORDS, SEQ_MODULUS
+from sitl.build import ScenarioGuidance, SimVehicle
+from sitl.loop import TICK_US
+from sitl.plant import P_VOLTAGE_LIMIT, STATUS_CRASHED, STATUS_DIVERGED, rk4_step
+from sitl.samples import SampleBuilder, fill_control, fill_estimate, fill_reference, fill_state
+from sitl.scenarios import reference_at
+from sitl.sensors.paper import PERIODIC_GRID_US, PaperSensors
+
+# Why fly_ticks returned.
+STOP_AT, STOP_MORPH, STOP_FAULT, STOP_PLANT = 0, 1, 2, 3
+# Its clock block: the time of the plant's state, of the last step, rows recorded, states
+# handed over for the periodic sensors, the plant's status.
+CK_T, CK_T_PREV, CK_ROWS, CK_SNAPS, CK_STATUS, CK_LEN = 0, 1, 2, 3, 4, 5
+
+_A = types.float64[::1]
+_TICK = types.FunctionType(types.float64(types.float64, types.boolean, _A, _A, _A, _A, _A, _A,
+                                         _A, _A))
+_REC = {topic: from_dtype(RECORDS[topic])[::1]
+        for topic in ("state", "reference", "control", "estimate")}
+_TOPICS = ("state", "reference", "control", "estimate")  #: recorded, in fly_ticks' order
+_I = types.int64
+_SIGNATURE = types.int64(
+    _TICK, _I, types.int64[::1], types.boolean, types.boolean,
+    _I, types.float64[:, ::1], _A,
+    _A, _A, _A, _A, _A, _A, _A, _A, _A, _A,
+    _A, _A, _A, types.float64[:, :, ::1], _A, _A, _I,
+    types.boolean, types.int64[::1], types.int64[::1],
+    _REC["state"], _REC["reference"], _REC["control"], _REC["estimate"],
+    types.float64[:, ::1], types.int64[::1],
+)
+
+
+@njit(_SIGNATURE, cache=True)
+def fly_ticks(
+    tick, stop_us, clock, armed, moving,
+    guide_kind, legs, circle,
+    x, ref, af, block, servo, model, out, cmd, move, diag,
+    s, plant_af, pp, terms, ext, ws, origin_us,
+    record, seq0, ref_tail, rec_state, rec_ref, rec_ctl, rec_est,
+    snaps, snap_t,
+):  # noqa: ANN001, ANN201 (typed by the signature)
+    """Ticks from clock[CK_T] until ``stop_us`` or a STOP_*; see the module's doc."""
+    t, t_prev = clock[CK_T], clock[CK_T_PREV]
+    n, k = clock[CK_ROWS], clock[CK_SNAPS]
+    code = STOP_AT
+    while t < stop_us:
+        # The autopilot's step (autopilot.vehicle.Autopilot.step).
+        reference_at(t * 1e-6, guide_kind, legs, circle, ref)
+        if moving and ramp_setpoints(t, x, move, servo) != MOVE_ON:
+            code = STOP_MORPH
+            break
+        dt = 1e-3 if t_prev < 0 else (t - t_prev) * 1e-6
+        t_prev = t
+        if tick(dt, armed, x, ref, af, block, servo, model, out, cmd) != 0.0:
+            code = STOP_FAULT
+            break
+        # The plant's step (sitl.plant.Plant.step).
+        status = rk4_step((t - origin_us) * 1e-6, TICK_US * 1e-6, s, cmd, plant_af, pp, terms,
+                          ext, ws)
+        clock[CK_STATUS] = status
+        if status == STATUS_CRASHED or status == STATUS_DIVERGED:
+            code = STOP_PLANT
+            break
+        t += TICK_US
+        # The world's sensors (sitl.sensors.PaperSensors.sample) and the recorder.
+        x[:] = s
+        if t % PERIODIC_GRID_US == 0:
+            snaps[k, :] = s
+            snap_t[k] = t
+            k += 1
+        if record:
+            fill_state(rec_state, n, t, (seq0[0] + n) % SEQ_MODULUS, s)
+            fill_reference(rec_ref, n, t_prev, (seq0[1] + n) % SEQ_MODULUS, ref,
+                           servo[SV_SETPOINT:SV_GAINS], ref_tail[0], ref_tail[1], ref_tail[2])
+            fill_control(rec_ctl, n, t_prev, (seq0[2] + n) % SEQ_MODULUS, out, diag,
+                         servo[SV_VOLTS:SV_LEN])
+            fill_estimate(rec_est, n, t_prev, (seq0[3] + n) % SEQ_MODULUS, diag)
+            n += 1
+    clock[CK_T], clock[CK_T_PREV], clock[CK_ROWS], clock[CK_SNAPS] = t, t_prev, n, k
+    return code
+
+
+class CompiledFlight:
+    """Flies a vehicle's loop on the compiled path, handing the ticks Python must handle to
+    the per-tick path (``SimLoop.tick`` and its halves). ``rows(topic, records)`` receives
+    the records of each compiled stretch (numpy arrays of the wire dtypes, fresh each time),
+    numbered by ``builder``; without ``rows`` nothing is recorded."""
+
+    def __init__(self, vehicle: SimVehicle, builder: SampleBuilder | None = None,
+                 rows: Callable[[str, np.ndarray], None] | None = None) -> None:
+        self.vehicle = vehicle
+        self.builder, self.rows = builder, rows
+        if (rows is None) != (builder is None):
+            raise ValueError("rows and builder go together")
+        self._clock = np.zeros(CK_LEN, dtype=np.int64)
+        self._seq0 = np.zeros(len(_TOPICS), dtype=np.int64)
+        self._tail = np.zeros(3, dtype=np.int64)
+        self._no_rows = {t: np.zeros(1, RECORDS[t]) for t in _TOPICS}
+
+    @staticmethod
+    def why_not(vehicle: SimVehicle, known: tuple[type, ...] = ()) -> str | None:
+        """Why ``vehicle`` cannot fly on the compiled path (None: it can); ``known``: the
+        types of attachment the caller takes care of around the compiled stretches."""
+        ap, loop = vehicle.autopilot, vehicle.loop
+        args = ap.compiled_tick()
+        if args is None:
+            return f"controller {ap.controller_name!r} has no compiled tick"
+        if not isinstance(ap.guidance, ScenarioGuidance):
+            return "the guidance is not a scenario's trajectory"
+        if type(loop.sensors) is not PaperSensors:
+            return "the world's sensors are not the paper world's"
+        if vehicle.plant.pp[P_VOLTAGE_LIMIT] > 0.0:
+            return "the rotors' supply voltage follows the battery each tick"
+        others = [type(a).__name__ for a in loop.attachments if not isinstance(a, known)]
+        if others:
+            return f"attachments {', '.join(others)} ride on the loop"
+        arrays = (*args[1:], *vehicle.plant.kernel_arrays())
+        if any(a.dtype != np.float64 or not a.flags.c_contiguous for a in arrays):
+            return "the controller's arrays are not contiguous float64"
+        return None
+
+    def run_to(self, stop_us: int) -> None:
+        """Advance the loop to ``stop_us`` (or until the plant crashes); the fold schedule
+        and any other poll must be due no earlier than ``stop_us``."""
+        loop, plant, ap = self.vehicle.loop, self.vehicle.plant, self.vehicle.autopilot
+        while loop.t_us < stop_us and not plant.crashed:
+            t = loop.t_us
+            if ap.armed and not plant.disturbance_restarted:
+                loop.tick()  # the tick that starts the disturbance clock
+                continue
+            code = self._stretch(stop_us)
+            if code == STOP_MORPH:
+                loop.tick()  # the transition's end or failure: its events are Python's
+            elif code == STOP_FAULT:
+                ap.numerical_fault(loop.t_us)
+                loop.end_tick(loop.t_us, plant.step(loop.t_us, TICK_US, ap.compiled_tick()[8]))
+            elif code == STOP_PLANT:
+                loop.end_tick(loop.t_us, plant.settle(loop.t_us, TICK_US,
+                                                      int(self._clock[CK_STATUS])))
+            assert loop.t_us > t or code != STOP_AT, "the compiled path made no progress"
+
+    def _stretch(self, stop_us: int) -> int:
+        """One call of fly_ticks and its results handed back: STOP_*."""
+        v = self.vehicle
+        loop, plant, ap, sensors = v.loop, v.plant, v.autopilot, v.loop.sensors
+        tick, *args, diag = ap.compiled_tick()
+        t0 = loop.t_us
+        count = max((stop_us - t0) // TICK_US, 1)
+        record = self.rows is not None
+        recs = ({t: np.empty(count, RECORDS[t]) for t in _TOPICS} if record
+                else self._no_rows)
+        snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
+        snap_t = np.empty(snaps.shape[0], dtype=np.int64)
+        clock = self._clock
+        last = ap.last_step_us
+        clock[:] = (t0, -1 if last is None else last, 0, 0, plant.status)
+        if record:
+            self._seq0[:] = [self.builder.seq(t) for t in _TOPICS]
+        self._tail[:] = (ap.morphing.target_config, *ap.mode)
+        kind, legs, circle = ap.guidance.scenario.guide
+        code = fly_ticks(tick, stop_us, clock, ap.armed, ap.morphing.state is FoldState.MOVING,
+                         kind, legs, circle, *args, ap.morphing.move, diag, *plant.kernel_arrays(),
+                         plant.disturbance_origin_us, record, self._seq0, self._tail,
+                         *(recs[t] for t in _TOPICS), snaps, snap_t)
+        if clock[CK_T_PREV] >= 0:
+            ap.ran_steps(int(clock[CK_T_PREV]))
+        if code != STOP_PLANT:
+            plant.status = int(clock[CK_STATUS])
+        if clock[CK_T] > t0:
+            loop.t_us = int(clock[CK_T])
+            ap.sensors.state.t_us = loop.t_us
+        for j in range(clock[CK_SNAPS]):
+            sensors.sample_periodic(int(snap_t[j]), snaps[j])
+        n = int(clock[CK_ROWS])
+        if record and n:
+            self.builder.skip(_TOPICS, n)
+            for t in _TOPICS:
+                self.rows(t, recs[t][:n])
+        return int(code)
