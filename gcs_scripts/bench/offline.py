@@ -57,13 +57,71 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
                  f"min {low - copy_us:.2f}, state reset between calls subtracted"))
     for name in names:
         rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
+    runs = 1 if quick else 3
     for scen in (SQUARE,) if quick else SCENARIOS.values():
         for controller in names:
-            factors = [run_offline(scen, controller, sink=lambda _t, _d: None).real_time_factor
-                       for _ in range(1 if quick else 3)]
-            rows.append((f"offline {scen.name}/{controller}, recorded",
-                         f"{statistics.median(factors):.0f}x real time",
-                         f"{scen.duration_s:.0f} s simulated, {len(factors)} runs"))
+            for path in ("per-tick", "auto"):
+                results = [run_offline(scen, controller, sink=lambda _t, _d: None, path=path)
+                           for _ in range(runs)]
+                rows.append((f"offline {scen.name}/{controller}, recorded, "
+                             f"{results[0].path.split(':')[0]}",
+                             f"{statistics.median(r.real_time_factor for r in results):.0f}x "
+                             "real time",
+                             f"{scen.duration_s:.0f} s simulated, {len(results)} runs"))
+    rows += compiled_rows(names[0], runs, figures)
+    return rows
+
+
+def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:
+    """The 60 s square with ``controller`` on the compiled path beside the per-tick path:
+    per tick and real-time factor with no records, with eq. (84) computed from the 1 kHz
+    streams held in memory, and ``morphquad sim square --no-figures`` end to end (its run
+    directory, ULog and report; process start-up and kernel loading excluded)."""
+    import tempfile
+    from pathlib import Path
+
+    from autopilot.wire import RECORDS
+    from gcs_scripts.flights.sim import fly_to_directory
+    from gcs_scripts.report.metrics import compute_metrics
+    from gcs_scripts.runs.rundir import Run
+    from sitl.config import SimConfig
+    from sitl.offline import run_offline
+    from sitl.scenarios import SQUARE
+
+    def with_metrics(path: str) -> float:
+        streams: dict[str, list[bytes]] = {}
+        t0 = time.perf_counter()
+        result = run_offline(SQUARE, controller, path=path,
+                             sink=lambda t, d: streams.setdefault(t, []).append(d))
+        compute_metrics(Run.from_streams({t: np.frombuffer(b"".join(parts), RECORDS[t])
+                                          for t, parts in streams.items()}))
+        return (time.perf_counter() - t0) / result.ticks * 1e6
+
+    def bare(path: str) -> float:
+        result = run_offline(SQUARE, controller, path=path)
+        return result.wall_s / result.ticks * 1e6
+
+    def sim_command() -> float:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            result, _ = fly_to_directory("square", controller, Path(tmp) / "run", SimConfig(),
+                                         {}, figures=False)
+            return (time.perf_counter() - t0) / result.ticks * 1e6
+
+    rows: list[Row] = []
+    for what, fly in (("no records", bare), ("eq. 84 from all 1 kHz streams", with_metrics)):
+        for path in ("per-tick", "auto"):
+            us = statistics.median(fly(path) for _ in range(runs))
+            label = "compiled" if path == "auto" else path
+            key = f"{'bare' if fly is bare else 'metrics'}_{label.replace('-', '_')}"
+            figures[f"square_us_per_tick_{key}"] = us
+            rows.append((f"square/{controller} 60 s, {label} path, {what}", f"{us:.2f} us/tick",
+                         f"{1e3 / us:.0f}x real time, median of {runs}"))
+    us = statistics.median(sim_command() for _ in range(runs))
+    figures["sim_square_realtime_factor"] = 1e3 / us
+    rows.append((f"sim square --no-figures ({controller}), end to end", f"{1e3 / us:.0f}x "
+                 "real time", f"{us:.2f} us/tick: run directory, ULog, report; start-up "
+                 f"excluded, median of {runs}"))
     return rows
 
 

@@ -102,6 +102,15 @@ class Run:
         self._streams: dict[str, np.ndarray] = {}
         self._joins: dict[tuple[str, ...], dict[str, np.ndarray]] = {}
 
+    @classmethod
+    def from_streams(cls, streams: dict[str, np.ndarray], manifest: dict | None = None) -> Run:
+        """A run held in memory (no directory): its streams as arrays of their wire dtypes,
+        e.g. an offline flight's records collected from its sink, read by the same report."""
+        run = cls(Path("<memory>"), dict(manifest or {}), {},
+                  {t: a.dtype for t, a in streams.items()})
+        run._streams.update(streams)
+        return run
+
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"
 
