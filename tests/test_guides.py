@@ -223,13 +223,15 @@ def _mavproxy_session() -> list[tuple[str, list[str]]]:
 def test_mavproxy_session_of_the_guide(tmp_path: Path) -> None:
     steps = _mavproxy_session()
     assert steps, "no MAV> lines in mavproxy.md"
-    with sitl(speed="1") as s:
+    # at --speed 4, a user's second between commands is a quarter of one on the wall
+    speed = 4
+    with sitl(speed=str(speed)) as s:
         mp = Mavproxy(f"udpin:127.0.0.1:{s.gcs}", tmp_path)
         try:
             mp.connected()
             for command, expected in steps:
                 mp.command(command, *expected)
-                time.sleep(1.0)
+                time.sleep(1.0 / speed)
         finally:
             mp.stop()
 
