@@ -122,6 +122,38 @@ class Fidelity:
                 raise ValueError(f"fidelity.{f.name} must be true or false")
 
 
+#: Physical ranges of the wind (sitl.wind); the turbulence height spans MIL-F-8785C's low
+#: altitude band (below 1000 ft).
+WIND_RANGES = {
+    "speed": Range(0.0, 50.0, "m/s"),
+    "direction": Range(-360.0, 360.0, "deg"),
+    "direction_z": Range(-90.0, 90.0, "deg"),
+    "turbulence": Range(0.0, 20.0, "m/s"),
+    "turbulence_height": Range(1.0, 300.0, "m"),
+    "gust": Range(0.0, 30.0, "m/s"),
+    "gust_duration": Range(0.1, 60.0, "s"),
+    "gust_interval": Range(0.5, 3600.0, "s"),
+}
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Mean wind, Dryden turbulence and discrete 1-cosine gusts (sitl.wind); all 0 is still
+    air, the paper's world. The names of the live parameters are ArduPilot SITL's."""
+
+    speed: float = 0.0  #: mean wind [m/s] (SIM_WIND_SPD)
+    direction: float = 180.0  #: where it comes from, 0 north, 90 east [deg] (SIM_WIND_DIR)
+    direction_z: float = 0.0  #: its climb, 90 a pure updraft [deg] (SIM_WIND_DIR_Z)
+    turbulence: float = 0.0  #: Dryden vertical intensity sigma_w [m/s] (SIM_WIND_TURB)
+    turbulence_height: float = 10.0  #: height of the scale lengths, intensities [m]
+    gust: float = 0.0  #: peak of a 1-cosine gust along the mean wind [m/s] (SIM_WIND_GUST)
+    gust_duration: float = 2.0  #: length of one gust [s] (SIM_WIND_GUST_T)
+    gust_interval: float = 20.0  #: mean time between gusts, seeded [s] (SIM_WIND_GUST_P)
+
+    def __post_init__(self) -> None:
+        check_fields("wind", self, WIND_RANGES)
+
+
 @dataclass(frozen=True)
 class Initial:
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: CoG, world ENU [m]
@@ -354,7 +386,9 @@ class SimConfig:
     fidelity: Fidelity = field(default_factory=Fidelity)
     initial: Initial = field(default_factory=Initial)
     sensors: Sensors = field(default_factory=Sensors)
-    seed: int = 0  #: seed of the random disturbance and of the sensors' noise
+    wind: Wind = field(default_factory=Wind)
+    #: seed of the random disturbance, the sensors' noise, the turbulence and the gusts
+    seed: int = 0
 
     @property
     def believed_airframe(self) -> Airframe:
@@ -374,7 +408,7 @@ class SimConfig:
 _MODEL_SECTIONS = ("airframe", "believed", "mismatch")
 _SECTIONS = {
     "airframe": Airframe, "actuators": Actuators, "d1": Disturbance, "d2": Disturbance,
-    "fidelity": Fidelity, "initial": Initial, "sensors": Sensors,
+    "fidelity": Fidelity, "initial": Initial, "sensors": Sensors, "wind": Wind,
 }
 
 

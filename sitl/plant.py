@@ -37,7 +37,8 @@ from autopilot.allocation import hover_speeds
 from autopilot.io import STATE_LEN
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.battery import Battery
-from sitl.config import SimConfig, disturbance_terms
+from sitl.config import SimConfig, Wind, disturbance_terms
+from sitl.wind import WindModel
 
 # Plant settings vector.
 P_MOTOR_TAU, P_SERVO_K, P_SERVO_TAU, P_SERVO_V = 0, 1, 2, 3
@@ -396,6 +397,8 @@ class Plant:
         #: The world's inputs over the next step (EXT_*): still air, a full pack.
         self.ext = np.zeros(EXT_LEN)
         self.ext[EXT_SUPPLY] = 1.0
+        #: The air: still in the paper world (inactive: never sampled, ext stays 0).
+        self.wind = WindModel(config.wind, config.seed)
         self.state = np.zeros(STATE_LEN)
         self.status = STATUS_FLYING
         self.crash_reason = ""
@@ -437,6 +440,8 @@ class Plant:
             return self.status
         if self.pp[P_VOLTAGE_LIMIT] > 0.0:
             self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
+        if self.wind.active:
+            self.wind.update(t_us, self.ext)
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
         return self.settle(t_us, dt_us, status)
@@ -475,6 +480,11 @@ class Plant:
         s[0:2] = pose[0:2]
         s[6:9] = np.remainder(pose[6:9] + math.pi, 2.0 * math.pi) - math.pi
         s[16:20] = np.clip(pose[16:20], SIGMA_MIN, SIGMA_MAX)
+
+    def set_wind(self, wind: Wind) -> None:
+        """New wind settings, in effect from the next step (still air: ext's wind is 0)."""
+        self.wind.configure(wind)
+        self.ext[EXT_WIND:EXT_WIND + 3] = 0.0
 
     def restart_disturbances(self, t_us: int) -> None:
         """Restart the disturbance clock at ``t_us``, once: the loop does it when the vehicle

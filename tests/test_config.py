@@ -209,7 +209,7 @@ configuration = "T"
         ("[initial]\nconfiguration = \"Z\"\n", ["configuration", "X, Y, YI, H, T, O"]),
         ("[initial]\nposition = [0, 0, -1]\n", ["initial.position", "ground"]),
         ("[initial]\nvelocity = [0, inf, 0]\n", ["initial.velocity", "finite"]),
-        ("[wind]\nspeed = 3\n", ["wind", "airframe", "actuators"]),
+        ("[weather]\nspeed = 3\n", ["weather", "airframe", "actuators"]),
         ("seed = -1\n", ["seed"]),
         ("seed = 1.5\n", ["seed"]),
     ],
