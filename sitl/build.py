@@ -26,6 +26,7 @@ from sitl.plant import Plant
 from sitl.samples import SampleBuilder
 from sitl.scenarios import Scenario
 from sitl.sensors import world_sensors
+from sitl.wind import wind_params
 
 
 class ScenarioGuidance:
@@ -60,6 +61,12 @@ class SimVehicle:
         self.loop.attachments.append(bus)
 
 
+def world_params(plant: Plant) -> list[ParamTable]:
+    """The simulated world's live parameters, served by the vehicle as ArduPilot SITL serves
+    its SIM_*: the wind's (SIM_WIND_*)."""
+    return [wind_params(plant.wind)]
+
+
 def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None = None,
                     params: ParamTable | None = None, nav: ParamTable | None = None,
                     home: tuple[float, float, float] = DEFAULT_HOME,
@@ -75,7 +82,7 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
     autopilot.guidance = commander  # the flight modes produce the reference
-    mavlink = MavlinkVehicle(autopilot, commander, sysid)
+    mavlink = MavlinkVehicle(autopilot, commander, sysid, world_params=world_params(plant))
 
     def crashed(t_us: int, p: Plant) -> None:
         commander.report_crash(t_us, p.crash_reason, numerical=bool(p.failure))

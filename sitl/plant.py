@@ -37,7 +37,7 @@ from autopilot.allocation import hover_speeds
 from autopilot.io import STATE_LEN
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.battery import Battery
-from sitl.config import SimConfig, Wind, disturbance_terms
+from sitl.config import SimConfig, disturbance_terms
 from sitl.wind import WindModel
 
 # Plant settings vector.
@@ -440,7 +440,7 @@ class Plant:
             return self.status
         if self.pp[P_VOLTAGE_LIMIT] > 0.0:
             self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
-        if self.wind.active:
+        if self.wind.active or self.wind.velocity_set:
             self.wind.update(t_us, self.ext)
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
@@ -480,11 +480,6 @@ class Plant:
         s[0:2] = pose[0:2]
         s[6:9] = np.remainder(pose[6:9] + math.pi, 2.0 * math.pi) - math.pi
         s[16:20] = np.clip(pose[16:20], SIGMA_MIN, SIGMA_MAX)
-
-    def set_wind(self, wind: Wind) -> None:
-        """New wind settings, in effect from the next step (still air: ext's wind is 0)."""
-        self.wind.configure(wind)
-        self.ext[EXT_WIND:EXT_WIND + 3] = 0.0
 
     def restart_disturbances(self, t_us: int) -> None:
         """Restart the disturbance clock at ``t_us``, once: the loop does it when the vehicle

@@ -23,11 +23,13 @@ V / L is below 5 rad/s at the heights and winds it accepts.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from scipy.linalg import expm
 
-from sitl.config import Wind
+from autopilot.params import ParamSpec, ParamTable
+from sitl.config import WIND_RANGES, Wind
 
 RATE_HZ = 100  #: the wind model's sample rate [Hz]
 PERIOD_US = 1_000_000 // RATE_HZ
@@ -91,6 +93,8 @@ class WindModel:
         self._next_us: int | None = None  # next sample; None: sample at the next tick
         self._gust_start_s: float | None = None
         self.velocity = np.zeros(3)  #: the wind now, world ENU [m/s]
+        #: the plant's ext holds a wind (so a change to still air must be written once)
+        self.velocity_set = False
         self.configure(wind)
 
     def configure(self, wind: Wind) -> None:
@@ -133,6 +137,7 @@ class WindModel:
             v += self._gust(t_us * 1e-6) * self._gust_dir
         self.velocity[:] = v
         out[0:3] = v
+        self.velocity_set = self.active
 
     def _turbulence(self) -> np.ndarray:
         """One Dryden step: (u, v, w) along the wind, across it, up (in scalars: numpy's
@@ -165,3 +170,32 @@ class WindModel:
         if tau < 0.0:
             return 0.0
         return 0.5 * w.gust * (1.0 - math.cos(2.0 * math.pi * tau / w.gust_duration))
+
+
+#: The wind's live parameters (ArduPilot SITL's names where it has one) and their fields.
+WIND_PARAMS = (
+    ("SIM_WIND_SPD", "speed", "mean wind speed"),
+    ("SIM_WIND_DIR", "direction", "direction the wind comes from (0 north, 90 east)"),
+    ("SIM_WIND_DIR_Z", "direction_z", "vertical direction of the wind (90: pure updraft)"),
+    ("SIM_WIND_TURB", "turbulence", "Dryden turbulence, vertical intensity sigma_w"),
+    ("SIM_WIND_TURB_H", "turbulence_height", "height of the turbulence's scale lengths"),
+    ("SIM_WIND_GUST", "gust", "peak of the 1-cosine gusts along the wind"),
+    ("SIM_WIND_GUST_T", "gust_duration", "length of one gust"),
+    ("SIM_WIND_GUST_P", "gust_interval", "mean time between gusts"),
+)
+
+
+def wind_params(model: WindModel) -> ParamTable:
+    """The SIM_WIND_* parameters of ``model``, starting at its settings (the --params file's
+    [wind]); an accepted change reconfigures it from the next tick, a refused one leaves it."""
+    fields = {name: field for name, field, _ in WIND_PARAMS}
+    specs = [ParamSpec(name, getattr(model.wind, field), WIND_RANGES[field].lo,
+                       WIND_RANGES[field].hi, WIND_RANGES[field].unit, doc)
+             for name, field, doc in WIND_PARAMS]
+    table = ParamTable(specs)
+
+    def changed(name: str, value: float) -> None:
+        model.configure(replace(model.wind, **{fields[name]: value}))
+
+    table.subscribe(changed)
+    return table

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from autopilot.events import DEBUG, Event
 from autopilot.mavlink import ftp, identity
@@ -50,6 +50,8 @@ class MavlinkVehicle(ServiceHandlers):
         wall_clock: Callable[[], float] = time.monotonic,
         boot_epoch_us: int | None = None,
         version: str = "0.1.0",
+        #: the simulator's parameter tables (SIM_*: the SITL registers them), served last
+        world_params: Sequence[ParamTable] = (),
     ) -> None:
         if not 1 <= sysid <= 254:
             raise ValueError(f"system id {sysid} outside 1..254")
@@ -62,8 +64,8 @@ class MavlinkVehicle(ServiceHandlers):
             int(time.time() * 1e6)
         self.links: list[Link] = []
         self.identity_params = ParamTable(identity_specs(sysid))
-        self.params = ParamService([autopilot.params, commander.p, self.identity_params],
-                                   self.links, self.text)
+        self.params = ParamService([autopilot.params, commander.p, self.identity_params,
+                                    *world_params], self.links, self.text)
         self.missions = MissionService(self._mission_changed, self.text,
                                        lambda: self.commander.link_time_scale)
         self.telemetry = Telemetry(commander, autopilot, self.links, lambda: self.load_permille,
