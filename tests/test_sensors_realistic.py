@@ -105,15 +105,63 @@ def test_rates_and_latencies_are_as_configured() -> None:
 def test_imu_at_rest_reads_gravity_and_its_biases_with_the_configured_noise() -> None:
     _, inputs, world = _world({"imu": {"enabled": True}})
     errors = world.models["imu"].errors
-    bias = errors.turn_on + errors.bias  # the run's constant and the in-run bias at the start
+    # the run's constant and the in-run bias, which moves by ~sigma_b sqrt(2 t / tau) only
+    bias = errors.turn_on + errors.bias
     _, x = _record(world, inputs, "imu", 20_000_000)
     gyro, accel = x[:, IMU_GYRO], x[:, IMU_ACCEL]
-    # the in-run bias moves only by ~sigma_b sqrt(2 t / tau) over 20 s: the mean is the bias
     assert gyro.mean(axis=0) == pytest.approx(bias[0:3], abs=2e-3)
     assert accel.mean(axis=0) == pytest.approx(bias[3:6] + [0.0, 0.0, G], abs=0.06)
     n_g, n_a = 3.394e-4, 4.0e-3  # default densities, 1 kHz: sigma = N sqrt(1000)
     assert gyro.std(axis=0) == pytest.approx(np.full(3, n_g * math.sqrt(1000.0)), rel=0.05)
     assert accel.std(axis=0) == pytest.approx(np.full(3, n_a * math.sqrt(1000.0)), rel=0.05)
+
+
+def _allan_deviation(y: np.ndarray, dt: float, m: np.ndarray) -> np.ndarray:
+    """Overlapping Allan deviation of the rate samples ``y`` (columns: axes) at the averaging
+    times ``m * dt`` (IEEE Std 952 form, from the integrated signal)."""
+    x = np.vstack([np.zeros((1, y.shape[1])), np.cumsum(y, axis=0) * dt])
+    out = []
+    for k in m:
+        d = x[2 * k:] - 2.0 * x[k:-k] + x[:-2 * k]
+        out.append(np.sqrt(np.mean(d * d, axis=0) / (2.0 * (k * dt) ** 2)))
+    return np.array(out)
+
+
+def _gauss_markov_allan_variance(u: np.ndarray) -> np.ndarray:
+    """The Allan variance of a first-order Gauss-Markov process of unit sigma at tau = u T:
+    2 / u (1 - (3 - 4 e^-u + e^-2u) / (2 u)) (IEEE Std 952, annex C)."""
+    return 2.0 / u * (1.0 - (3.0 - 4.0 * np.exp(-u) + np.exp(-2.0 * u)) / (2.0 * u))
+
+
+@pytest.mark.slow  # 10^6 samples
+def test_allan_deviation_of_the_imu_at_rest_recovers_noise_density_and_bias_instability(
+) -> None:
+    """Gyro and accelerometer on a vehicle at rest for 1000 s at 1 kHz: the -1/2 slope of the
+    Allan deviation gives the noise density, the hump of the Gauss-Markov bias (white part
+    taken out, the analytic curve fitted by least squares) its instability, each within 10 %
+    of the configured value."""
+    tau_b = 0.5  # short correlation times, so that 1000 s hold 2000 of them
+    cfg = {"enabled": True, "gyro_bias_instability": 0.005, "gyro_bias_tau": tau_b,
+           "accel_bias_instability": 0.05, "accel_bias_tau": tau_b}
+    _, inputs, world = _world({"imu": cfg})
+    n = 1_000_000
+    y = np.empty((n, 6))
+    values = inputs.imu.values
+    for i in range(n):
+        world.sample(i * 1000)
+        y[i] = values
+    dt = 1e-3
+    short = np.array([1, 2, 4, 8])
+    density = np.sqrt(np.mean((_allan_deviation(y, dt, short) ** 2) * (short * dt)[:, None],
+                              axis=0))
+    want_n = np.repeat([3.394e-4, 4.0e-3], 3)
+    assert density == pytest.approx(want_n, rel=0.1)
+    m = np.unique(np.geomspace(0.3 * tau_b / dt, 5.0 * tau_b / dt, 25).astype(int))
+    adev = _allan_deviation(y, dt, m)
+    markov = adev**2 - density**2 / (m * dt)[:, None]
+    shape = _gauss_markov_allan_variance(m * dt / tau_b)[:, None]
+    instability = np.sqrt(np.sum(markov * shape, axis=0) / np.sum(shape * shape, axis=0))
+    assert instability == pytest.approx(np.repeat([0.005, 0.05], 3), rel=0.1)
 
 
 def test_quantisation_is_visible_and_the_range_clips() -> None:
@@ -217,3 +265,31 @@ def test_bad_sensor_settings_are_refused_with_the_field(bad: dict, message: str)
     with pytest.raises(ValueError) as err:
         config_from_dict({"sensors": bad})
     assert message in str(err.value)
+
+
+def test_in_flight_the_imu_reads_the_plants_rates_and_thrust_through_the_loop() -> None:
+    """The offline loop with the IMU on: each tick's gyro is the plant's body rates plus the
+    model's error, the accelerometer's z the rotors' thrust over the mass (hovering near the
+    square's start; the paper's d1 is a force too and would be read: off here)."""
+    from sitl.build import scenario_vehicle
+    from sitl.scenarios import SQUARE
+
+    cfg = config_from_dict({"sensors": {"imu": {"enabled": True}}, "d1": {"kind": "off"}})
+    vehicle = scenario_vehicle(SQUARE, config=cfg)
+    loop, plant = vehicle.loop, vehicle.plant
+    imu = loop.sensors.models["imu"]
+    bias = imu.errors.turn_on + imu.errors.bias
+    gyro_err, accel_z, thrust = [], [], []
+    af = plant.config.airframe
+    for _ in range(2000):
+        loop.tick()
+        reading = vehicle.autopilot.sensors.imu
+        assert reading.t_us == loop.t_us
+        gyro_err.append(reading.values[IMU_GYRO] - plant.state[9:12])
+        accel_z.append(reading.values[5] - bias[5])
+        thrust.append(af.b * float(np.sum(plant.state[12:16] ** 2)) / af.mass)
+    gyro_err = np.array(gyro_err)
+    assert gyro_err.mean(axis=0) == pytest.approx(bias[0:3], abs=2e-3)
+    assert gyro_err.std(axis=0) == pytest.approx(np.full(3, 3.394e-4 * math.sqrt(1e3)),
+                                                 rel=0.1)
+    assert np.mean(accel_z) == pytest.approx(np.mean(thrust), abs=0.02)

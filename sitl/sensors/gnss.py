@@ -14,7 +14,6 @@ from autopilot.io import (
     GPS_EPV,
     GPS_FIX,
     GPS_LAT,
-    GPS_LEN,
     GPS_LON,
     GPS_SATS,
     GPS_VEL_NED,
@@ -47,18 +46,16 @@ class Gnss(SampledSensor):
                                    np.repeat([cfg.position_tau, cfg.velocity_tau], 3))
         self.plane = TangentPlane(*home)
         self._state = state
-        self._out = np.zeros(GPS_LEN)
-        self._out[GPS_EPH], self._out[GPS_EPV] = cfg.eph, cfg.epv
-        self._out[GPS_SATS] = cfg.satellites
-        self._out[GPS_FIX] = (mavlink.GPS_FIX_TYPE_3D_FIX if cfg.satellites >= MIN_SATELLITES
+        self.out[GPS_EPH], self.out[GPS_EPV] = cfg.eph, cfg.epv
+        self.out[GPS_SATS] = cfg.satellites
+        self.out[GPS_FIX] = (mavlink.GPS_FIX_TYPE_3D_FIX if cfg.satellites >= MIN_SATELLITES
                               else mavlink.GPS_FIX_TYPE_NO_FIX)
 
-    def measure(self, t_us: int) -> np.ndarray:
-        err = self.errors.next()
+    def measure(self, t_us: int) -> None:
+        err = self.errors.block[self.errors.take()]
         east, north, up = (self._state[POS] + err[0:3]).tolist()
         lat, lon, alt = self.plane.to_global(east, north, up)
-        out = self._out
+        out = self.out
         out[GPS_LAT], out[GPS_LON] = round(lat / DEG_LSB) * DEG_LSB, round(lon / DEG_LSB) * DEG_LSB
         out[GPS_ALT] = round(alt / ALT_LSB) * ALT_LSB
         out[GPS_VEL_NED] = np.round(ENU_TO_NED @ (self._state[VEL] + err[3:6]) / VEL_LSB) * VEL_LSB
-        return out

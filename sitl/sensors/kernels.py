@@ -82,11 +82,15 @@ class ErrorProcess:
         error_block(normals, self.bias, self.white, self.phi, self.drive, out)
         return out + self.turn_on
 
-    def next(self) -> np.ndarray:
-        """The error of the next sample (a row of the current block)."""
+    def refill(self) -> None:
+        """A new ``block`` of errors (a compiled user keeps its own row count: per-tick models
+        cost one compiled call per sample)."""
+        self.block = self.draw(BLOCK)
+
+    def take(self) -> int:
+        """The row of ``block`` that holds the next sample's error (a new block when spent)."""
         if self._next == BLOCK:
-            self.block = self.draw(BLOCK)
+            self.refill()
             self._next = 0
-        row = self.block[self._next]
         self._next += 1
-        return row
+        return self._next - 1

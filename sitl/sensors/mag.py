@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.frames import NED_TO_ENU
-from autopilot.io import EULER, MAG_LEN, Reading
+from autopilot.io import EULER, Reading
 from sitl.config import MagSensor
 from sitl.sensors.kernels import ErrorProcess, body_from_world, quantise
 from sitl.sensors.sampled import SampledSensor
@@ -35,13 +35,11 @@ class Magnetometer(SampledSensor):
                                    np.full(3, cfg.bias_instability), np.full(3, cfg.bias_tau))
         self.cfg, self._state = cfg, state
         self._offset = np.array(cfg.offset)
-        self._out = np.zeros(MAG_LEN)
 
-    def measure(self, t_us: int) -> np.ndarray:
+    def measure(self, t_us: int) -> None:
         roll, pitch, yaw = self._state[EULER].tolist()
         body = body_from_world(roll, pitch, yaw, *self.field_enu)
-        err = self.errors.next() + self._offset
+        err = (self.errors.block[self.errors.take()] + self._offset).tolist()
         lsb = self.cfg.resolution
         for i in range(3):
-            self._out[i] = quantise(body[i] + err[i], lsb, 0.0)
-        return self._out
+            self.out[i] = quantise(body[i] + err[i], lsb, 0.0)

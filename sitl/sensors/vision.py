@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.io import EULER, POS, VISION_EULER, VISION_LEN, VISION_POS, Reading
+from autopilot.io import EULER, POS, VISION_EULER, VISION_POS, Reading
 from sitl.config import VisionSensor
 from sitl.sensors.kernels import ErrorProcess
 from sitl.sensors.sampled import SampledSensor
@@ -21,10 +21,8 @@ class Vision(SampledSensor):
         white = np.repeat([cfg.position_sigma, cfg.attitude_sigma], 3)
         self.errors = ErrorProcess(rng, dt, white, np.zeros(6), np.ones(6))
         self._state = state
-        self._out = np.zeros(VISION_LEN)
 
-    def measure(self, t_us: int) -> np.ndarray:
-        err = self.errors.next()
-        self._out[VISION_POS] = self._state[POS] + err[0:3]
-        self._out[VISION_EULER] = self._state[EULER] + err[3:6]
-        return self._out
+    def measure(self, t_us: int) -> None:
+        err = self.errors.block[self.errors.take()]
+        self.out[VISION_POS] = self._state[POS] + err[0:3]
+        self.out[VISION_EULER] = self._state[EULER] + err[3:6]
