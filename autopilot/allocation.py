@@ -35,13 +35,49 @@ SAT_YAW, SAT_ROLL_PITCH, SAT_CLIPPED, SAT_ILL_CONDITIONED = 1, 2, 4, 8
 
 
 @njit(cache=True)
+def cond_bound(A: np.ndarray) -> float:
+    """An upper bound of the 2-norm condition number of the 4x4 ``A``: ||A||_F ||A^-1||_F,
+    A^-1 from the adjugate (inf when singular). It costs a fraction of the SVD that
+    ``np.linalg.cond`` runs, and is never below it (the Frobenius norm bounds the 2-norm)."""
+    a00, a01, a02, a03 = A[0, 0], A[0, 1], A[0, 2], A[0, 3]
+    a10, a11, a12, a13 = A[1, 0], A[1, 1], A[1, 2], A[1, 3]
+    a20, a21, a22, a23 = A[2, 0], A[2, 1], A[2, 2], A[2, 3]
+    a30, a31, a32, a33 = A[3, 0], A[3, 1], A[3, 2], A[3, 3]
+    s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
+    s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
+    c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
+    c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
+    det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+    if det == 0.0 or not math.isfinite(det):
+        return math.inf
+    adj = ((a11 * c5 - a12 * c4 + a13 * c3), (a01 * c5 - a02 * c4 + a03 * c3),
+           (a31 * s5 - a32 * s4 + a33 * s3), (a21 * s5 - a22 * s4 + a23 * s3),
+           (a10 * c5 - a12 * c2 + a13 * c1), (a00 * c5 - a02 * c2 + a03 * c1),
+           (a30 * s5 - a32 * s2 + a33 * s1), (a20 * s5 - a22 * s2 + a23 * s1),
+           (a10 * c4 - a11 * c2 + a13 * c0), (a00 * c4 - a01 * c2 + a03 * c0),
+           (a30 * s4 - a31 * s2 + a33 * s0), (a20 * s4 - a21 * s2 + a23 * s0),
+           (a10 * c3 - a11 * c1 + a12 * c0), (a00 * c3 - a01 * c1 + a02 * c0),
+           (a30 * s3 - a31 * s1 + a32 * s0), (a20 * s3 - a21 * s1 + a22 * s0))
+    adj2 = 0.0
+    for v in adj:
+        adj2 += v * v
+    a2 = 0.0
+    for i in range(4):
+        for j in range(4):
+            a2 += A[i, j] * A[i, j]
+    return math.sqrt(a2) * math.sqrt(adj2) / abs(det)
+
+
+@njit(cache=True)
 def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
     """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
     conditioned; returns True when the damped inverse was used."""
     b, kd = af[B_THRUST], af[K_DRAG]
     scale = np.array([1.0 / b, 5.0 / b, 5.0 / b, 1.0 / kd])
     Mn = M * scale.reshape(4, 1)
-    if np.linalg.cond(Mn) <= COND_LIMIT:
+    # The bound (with a margin far above its rounding) settles nearly every case without
+    # the SVD; np.linalg.cond decides the rest, so the branch taken is the same.
+    if cond_bound(Mn) <= COND_LIMIT * (1.0 - 1e-9) or np.linalg.cond(Mn) <= COND_LIMIT:
         Minv[:, :] = np.linalg.inv(M)
         return False
     W = np.diag(np.array([b * b, (0.2 * b) ** 2, (0.2 * b) ** 2, kd * kd]))

@@ -19,6 +19,7 @@ from autopilot.allocation import (
     SAT_ROLL_PITCH,
     SAT_YAW,
     allocate,
+    cond_bound,
     hover_feasible,
     hover_speeds,
     mixer_inverse,
@@ -191,3 +192,20 @@ def test_hover_feasible_honours_the_speed_margin() -> None:
     assert hover_feasible(sigma_of("T"), AF, margin=0.75)[0]
     ok, why = hover_feasible(sigma_of("T"), AF, margin=0.7)
     assert not ok and "omega_max" in why
+
+
+def test_the_condition_bound_is_never_below_the_condition_number() -> None:
+    """cond_bound spares mixer_inverse the SVD; it must never say well-conditioned where
+    np.linalg.cond says not: checked on random, scaled, nearly and exactly singular matrices."""
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        A = rng.normal(size=(4, 4)) * 10.0 ** rng.uniform(-3, 3, size=(4, 1))
+        if rng.random() < 0.3:  # nearly singular: one row close to a mix of the others
+            A[3] = A[0] + A[1] * rng.normal() + rng.normal(size=4) * 10.0 ** rng.uniform(-12, -2)
+        cond, bound = np.linalg.cond(A), cond_bound(A)
+        if cond > COND_LIMIT:  # what mixer_inverse relies on: never the fast branch here
+            assert bound > COND_LIMIT * (1.0 - 1e-9)
+        if cond < 1e6:  # where both are computed to far better than the margin
+            assert cond * (1.0 - 1e-9) <= bound <= 4.0 * cond * (1.0 + 1e-9)
+    singular = np.ones((4, 4))
+    assert cond_bound(singular) == math.inf

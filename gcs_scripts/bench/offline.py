@@ -1,7 +1,8 @@
 """The offline section of ``morphquad bench``: the cost of one plant step, and per registered
 controller of one autopilot step and a whole loop tick (without and with recording), and the
-real-time factor of the paper's scenarios flown offline by each; the vehicle is the one the
-offline run builds (``sitl.build``). Each loop is timed on a vehicle of its own flying the
+real-time factor of the paper's scenarios flown offline by each on the per-tick and the
+compiled path (``sitl.flight_kernel``), side by side; the vehicle is the one the offline run
+builds (``sitl.build``). Each loop is timed on a vehicle of its own flying the
 circle from its start (one stepped ahead by the step benchmark would see a dt of -70 s on its
 first tick, and a crashed plant stops stepping: a crash is reported in its row)."""
 
