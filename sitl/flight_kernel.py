@@ -33,7 +33,7 @@ from autopilot.morphing import (
 from autopilot.wire import RECORDS, SEQ_MODULUS
 from sitl.build import ScenarioGuidance, SimVehicle
 from sitl.loop import TICK_US
-from sitl.plant import P_VOLTAGE_LIMIT, STATUS_CRASHED, STATUS_DIVERGED, rk4_step
+from sitl.plant import STATUS_CRASHED, STATUS_DIVERGED, rk4_step
 from sitl.samples import SampleBuilder, fill_control, fill_estimate, fill_reference, fill_state
 from sitl.scenarios import reference_at
 from sitl.sensors.paper import PERIODIC_GRID_US, PaperSensors
@@ -141,8 +141,9 @@ class CompiledFlight:
             return "the guidance is not a scenario's trajectory"
         if type(loop.sensors) is not PaperSensors:
             return "the world's sensors are not the paper world's"
-        if vehicle.plant.pp[P_VOLTAGE_LIMIT] > 0.0:
-            return "the rotors' supply voltage follows the battery each tick"
+        inputs = vehicle.plant.per_tick_inputs()
+        if inputs:
+            return f"{' and '.join(inputs)} each tick"
         others = [type(a).__name__ for a in loop.attachments if not isinstance(a, known)]
         if others:
             return f"attachments {', '.join(others)} ride on the loop"

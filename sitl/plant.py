@@ -446,6 +446,16 @@ class Plant:
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
         return self.settle(t_us, dt_us, status)
 
+    def per_tick_inputs(self) -> list[str]:
+        """What ``step`` computes in Python for the kernel each tick, in words (empty in the
+        paper world): a compiled driver that steps the kernel alone cannot fly these."""
+        inputs = []
+        if self.pp[P_VOLTAGE_LIMIT] > 0.0:
+            inputs.append("the supply voltage follows the battery")
+        if self.wind.active:
+            inputs.append("the wind model moves the air")
+        return inputs
+
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
         """What ``rk4_step`` is given besides the time, the step and the commands, in its
         order (state, airframe, settings, disturbance terms, the world's inputs, workspace):

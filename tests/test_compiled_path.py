@@ -80,3 +80,32 @@ def test_a_python_controller_flies_per_tick_and_says_why(scratch_registry) -> No
 def test_an_unknown_path_is_refused() -> None:
     with pytest.raises(ValueError, match="unknown path 'fast'"):
         run_offline(scenario("circle"), "st", path="fast")
+
+
+def test_a_world_with_per_tick_inputs_flies_per_tick_and_says_why() -> None:
+    """Wind and a battery-fed supply voltage are computed in Python each tick: per tick."""
+    from dataclasses import replace
+
+    from sitl.build import scenario_vehicle
+    from sitl.config import SimConfig, Wind
+    from sitl.flight_kernel import CompiledFlight
+
+    circle = scenario("circle")
+    assert CompiledFlight.why_not(scenario_vehicle(circle, "st")) is None
+    windy = replace(SimConfig(), wind=Wind(speed=3.0))
+    assert CompiledFlight.why_not(scenario_vehicle(circle, "st", windy)) == \
+        "the wind model moves the air each tick"
+
+
+def test_an_in_memory_flight_gives_the_run_directorys_metrics(offline_flights) -> None:
+    """What campaigns and the bench do: a flight's records collected from its sink, read as a
+    Run held in memory by the report's own code, give the metrics of the run directory."""
+    import numpy as np
+
+    from autopilot.wire import RECORDS
+    from gcs_scripts.report.metrics import compute_metrics
+    from gcs_scripts.runs.rundir import Run
+
+    _, streams = _fly("circle", "st", "auto")
+    run = Run.from_streams({t: np.frombuffer(b, RECORDS[t]) for t, b in streams.items()})
+    assert compute_metrics(run) == offline_flights[("circle", "st")].metrics
