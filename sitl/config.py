@@ -21,6 +21,7 @@ from autopilot.airframe import Airframe
 from autopilot.ranges import Range, check_fields, check_number
 from autopilot.wire import CONFIG_BY_NAME
 from sitl.mismatch import Mismatch
+from sitl.worlds import PAPER, check_world, with_preset
 
 DISTURBANCE_KINDS = ("off", "constant", "sine", "random")
 #: Every field at its default, with units and sources: the template of a --params file.
@@ -389,6 +390,7 @@ class SimConfig:
     wind: Wind = field(default_factory=Wind)
     #: seed of the random disturbance, the sensors' noise, the turbulence and the gusts
     seed: int = 0
+    world: str = PAPER  #: the preset the sections were laid over (sitl.worlds)
 
     @property
     def believed_airframe(self) -> Airframe:
@@ -439,10 +441,19 @@ def _build(cls: type, section: str, values: Any, base: Any) -> Any:
         ) from None
 
 
-def config_from_dict(data: dict, base: SimConfig | None = None) -> SimConfig:
-    """A SimConfig from nested dicts (the TOML layout); ValueError naming a bad field."""
+def config_from_dict(data: dict, base: SimConfig | None = None,
+                     world: str | None = None) -> SimConfig:
+    """A SimConfig from nested dicts (the TOML layout) laid over the preset of ``world`` (the
+    argument, else the data's ``world`` key; none: no preset, the ``base``'s world);
+    ValueError naming a bad field."""
     base = base or SimConfig()
-    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed"]
+    data = dict(data)
+    named = data.pop("world", None)
+    if world is None:
+        world = named
+    if world is not None:
+        data = with_preset(check_world(world), data)
+    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed", "world"]
     unknown = set(data) - set(valid)
     if unknown:
         raise ValueError(
@@ -455,7 +466,7 @@ def config_from_dict(data: dict, base: SimConfig | None = None) -> SimConfig:
     seed = data.get("seed", base.seed)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return SimConfig(**parts, seed=seed)
+    return SimConfig(**parts, seed=seed, world=base.world if world is None else world)
 
 
 def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, Mismatch]:
@@ -478,10 +489,11 @@ def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, 
     return spec, None, mismatch
 
 
-def load_config(path: str | Path | None = None) -> SimConfig:
-    """The embedded defaults, overridden by the TOML file at ``path`` if given."""
+def load_config(path: str | Path | None = None, world: str | None = None) -> SimConfig:
+    """The preset of ``world`` (else the file's ``world`` key, else paper: the embedded
+    defaults), overridden by the TOML file at ``path`` if given."""
     if path is None:
-        return SimConfig()
+        return config_from_dict({}, world=world)
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -494,7 +506,7 @@ def load_config(path: str | Path | None = None) -> SimConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"parameter file {path} is not valid TOML: {exc}") from None
     try:
-        return config_from_dict(data)
+        return config_from_dict(data, world=world)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
 

@@ -1,7 +1,7 @@
 """``morphquad sitl``: the vehicle as a process, flown over MAVLink (and watched over Zenoh).
 
     morphquad sitl [--instance N] [--speed 1|N|max] [--controller NAME]
-                   [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
+                   [--world paper|realistic] [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
                    [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST]
                    [--signing-key FILE] [--state-dir DIR] [--insecure] ...
 
@@ -13,7 +13,7 @@ closed, a summary of the pacing printed).
 
 ``--status-file PATH`` is the same for programs: one JSON object, written (atomically) when
 the loop starts — ``"state": "running"``, the pid, system id, instance, speed (null: max),
-controller, home, the MAVLink sockets it bound (``mavlink.gcs`` / ``mavlink.api``: ``local``
+controller, world, home, the MAVLink sockets it bound (``mavlink.gcs`` / ``mavlink.api``: ``local``
 and ``remote`` [host, port]), its Zenoh session (mode, listen, connect; null without a bus)
 and the start-up lines it printed (``banner``) — and written again when it stops, with
 ``"state": "stopped"`` and the run's ``summary``.
@@ -60,6 +60,7 @@ from sitl.loop import SimLoop
 from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
 from sitl.plant import Plant
 from sitl.udp import MavlinkEndpoint, UdpPort, parse_address
+from sitl.worlds import WORLDS
 
 #: Link-loss timeouts at --speed max are scaled by this many times the measured speed, so
 #: that a burst of speed does not trip them.
@@ -108,8 +109,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(as fast as possible)")
     parser.add_argument("--controller", choices=controller_names(), default=None,
                         help=f"{describe()} (default: the CTL_TYPE parameter)")
+    parser.add_argument("--world", choices=WORLDS, default=None,
+                        help="the simulated world (sitl/worlds.py): paper (the paper's) or "
+                             "realistic (rotor lag, the fidelity terms, a model mismatch, ...); "
+                             "default: the --params file's world, else paper")
     parser.add_argument("--params", default=None, metavar="FILE",
-                        help="TOML file overriding the simulated world (sitl/default.toml)")
+                        help="TOML file overriding the simulated world, laid over the --world "
+                             "preset (sitl/default.toml)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="on-board parameter at boot, repeatable, e.g. MIS_TAKEOFF_ALT=5")
     parser.add_argument("--home", default=None, metavar="LAT,LON,ALT",
@@ -178,7 +184,7 @@ class _Options:
         if args.duration < 0 or not math.isfinite(args.duration):
             raise ValueError("--duration must be >= 0")
         self.duration_us = int(args.duration * 1e6)
-        self.config = load_config(args.params)
+        self.config = load_config(args.params, args.world)
         self.settings = [self._assignment(text) for text in args.set]
         self.status_file = getattr(args, "status_file", None)
         self.key_store = KeyStore(args.state_dir or default_state_dir(n))
@@ -356,7 +362,8 @@ def run(args: argparse.Namespace) -> int:
             sim.publish_on(bus, timing)
         speed_text = "max" if speed is None else f"{speed:g}x"
         banner = [f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
-                  f"{speed_text}, controller {autopilot.controller_name}, home "
+                  f"{speed_text}, controller {autopilot.controller_name}, world "
+                  f"{opts.config.world}, home "
                   f"{opts.home[0]:.6f},{opts.home[1]:.6f},{opts.home[2]:.1f}",
                   *_link_lines(links)]
         if bus is not None:
@@ -372,7 +379,7 @@ def run(args: argparse.Namespace) -> int:
         status = {
             "state": "running", "pid": os.getpid(), "sysid": opts.sysid,
             "instance": opts.instance, "speed": speed, "controller": autopilot.controller_name,
-            "home": list(opts.home),
+            "world": opts.config.world, "home": list(opts.home),
             "mavlink": {name: {"local": list(port.local),
                                "remote": list(port.remote) if port.remote else None}
                         for name, port in links.items()},

@@ -4,6 +4,7 @@
     morphquad fly circle --out DIR                        a vehicle already running (QGC's port)
     morphquad fly square --spawn --offboard --out DIR     stream setpoints instead of a mission
     morphquad fly compare --spawn --out DIR               every controller on both, Tables 5, 6
+    morphquad fly compare --spawn --world realistic ...   the same in the realistic world
 
 The ground-station way: wait until the vehicle is ready, upload the scenario as a mission
 (with the fold command at the square's corners), switch to Mission, arm, follow the progress,
@@ -44,6 +45,7 @@ from gcs_scripts.report.report import write_report
 from gcs_scripts.runs.capture import Capture, CaptureError
 from gcs_scripts.runs.rundir import RunDirError, open_run, write_json_atomic
 from sitl.scenarios import SCENARIOS, Scenario, Segment, WaypointScenario, scenario
+from sitl.worlds import PAPER, WORLDS
 
 COMPARE = "compare"
 #: Offboard setpoints go out every this much simulation time (MAVSDK streams at 20 Hz).
@@ -62,6 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start a SITL of our own for the flight and stop it afterwards")
     parser.add_argument("--speed", default="1",
                         help="with --spawn: its --speed, 1 (real time, default), N or max")
+    parser.add_argument("--world", choices=WORLDS, default=PAPER,
+                        help="with --spawn: its --world (sitl/worlds.py), paper (default) or "
+                             "realistic; compare's offline runs fly the same world")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],
                         help=f"the vehicle's controller for the flight, set as CTL_TYPE: "
@@ -208,7 +213,8 @@ def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: fl
 def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: Path) -> dict:
     """Fly one scenario; returns its metrics. Raises FlightError/CaptureError naming the step."""
     scen = scenario(scenario_name)
-    sitl: Sitl | None = spawn_sitl(args.speed) if args.spawn else None
+    sitl: Sitl | None = (spawn_sitl(args.speed, extra=["--world", args.world]) if args.spawn
+                         else None)
     # where the vehicle sends its ground-station telemetry: we listen there
     address = f"udpin:127.0.0.1:{sitl.remote('gcs')[1]}" if sitl else args.connect
     link = VehicleLink(address)
@@ -228,6 +234,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
                           mavlink_connection=link.conn, schema_timeout_s=args.timeout,
                           manifest={"kind": "sitl-flight", "scenario": scen.name,
                                     "controller": controller, "speed": args.speed,
+                                    "world": args.world if sitl else None,
                                     "way": "offboard" if args.offboard else "mission"})
         capture.start()
         flight = Flight(link, scen, args.timeout)
@@ -259,8 +266,8 @@ def _line(scen: str, controller: str, metrics: dict, out: Path) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from gcs_scripts.flights.sim import fly_to_directory
-    from sitl.config import SimConfig
+    from gcs_scripts.flights.sim import fly_to_directory, table_metrics
+    from sitl.config import load_config
 
     if not args.spawn:
         print("morphquad fly compare: needs --spawn (one fresh vehicle per flight)",
@@ -273,18 +280,24 @@ def _compare(args: argparse.Namespace) -> int:
             out = args.out / f"{scen}-{ctl}"
             flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out)
             print(_line(scen, ctl, metrics, out), file=sys.stderr)
-            _, offline.setdefault(scen, {})[ctl] = fly_to_directory(
-                scen, ctl, args.out / "offline" / f"{scen}-{ctl}", SimConfig(), {},
-                figures=False)
+            result, metrics = fly_to_directory(
+                scen, ctl, args.out / "offline" / f"{scen}-{ctl}", load_config(None, args.world),
+                {}, figures=False)
+            offline.setdefault(scen, {})[ctl] = table_metrics(result, metrics)
     sources = {"SITL flight": flights, "offline": offline}
-    text = tables.format_text(sources)
+    paper, world = args.world == PAPER, None if args.world == PAPER else args.world
+    text = tables.format_text(sources, paper, world)
     (args.out / "comparison.txt").write_text(text + "\n")
-    (args.out / "comparison.md").write_text(tables.format_markdown(sources) + "\n")
+    (args.out / "comparison.md").write_text(tables.format_markdown(sources, paper, world) + "\n")
     print(text)
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.world != PAPER and not args.spawn:
+        print("morphquad fly: --world needs --spawn (a running vehicle flies its own world)",
+              file=sys.stderr)
+        return 2
     if not 0 < args.timeout < math.inf:
         print(f"morphquad fly: --timeout must be a number of seconds > 0, got {args.timeout}",
               file=sys.stderr)

@@ -2,9 +2,14 @@
 
     morphquad sim square --controller st --out DIR      one run: streams, metrics, figures
     morphquad sim compare --out DIR                     every controller on both, Tables 5, 6
+    morphquad sim compare --world both --out DIR        and the same in the realistic world
 
 The flight itself is the ``sitl`` package's (``sitl.offline``): no sockets, no pacing, the same
 1 ms loop as the SITL. This module writes the run directory and hands it to the report.
+
+``--world both`` flies the realistic world's runs into DIR/realistic and prints its tables
+after the paper's; a flight that crashes there is a row saying when and why (a result, so the
+exit status is 1 only for a crash in the paper world or of a single run).
 """
 
 from __future__ import annotations
@@ -30,8 +35,10 @@ from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
 from sitl.config import SimConfig, load_config
 from sitl.offline import OfflineResult, compile_kernels, run_offline
 from sitl.scenarios import SCENARIOS, scenario
+from sitl.worlds import PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
+BOTH = "both"  #: --world of compare: the paper world and the realistic one
 
 
 def package_version() -> str:
@@ -62,6 +69,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "lists every field)")
     parser.add_argument("--set", type=_param_assignment, action="append", default=[],
                         metavar="NAME=VALUE", help="on-board parameter, e.g. CTL_KAP_YAW=8000")
+    parser.add_argument("--world", choices=[*WORLDS, BOTH], default=None,
+                        help="the simulated world (sitl/worlds.py): paper (the paper's, Tables "
+                             "5 and 6 bit for bit), realistic (rotor lag, the fidelity terms, "
+                             "a model mismatch, ...), or both (compare only: the realistic "
+                             "tables after the paper's); default: the --params file's world, "
+                             "else paper")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -116,8 +129,18 @@ def _job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
     return scenario_name, controller, result, metrics
 
 
+def crash_text(result: OfflineResult) -> str:
+    """When and why a flight crashed."""
+    return f"at {result.sim_s:.1f} s: {result.crash_reason}"
+
+
+def table_metrics(result: OfflineResult, metrics: dict) -> dict:
+    """A flight's entry in the comparison tables: its metrics, with when and why it crashed."""
+    return {**metrics, tables.CRASH_KEY: crash_text(result)} if result.crashed else metrics
+
+
 def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
-    state = f"CRASHED: {result.crash_reason}" if result.crashed else "ok"
+    state = f"CRASHED {crash_text(result)}" if result.crashed else "ok"
     return (f"{result.scenario}/{result.controller}: {result.sim_s:.0f} s simulated in "
             f"{result.wall_s:.1f} s ({result.real_time_factor:.0f}x real time), "
             f"MSE_position {metrics['mse_position']:.3g}, MSE_attitude "
@@ -125,37 +148,56 @@ def _line(result: OfflineResult, metrics: dict, out: Path) -> str:
             f"\n  path: {result.path}")
 
 
-def _compare(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:
+def _compare(args: argparse.Namespace, out: Path, configs: list[SimConfig],
+             params: dict) -> int:
+    """Every controller on both scenarios in each world of ``configs``: the first world's runs
+    in ``out``, the others' in ``out/<world>``; the tables of each world, one after the other."""
     names = controller_names()
-    jobs = [(s, c, out / f"{s}-{c}", config, params, not args.no_figures, not args.no_ulog)
+    homes = [out if i == 0 else out / config.world for i, config in enumerate(configs)]
+    jobs = [(s, c, home / f"{s}-{c}", config, params, not args.no_figures, not args.no_ulog)
+            for home, config in zip(homes, configs, strict=True)
             for s in SCENARIOS for c in names]
     out.mkdir(parents=True, exist_ok=True)
     print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
-    results: dict[str, dict[str, dict]] = {}
-    crashed = False
+    results: dict[Path, dict[str, dict[str, dict]]] = {home: {} for home in homes}
+    failed = False
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for scen, ctl, result, metrics in pool.map(_job, jobs):
-            print(_line(result, metrics, out / f"{scen}-{ctl}"), file=sys.stderr)
-            results.setdefault(scen, {})[ctl] = metrics
-            crashed |= result.crashed
-    sources = {"offline": results}
-    text = tables.format_text(sources)
+        for job, (scen, ctl, result, metrics) in zip(jobs, pool.map(_job, jobs), strict=True):
+            print(_line(result, metrics, job[2]), file=sys.stderr)
+            failed |= result.crashed and job[3].world == PAPER
+            results[job[2].parent].setdefault(scen, {})[ctl] = table_metrics(result, metrics)
+    texts, markdown = [], []
+    for home, config in zip(homes, configs, strict=True):
+        sources = {"offline": results[home]}
+        world = None if config.world == PAPER else config.world  # the paper's: unnamed
+        paper = config.world == PAPER
+        texts.append(tables.format_text(sources, paper, world))
+        markdown.append(tables.format_markdown(sources, paper, world))
+        name = "comparison.json" if home == out else f"comparison-{config.world}.json"
+        (out / name).write_text(json.dumps(tables.comparison_data(sources, paper, world),
+                                           indent=1))
+    text = "\n".join(texts)
     (out / "comparison.txt").write_text(text + "\n")
-    (out / "comparison.md").write_text(tables.format_markdown(sources) + "\n")
-    (out / "comparison.json").write_text(json.dumps(tables.comparison_data(sources), indent=1))
+    (out / "comparison.md").write_text("\n".join(markdown) + "\n")
     if not args.no_figures:
         from gcs_scripts.report.figures import write_comparison_figures
 
-        for scen in SCENARIOS:
-            runs = {c: open_run(out / f"{scen}-{c}") for c in names}
-            write_comparison_figures(runs, out / f"figures-{scen}")
+        for home in homes:
+            for scen in SCENARIOS:
+                runs = {c: open_run(home / f"{scen}-{c}") for c in names}
+                write_comparison_figures(runs, home / f"figures-{scen}")
     print(text)
-    return 1 if crashed else 0
+    return 1 if failed else 0
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.world == BOTH and args.scenario != COMPARE:
+        print("morphquad sim: --world both flies compare only (one run flies one world)",
+              file=sys.stderr)
+        return 2
     try:
-        config = load_config(args.params)
+        configs = [load_config(args.params, world) for world in
+                   ((PAPER, REALISTIC) if args.world == BOTH else (args.world,))]
     except ValueError as exc:
         print(f"morphquad sim: {exc}", file=sys.stderr)
         return 2
@@ -163,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             print("morphquad sim: --seed must be >= 0", file=sys.stderr)
             return 2
-        config = replace(config, seed=args.seed)
+        configs = [replace(config, seed=args.seed) for config in configs]
     params = dict(args.set)
     what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
     out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
@@ -175,9 +217,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  compiled in {compile_s:.0f} s", file=sys.stderr)
     try:
         if args.scenario == COMPARE:
-            status = _compare(args, out, config, params)
+            status = _compare(args, out, configs, params)
         else:
-            result, metrics = fly_to_directory(args.scenario, args.controller, out, config,
+            result, metrics = fly_to_directory(args.scenario, args.controller, out, configs[0],
                                                params, not args.no_figures, progress=True,
                                                ulog=not args.no_ulog)
             print(_line(result, metrics, out))

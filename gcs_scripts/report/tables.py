@@ -23,6 +23,9 @@ METRICS: dict[str, str] = {
 REFERENCE = "st"
 PAPER_SOURCE = "paper"
 RATIO_KEY = "mse_position_ratio"  #: a row's MSE_position over REFERENCE's, same source
+#: Metrics key of a flight that crashed: when and why ("at 26.3 s: hit the ground ..."); its
+#: row says so instead of metrics of a partial flight
+CRASH_KEY = "crashed"
 
 #: The paper's Table 5 (scenario 1, square) and Table 6 (scenario 2, circle).
 PAPER: dict[str, dict[str, dict[str, float]]] = {
@@ -68,10 +71,12 @@ def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
     return [k for k in first if k in keys] + sorted(k for k in keys if k not in first)
 
 
-def comparison_data(sources: Sources, paper: bool = True) -> dict:
+def comparison_data(sources: Sources, paper: bool = True, world: str | None = None) -> dict:
     """The comparison as JSON-able data: one block per scenario, one row per (source,
     controller), the paper first. Each row has the three metrics and its MSE_position over the
-    paper's proposed controller's (None on that one's row). Missing values are None."""
+    paper's proposed controller's (None on that one's row), or (``crashed``) when and why the
+    flight crashed, its metrics None. Missing values are None. ``world``: the simulated world
+    the measured flights flew in (None: the paper's, unnamed)."""
     all_sources: dict[str, Results] = {}
     if paper:
         all_sources[PAPER_SOURCE] = PAPER
@@ -86,14 +91,19 @@ def comparison_data(sources: Sources, paper: bool = True) -> dict:
             by_controller = results.get(scenario)
             if not by_controller:
                 continue
+            flown = {c: m for c, m in by_controller.items() if not m.get(CRASH_KEY)}
             for controller in _ordered(list(by_controller), PAPER_CONTROLLERS):
                 row: dict = {"source": source, "controller": controller}
-                row.update({k: _number(by_controller[controller].get(k)) for k in METRICS})
-                row[RATIO_KEY] = mse_ratio(by_controller, controller)
+                crash = by_controller[controller].get(CRASH_KEY) or None
+                row.update({k: None if crash else _number(by_controller[controller].get(k))
+                            for k in METRICS})
+                row[RATIO_KEY] = None if crash else mse_ratio(flown, controller)
+                row[CRASH_KEY] = crash
                 rows.append(row)
         scenarios.append({"scenario": scenario, "paper_table": PAPER_TABLE.get(scenario),
                           "rows": rows})
-    return {"columns": ["source", "controller", *METRICS, RATIO_KEY], "scenarios": scenarios}
+    return {"columns": ["source", "controller", *METRICS, RATIO_KEY, CRASH_KEY],
+            "world": world, "scenarios": scenarios}
 
 
 def _fmt(value: float | None) -> str:
@@ -104,30 +114,41 @@ def _fmt(value: float | None) -> str:
     return f"{value:.4f}"
 
 
+_FLIGHT_COLUMN = 3 + len(METRICS)  #: after source, controller, the metrics and the ratio
+
+
 def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
-    """(heading, header cells, body cells) per scenario."""
-    header = ["source", "controller", *METRICS.values(), f"MSE_pos / {REFERENCE}"]
+    """(heading, header cells, body cells) per scenario; a column "flight" where a flight
+    crashed."""
     blocks = []
     for block in data["scenarios"]:
-        heading = block["scenario"] + (f" (paper {block['paper_table']})"
-                                       if block["paper_table"] else "")
+        if data.get("world"):
+            heading = f"{block['scenario']}, {data['world']} world"
+        else:
+            heading = block["scenario"] + (f" (paper {block['paper_table']})"
+                                           if block["paper_table"] else "")
+        crashes = any(row[CRASH_KEY] for row in block["rows"])
+        header = ["source", "controller", *METRICS.values(), f"MSE_pos / {REFERENCE}"]
         body = []
         for row in block["rows"]:
             ratio = row[RATIO_KEY]
             body.append([row["source"], row["controller"], *(_fmt(row[k]) for k in METRICS),
                          f"{ratio:.1f}x" if ratio is not None else ""])
-        blocks.append((heading, header, body))
+            if crashes:
+                crash = row[CRASH_KEY]
+                body[-1].append(f"CRASHED {crash}" if crash else "flown to the end")
+        blocks.append((heading, header + ["flight"] * crashes, body))
     return blocks
 
 
-def format_text(sources: Sources, paper: bool = True) -> str:
+def format_text(sources: Sources, paper: bool = True, world: str | None = None) -> str:
     """Aligned plain-text tables, one per scenario, for a terminal."""
     out = []
-    for heading, header, body in _cells(comparison_data(sources, paper)):
+    for heading, header, body in _cells(comparison_data(sources, paper, world)):
         widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
 
         def line(cells: list[str], widths: list[int] = widths) -> str:
-            text = [c.ljust(w) if i < 2 else c.rjust(w)
+            text = [c.ljust(w) if i < 2 or i == _FLIGHT_COLUMN else c.rjust(w)
                     for i, (c, w) in enumerate(zip(cells, widths, strict=True))]
             return "  ".join(text).rstrip()
 
@@ -137,12 +158,15 @@ def format_text(sources: Sources, paper: bool = True) -> str:
     return "\n".join(out)
 
 
-def format_markdown(sources: Sources, paper: bool = True) -> str:
+def format_markdown(sources: Sources, paper: bool = True, world: str | None = None) -> str:
     """The same tables in Markdown, for the README."""
     out = []
-    for heading, header, body in _cells(comparison_data(sources, paper)):
+    for heading, header, body in _cells(comparison_data(sources, paper, world)):
+        align = ["---", "---"] + ["---:"] * (len(header) - 2)
+        if len(header) > _FLIGHT_COLUMN:
+            align[_FLIGHT_COLUMN] = "---"  # the flight's fate: text
         out += [f"**{heading}**", "", "| " + " | ".join(header) + " |",
-                "|" + "|".join(["---", "---"] + ["---:"] * (len(header) - 2)) + "|"]
+                "|" + "|".join(align) + "|"]
         out += ["| " + " | ".join(r) + " |" for r in body]
         out.append("")
     return "\n".join(out)
