@@ -14,6 +14,11 @@ def isa_pressure(alt_m: float) -> float:
     return P0_PA * (1.0 - LAPSE_OVER_T0 * alt_m) ** EXPONENT
 
 
+def isa_altitude(pressure_pa: float) -> float:
+    """The altitude [m AMSL] at which the standard atmosphere has ``pressure_pa``."""
+    return (1.0 - (pressure_pa / P0_PA) ** (1.0 / EXPONENT)) / LAPSE_OVER_T0
+
+
 def isa_temperature(alt_m: float) -> float:
     """Air temperature [degC] at ``alt_m`` metres above mean sea level."""
     return T0_C - LAPSE_K_PER_M * alt_m

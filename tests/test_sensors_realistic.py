@@ -9,20 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from autopilot import io as layout
 from autopilot.atmosphere import isa_pressure
 from autopilot.frames import TangentPlane
-from autopilot.io import (
-    BARO_PRESSURE,
-    GPS_ALT,
-    GPS_FIX,
-    GPS_LAT,
-    GPS_LON,
-    GPS_SATS,
-    GPS_VEL_NED,
-    IMU_ACCEL,
-    IMU_GYRO,
-    SensorInput,
-)
+from autopilot.io import IMU_ACCEL, IMU_GYRO, SensorInput
 from autopilot.wire import DEFAULT_HOME
 from sitl.config import SimConfig, config_from_dict
 from sitl.plant import Plant
@@ -187,7 +177,7 @@ def test_barometer_reads_isa_at_home_altitude_with_its_noise_offset_and_drift() 
     _, inputs, world = _world({"baro": cfg}, initial={"position": [0.0, 0.0, 10.0]})
     t, x = _record(world, inputs, "baro", 60_000_000)
     truth = isa_pressure(DEFAULT_HOME[2] + 10.0)  # the plant rests at 10 m (no steps here)
-    error = x[:, BARO_PRESSURE] - truth - 30.0 - 0.5 * t * 1e-6
+    error = x[:, layout.BARO_PRESSURE] - truth - 30.0 - 0.5 * t * 1e-6
     assert abs(error.mean()) < 0.2 and error.std() == pytest.approx(2.0, rel=0.05)
     assert len(t) == 60 * 50 + 1
 
@@ -208,23 +198,24 @@ def test_gps_reports_lat_lon_on_the_tangent_plane_with_its_errors() -> None:
     _, inputs, world = _world({"gps": cfg})
     _, x = _record(world, inputs, "gps", 400_000_000)
     plane = TangentPlane(*DEFAULT_HOME)
-    enu = np.array([plane.to_local(*row) for row in x[:, [GPS_LAT, GPS_LON, GPS_ALT]]])
+    lla = x[:, [layout.GPS_LAT, layout.GPS_LON, layout.GPS_ALT]]
+    enu = np.array([plane.to_local(*row) for row in lla])
     # errors of the truth (at rest at the origin): stationary sigma and the AR(1) correlation
     assert enu.std(axis=0) == pytest.approx([1.0, 1.0, 2.0], rel=0.06)
     assert np.all(np.abs(enu.mean(axis=0)) < [0.15, 0.15, 0.3])
     lag1 = np.mean([np.corrcoef(enu[:-1, i], enu[1:, i])[0, 1] for i in range(3)])
     assert lag1 == pytest.approx(math.exp(-0.2 / 0.5), abs=0.03)
-    vel = x[:, GPS_VEL_NED]
+    vel = x[:, layout.GPS_VEL_NED]
     assert vel.std(axis=0) == pytest.approx([0.024, 0.024, 0.029], rel=0.1)
-    assert np.all(x[:, GPS_FIX] == 3) and np.all(x[:, GPS_SATS] == 10)
-    steps = x[:, GPS_LAT] / 1e-7
+    assert np.all(x[:, layout.GPS_FIX] == 3) and np.all(x[:, layout.GPS_SATS] == 10)
+    steps = x[:, layout.GPS_LAT] / 1e-7
     assert np.allclose(steps, np.round(steps), atol=1e-3)  # the receiver's 1e-7 deg
 
 
 def test_gps_has_no_fix_below_four_satellites() -> None:
     _, inputs, world = _world({"gps": {"enabled": True, "satellites": 3, "latency": 0.0}})
     world.sample(0)
-    assert inputs.gps.values[GPS_FIX] == 1  # GPS_FIX_TYPE_NO_FIX
+    assert inputs.gps.values[layout.GPS_FIX] == 1  # GPS_FIX_TYPE_NO_FIX
 
 
 def test_vision_and_arm_angles_carry_their_noise_and_steps() -> None:
@@ -293,3 +284,63 @@ def test_in_flight_the_imu_reads_the_plants_rates_and_thrust_through_the_loop() 
     assert gyro_err.std(axis=0) == pytest.approx(np.full(3, 3.394e-4 * math.sqrt(1e3)),
                                                  rel=0.1)
     assert np.mean(accel_z) == pytest.approx(np.mean(thrust), abs=0.02)
+
+
+def _last_of_each(msgs: list) -> dict:
+    return {m.get_type(): m for m in msgs}
+
+
+def test_telemetry_carries_the_sensor_models_readings() -> None:
+    """HIGHRES_IMU, SCALED_IMU, SCALED_PRESSURE and GPS_RAW_INT from the readings (FRD, the
+    wire's units) when the world has the models."""
+    from _mav_harness import Harness
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from autopilot.atmosphere import isa_altitude
+    from autopilot.frames import flu_to_frd
+
+    cfg = config_from_dict({"sensors": {n: {"enabled": True} for n in ("imu", "baro", "mag",
+                                                                       "gps")}})
+    h = Harness(profile="api", config=cfg)
+    for msg_id in (mavlink.MAVLINK_MSG_ID_SCALED_IMU, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE):
+        h.send(mavlink.MAVLink_command_long_message(
+            1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 20_000, 0, 0, 0, 0, 0))
+    h.run(1.0)
+    s = h.autopilot.sensors
+    msgs = _last_of_each(h.new())
+    imu = msgs["HIGHRES_IMU"]
+    assert imu.time_usec == h.loop.t_us - h.loop.t_us % 20_000  # sent on its 50 Hz grid
+    gyro, accel = flu_to_frd(s.imu.values[IMU_GYRO]), flu_to_frd(s.imu.values[IMU_ACCEL])
+    assert [imu.xacc, imu.yacc, imu.zacc] == pytest.approx(accel, abs=1e-5)
+    assert [imu.xgyro, imu.ygyro, imu.zgyro] == pytest.approx(gyro, abs=1e-6)
+    assert imu.zacc == pytest.approx(-G, abs=0.6)  # at rest, FRD: the ground pushes up
+    pressure = s.baro.values[layout.BARO_PRESSURE]
+    assert imu.abs_pressure == pytest.approx(pressure / 100.0, rel=1e-6)
+    assert imu.pressure_alt == pytest.approx(isa_altitude(pressure), abs=0.01)
+    assert imu.pressure_alt == pytest.approx(DEFAULT_HOME[2], abs=1.0)  # 3 Pa ~ 0.25 m
+    scaled = msgs["SCALED_IMU"]
+    assert scaled.zacc == pytest.approx(accel[2] / 9.80665 * 1000.0, abs=1.0)  # milli-g
+    assert scaled.xgyro == pytest.approx(gyro[0] * 1000.0, abs=1.0)  # mrad/s
+    assert msgs["SCALED_PRESSURE"].press_abs == pytest.approx(pressure / 100.0, rel=1e-6)
+    gps = msgs["GPS_RAW_INT"]
+    g = s.gps.values
+    assert gps.time_usec == s.gps.t_us  # the time the receiver measured
+    assert (gps.lat, gps.lon) == (round(g[layout.GPS_LAT] * 1e7), round(g[layout.GPS_LON] * 1e7))
+    assert gps.alt == round(g[layout.GPS_ALT] * 1000) and gps.satellites_visible == 10
+    assert (gps.h_acc, gps.v_acc) == (900, 1780) and gps.fix_type == 3
+
+
+def test_paper_world_telemetry_is_built_from_the_exact_state() -> None:
+    from _mav_harness import Harness
+
+    from autopilot.atmosphere import isa_pressure
+
+    h = Harness(profile="api")
+    h.run(0.5)
+    msgs = _last_of_each(h.new())
+    imu = msgs["HIGHRES_IMU"]
+    assert [imu.xgyro, imu.ygyro, imu.zgyro] == [0.0, 0.0, 0.0]  # exact: at rest
+    assert imu.zacc == pytest.approx(-G)
+    assert imu.abs_pressure == pytest.approx(isa_pressure(DEFAULT_HOME[2]) / 100.0)
+    gps = msgs["GPS_RAW_INT"]
+    assert (gps.h_acc, gps.v_acc, gps.satellites_visible) == (500, 800, 12)

@@ -6,6 +6,10 @@ Arm configuration on the wire: ACTUATOR_OUTPUT_STATUS actuator[0..3] = rotor spe
 actuator[4..7] = arm angles sigma_1..4 [rad] (measured); SERVO_OUTPUT_RAW servo1..4 = rotors,
 servo5..8 = arms, both as 1000-2000 us over their ranges; NAMED_VALUE_FLOAT "FOLD_CFG" = the
 configuration id the arms are in (0 while moving or set one by one).
+
+The sensor messages (HIGHRES_IMU, SCALED_IMU, SCALED_PRESSURE, GPS_RAW_INT) carry the sensor
+models' readings when the world has them (a reading with t_us >= 0), as PX4 sends its sensors;
+without them (the paper world) they are built from the exact state, as before.
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot import frames
+from autopilot import io as layout  # the sensor readings' layouts
+from autopilot.atmosphere import isa_altitude, isa_pressure
 from autopilot.io import (
     BAT_CONSUMED,
     BAT_CURRENT,
@@ -99,6 +105,9 @@ class MessageBuilders:
         """The builder of each message id (and the readings and buffers they keep)."""
         self._battery = self.autopilot.sensors.battery.values  #: the battery monitor's reading
         self._mag = self.autopilot.sensors.mag.values  #: the magnetometer's reading, body FLU
+        #: the sensor models' readings (t_us -1: the world has no such model)
+        self._imu, self._baro = self.autopilot.sensors.imu, self.autopilot.sensors.baro
+        self._gps = self.autopilot.sensors.gps
         self._ref_state = np.zeros(STATE_LEN)
         self._ref_wire = np.zeros(frames.W_LEN)
         self._prearm_next_us = 0
@@ -117,6 +126,8 @@ class MessageBuilders:
             M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target_local_ned,
             M.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
+            M.MAVLINK_MSG_ID_SCALED_IMU: self._scaled_imu,
+            M.MAVLINK_MSG_ID_SCALED_PRESSURE: self._scaled_pressure,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
             M.MAVLINK_MSG_ID_ALTITUDE: self._altitude,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
@@ -156,15 +167,30 @@ class MessageBuilders:
         return _fields(M.MAVLink_system_time_message, self.boot_epoch_us + w.t_us, w.boot_ms)
 
     def _gps_raw_int(self, w: View) -> Fields:
+        if self._gps.t_us >= 0:
+            return self._gps_raw_int_of_receiver()
         lat, lon, alt = w.global_pos
         x = w.w.tolist()
-        vn, ve = x[3], x[4]
+        return self._gps_raw_int_fields(w.t_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, x[3], x[4],
+                                        12, 500, 800)
+
+    def _gps_raw_int_of_receiver(self) -> Fields:
+        """GPS_RAW_INT of the receiver's last solution (its accuracy as h_acc / v_acc)."""
+        g, lo = self._gps.values.tolist(), layout
+        vn, ve = g[lo.GPS_VEL_NED.start], g[lo.GPS_VEL_NED.start + 1]
+        return self._gps_raw_int_fields(self._gps.t_us, int(g[lo.GPS_FIX]), g[lo.GPS_LAT],
+                                        g[lo.GPS_LON], g[lo.GPS_ALT], vn, ve, int(g[lo.GPS_SATS]),
+                                        int(g[lo.GPS_EPH] * 1000), int(g[lo.GPS_EPV] * 1000))
+
+    @staticmethod
+    def _gps_raw_int_fields(t_us: int, fix: int, lat: float, lon: float, alt: float, vn: float,
+                            ve: float, sats: int, h_acc_mm: int, v_acc_mm: int) -> Fields:
         speed = math.hypot(vn, ve)
         cog = int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if speed > 0.2 else 65535
         alt_mm = int(round(alt * 1000))
-        return _fields(M.MAVLink_gps_raw_int_message, w.t_us, M.GPS_FIX_TYPE_3D_FIX,
+        return _fields(M.MAVLink_gps_raw_int_message, t_us, fix,
                        int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, 80, 120,
-                       int(speed * 100), cog, 12, alt_mm, 500, 800, 200, 0, 0)
+                       int(speed * 100), cog, sats, alt_mm, h_acc_mm, v_acc_mm, 200, 0, 0)
 
     def _attitude(self, w: View) -> Fields:
         x = w.w.tolist()
@@ -223,7 +249,13 @@ class MessageBuilders:
                        M.MAV_FRAME_LOCAL_NED, 0, x[0], x[1], x[2], x[3], x[4], x[5], a[0], a[1],
                        a[2], x[8], rate)
 
-    def _highres_imu(self, w: View) -> Fields:
+    def _imu_frd(self, w: View) -> tuple[list[float], list[float]]:
+        """Specific force [m/s^2] and body rates [rad/s], FRD: the IMU's reading, or without
+        one the exact rates and the force the rotors (or, at rest, the ground) exert."""
+        if self._imu.t_us >= 0:
+            v = self._imu.values
+            return (frames.flu_to_frd(v[layout.IMU_ACCEL]).tolist(),
+                    frames.flu_to_frd(v[layout.IMU_GYRO]).tolist())
         c = w.commander
         x = w.w.tolist()
         r2 = x[22:25]  # last row of the FRD -> NED rotation
@@ -231,13 +263,39 @@ class MessageBuilders:
             # at rest the ground holds the vehicle up: specific force = R^T (0, 0, -g)
             f = [-c.g * r2[0], -c.g * r2[1], -c.g * r2[2]]
         else:
-            f = frames.flu_to_frd((0.0, 0.0, float(self.autopilot.last.u[0]) / c.mass))
-        mag = frames.flu_to_frd(self._mag).tolist()
+            f = frames.flu_to_frd((0.0, 0.0, float(self.autopilot.last.u[0]) / c.mass)).tolist()
+        return f, x[13:16]
+
+    def _air(self, w: View) -> tuple[float, float, float]:
+        """Static pressure [hPa], its altitude [m AMSL] and the temperature [degC]: the
+        barometer's reading, or without one the standard atmosphere at the exact altitude."""
+        if self._baro.t_us >= 0:
+            pressure = float(self._baro.values[layout.BARO_PRESSURE])
+            return (pressure * 0.01, isa_altitude(pressure),
+                    float(self._baro.values[layout.BARO_TEMPERATURE]))
         alt = w.global_pos[2]
-        pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return _fields(M.MAVLink_highres_imu_message, w.t_us, f[0], f[1], f[2], x[13], x[14],
-                       x[15], mag[0], mag[1], mag[2], pressure, 0.0, alt,
-                       20.0 - 0.0065 * alt, 0x1FFF, 0)
+        return isa_pressure(alt) * 0.01, alt, 20.0 - 0.0065 * alt
+
+    def _highres_imu(self, w: View) -> Fields:
+        f, rates = self._imu_frd(w)
+        mag = frames.flu_to_frd(self._mag).tolist()
+        pressure, alt, temperature = self._air(w)
+        return _fields(M.MAVLink_highres_imu_message, w.t_us, f[0], f[1], f[2], rates[0],
+                       rates[1], rates[2], mag[0], mag[1], mag[2], pressure, 0.0, alt,
+                       temperature, 0x1FFF, 0)
+
+    def _scaled_imu(self, w: View) -> Fields:
+        f, rates = self._imu_frd(w)
+        mag = frames.flu_to_frd(self._mag).tolist()
+        _, _, temperature = self._air(w)
+        return _fields(M.MAVLink_scaled_imu_message, w.boot_ms,
+                       *[_i16(a / _G0 * 1000.0) for a in f], *[_i16(r * 1000.0) for r in rates],
+                       *[_i16(m * 1000.0) for m in mag], _i16(temperature * 100.0))
+
+    def _scaled_pressure(self, w: View) -> Fields:
+        pressure, _, temperature = self._air(w)
+        return _fields(M.MAVLink_scaled_pressure_message, w.boot_ms, pressure, 0.0,
+                       _i16(temperature * 100.0), 0)
 
     def _battery_status(self, w: View) -> Fields:
         bat, n = self._battery, self.battery_cells()
@@ -278,6 +336,7 @@ class MessageBuilders:
 
 
 Fields = tuple  #: (pymavlink message class, constructor arguments)
+_G0 = 9.80665  #: standard gravity: SCALED_IMU's accelerations are in milli-g
 _ZERO24 = [0.0] * 24
 _FOLD_NAME = FOLD_STATUS_NAME.encode()
 

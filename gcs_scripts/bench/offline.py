@@ -56,6 +56,7 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     figures["us_per_tick_plant"] = med - copy_us
     rows.append(("plant.step (RK4, 1 ms)", f"{med - copy_us:.2f} us",
                  f"min {low - copy_us:.2f}, state reset between calls subtracted"))
+    rows += sensor_rows(names[0], calls, repeats, figures)
     for name in names:
         rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
     runs = 1 if quick else 3
@@ -70,6 +71,46 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
                              "real time",
                              f"{scen.duration_s:.0f} s simulated, {len(results)} runs"))
     rows += compiled_rows(names[0], runs, figures)
+    return rows
+
+
+#: The realistic world's sensor models (sitl.sensors), all of them on.
+SENSOR_MODELS = ("imu", "baro", "mag", "gps", "vision", "arms")
+
+
+def sensor_rows(controller: str, calls: int, repeats: int, figures: Figures) -> list[Row]:
+    """The world's sensors per tick on a plant at rest (the paper world's exact ones, the IMU
+    model, all six models), and the loop tick flying the circle with all six on."""
+    from autopilot.io import SensorInput
+    from sitl.build import scenario_vehicle
+    from sitl.config import config_from_dict
+    from sitl.plant import Plant
+    from sitl.scenarios import CIRCLE
+    from sitl.sensors import world_sensors
+
+    rows: list[Row] = []
+    sets = {"paper": {}, "imu": {"imu": {"enabled": True}},
+            "all": {n: {"enabled": True} for n in SENSOR_MODELS}}
+    labels = {"paper": "paper world (exact state, battery, magnetometer)",
+              "imu": "paper world's + IMU model",
+              "all": f"paper world's + {', '.join(SENSOR_MODELS)}"}
+    for key, sensors in sets.items():
+        world = world_sensors(Plant(config_from_dict({"sensors": sensors})), SensorInput())
+        clock = [0]
+
+        def sample(world=world, clock=clock) -> None:  # noqa: ANN001 (bound per set)
+            clock[0] += 1000
+            world.sample(clock[0])
+
+        med, low = _per_call_us(sample, calls, repeats)
+        figures[f"us_per_tick_sensors_{key}"] = med
+        rows.append((f"world sensors: {labels[key]}", f"{med:.2f} us", f"min {low:.2f}"))
+    config = config_from_dict({"sensors": sets["all"]})
+    vehicle = scenario_vehicle(CIRCLE, controller, config=config)
+    med, low = _per_call_us(vehicle.loop.tick, calls, repeats)
+    figures["us_per_tick_realistic_sensors"] = med
+    rows.append((f"loop tick, {controller}, all six sensor models on, no recording",
+                 f"{med:.2f} us", f"{1e3 / med:.0f}x real time" + _crash_note(vehicle.plant)))
     return rows
 
 
