@@ -113,7 +113,9 @@ class Fidelity:
     """Terms the paper neglects (model-spec §3.6, §5.1); all off reproduces the paper."""
 
     inertia_rate: bool = False  #: -J'(sigma) Omega
-    arm_momentum: bool = False  #: reaction of the arms' angular momentum about z_b
+    #: reaction of the arms' angular momentum (about their servo axes and the c_i x p_arm of
+    #: their motion about the CoG); needs inertia_rate
+    arm_momentum: bool = False
     rotor_reaction: bool = False  #: rotor spin-up reaction torque
     quadratic_friction: bool = False  #: paper-literal K_af Omega^2 instead of Omega |Omega|
 
@@ -121,6 +123,11 @@ class Fidelity:
         for f in fields(self):
             if not isinstance(getattr(self, f.name), bool):
                 raise ValueError(f"fidelity.{f.name} must be true or false")
+        if self.arm_momentum and not self.inertia_rate:
+            # The arms' momentum moves mass: without J'(sigma) Omega the body's share of the
+            # angular momentum is wrong (free-space T->O ended spinning at +2.59 rad/s).
+            raise ValueError("fidelity.arm_momentum needs fidelity.inertia_rate = true: "
+                             "without -J'(sigma) Omega the angular momentum is not conserved")
 
 
 #: Physical ranges of the wind (sitl.wind); the turbulence height spans MIL-F-8785C's low

@@ -14,8 +14,11 @@ import numpy as np
 from numba import njit
 
 from autopilot.airframe import (
+    _CORNER,  # the servo joints in units of a: the airframe's own table
+    ARM_ZERO,
     B_THRUST,
     GRAVITY,
+    H_MOTOR,
     J_ROTOR,
     K_AF_X,
     K_AF_Y,
@@ -29,6 +32,7 @@ from autopilot.airframe import (
     OMEGA_MAX,
     OMEGA_MIN,
     SPIN,
+    A,
     D,
     mass_properties,
     total_mass,
@@ -102,9 +106,46 @@ def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
     return min(max(cmd[4 + i], -pp[P_SERVO_V]), pp[P_SERVO_V])
 
 
-# Workspace of derivatives(): CoG, J, rotor positions, a second J, two 3-vectors.
+# Workspace of derivatives(): CoG, J, rotor positions, a second J, two 3-vectors, the arms'
+# angular momentum and its rate, four arm rates.
 _W_COG, _W_J, _W_R, _W_J2, _W_V1, _W_V2 = 0, 3, 12, 24, 33, 36
-_W_LEN = 39
+_W_H, _W_HD, _W_RATES = 39, 42, 45
+_W_LEN = 49
+
+
+@njit(cache=True)
+def arm_momentum(sigma: np.ndarray, rate: np.ndarray, acc: np.ndarray, af: np.ndarray,
+                 cog: np.ndarray, h: np.ndarray, hd: np.ndarray) -> None:
+    """h = the arms' angular momentum relative to the body, about the CoG ``cog`` (body
+    axes), and hd = its rate, for arm angles, rates and accelerations ``sigma``, ``rate``,
+    ``acc``. Per arm (rod + motor turning about the servo axis at c_i, direction u_i):
+    sigma_i' [(J_a + mu c_i.u_i) e_z - m_m h_m d u_i] with mu = m_a d / 2 + m_m d (the
+    c_i x p_arm term: the arm's linear momentum p_i = mu sigma_i' u_i^perp about the
+    structure's origin), less p_G x sum p_i (taken about the moving CoG)."""
+    a, d, mm, hm = af[A], af[D], af[M_MOTOR], af[H_MOTOR]
+    mu = 0.5 * af[M_ARM] * d + mm * d
+    ja, k = arm_inertia(af), mm * hm * d
+    hx = hy = hz = dx = dy = dz = px = py = qx = qy = 0.0
+    for i in range(4):
+        cx, cy = a * _CORNER[i, 0], a * _CORNER[i, 1]
+        ang = ARM_ZERO[i] + sigma[i]
+        ux, uy = math.cos(ang), math.sin(ang)
+        vx, vy = -uy, ux
+        cu, cv = cx * ux + cy * uy, cx * vx + cy * vy
+        w, al = rate[i], acc[i]
+        hz += w * (ja + mu * cu)
+        dz += al * (ja + mu * cu) + w * w * mu * cv
+        hx -= k * w * ux
+        hy -= k * w * uy
+        dx -= k * (al * ux + w * w * vx)
+        dy -= k * (al * uy + w * w * vy)
+        px += mu * w * vx
+        py += mu * w * vy
+        qx += mu * (al * vx - w * w * ux)
+        qy += mu * (al * vy - w * w * uy)
+    gx, gy, gz = cog[0], cog[1], cog[2]
+    h[0], h[1], h[2] = hx + gz * py, hy - gz * px, hz - (gx * py - gy * px)
+    hd[0], hd[1], hd[2] = dx + gz * qy, dy - gz * qx, dz - (gx * qy - gy * qx)
 
 
 @njit(cache=True)
@@ -145,13 +186,9 @@ def derivatives(
             ds[12 + i] = 0.0
 
     # Servos: sigma'' = (K_s V - sigma') / tau_s.
-    arm_acc = 0.0
-    arm_rate = 0.0
     for i in range(4):
         ds[16 + i] = s[20 + i]
         ds[20 + i] = (pp[P_SERVO_K] * _servo_volts(cmd, pp, i) - s[20 + i]) / pp[P_SERVO_TAU]
-        arm_acc += ds[20 + i]
-        arm_rate += s[20 + i]
 
     # Translation: m v' = R e3 U1 - m g e3 - K_df (v - v_wind) + m d1 (v - 0.0 is v exactly,
     # so the paper world's still air leaves every float as it was).
@@ -176,10 +213,11 @@ def derivatives(
     Jw1 = J[1, 0] * p + J[1, 1] * q + J[1, 2] * rr
     Jw2 = J[2, 0] * p + J[2, 1] * q + J[2, 2] * rr
     hz = af[J_ROTOR] * omega_r
-    if pp[P_ARM_MOMENTUM] > 0.0:
-        j_arm = arm_inertia(af)
-        hz += j_arm * arm_rate
-        tz -= j_arm * arm_acc
+    h_arm, hd_arm = ws[_W_H:_W_HD], ws[_W_HD:_W_RATES]
+    if pp[P_ARM_MOMENTUM] > 0.0:  # -h_arm' - Omega x h_arm (its z part joins the rotors')
+        arm_momentum(sigma, s[20:24], ds[20:24], af, cog, h_arm, hd_arm)
+        hz += h_arm[2]
+        tz -= hd_arm[2]
     if pp[P_ROTOR_REACTION] > 0.0:
         tz -= af[J_ROTOR] * spin_up
     if pp[P_QUAD_FRICTION] > 0.0:
@@ -192,6 +230,10 @@ def derivatives(
     rhs[2] = -(p * Jw1 - q * Jw0) + tz - af[K_AF_Z] * fr
     for k in range(3):
         rhs[k] += J[k, 0] * dist[3] + J[k, 1] * dist[4] + J[k, 2] * dist[5]
+    if pp[P_ARM_MOMENTUM] > 0.0:  # the x, y parts (motors above or below the arms' plane)
+        rhs[0] += rr * h_arm[1] - hd_arm[0]
+        rhs[1] -= rr * h_arm[0] + hd_arm[1]
+        rhs[2] += q * h_arm[0] - p * h_arm[1]
     if pp[P_JDOT] > 0.0:
         # -J'(sigma) Omega, J' by a forward difference along the arm rates.
         J2 = ws[_W_J2:_W_V1].reshape((3, 3))
@@ -294,24 +336,29 @@ def rk4_step(
     if _diverged(s):
         return STATUS_DIVERGED
     # Servo hard stops: an arm that reaches one stops dead.
-    stopped = 0.0
+    stopped = False
+    rates = scratch[_W_RATES:_W_LEN]
     for i in range(4):
+        rates[i] = s[20 + i]
         if s[16 + i] < SIGMA_MIN:
             s[16 + i] = SIGMA_MIN
-            stopped += min(s[20 + i], 0.0)
+            stopped = stopped or s[20 + i] < 0.0
             s[20 + i] = max(s[20 + i], 0.0)
         elif s[16 + i] > SIGMA_MAX:
             s[16 + i] = SIGMA_MAX
-            stopped += max(s[20 + i], 0.0)
+            stopped = stopped or s[20 + i] > 0.0
             s[20 + i] = min(s[20 + i], 0.0)
-    if stopped != 0.0 and pp[P_ARM_MOMENTUM] > 0.0:
-        # The stop's impulse hands the arms' angular momentum about z_b to the body.
+    if stopped and pp[P_ARM_MOMENTUM] > 0.0:
+        # The stop's impulse hands the momentum the arms lose to the body: J dOmega = dh.
         J = scratch[_W_J:_W_R].reshape((3, 3))
-        mass_properties(s[16:20], af, scratch[_W_COG:_W_J], J, scratch[_W_R:_W_J2].reshape((4, 3)))
-        impulse = scratch[_W_V1:_W_V2]
-        impulse[0], impulse[1] = 0.0, 0.0
-        impulse[2] = arm_inertia(af) * stopped
-        dw = scratch[_W_V2:_W_LEN]
+        cog = scratch[_W_COG:_W_J]
+        mass_properties(s[16:20], af, cog, J, scratch[_W_R:_W_J2].reshape((4, 3)))
+        impulse, h_after = scratch[_W_V1:_W_V2], scratch[_W_HD:_W_RATES]
+        arm_momentum(s[16:20], rates, rates, af, cog, impulse, h_after)
+        arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, scratch[_W_H:_W_HD])
+        for k in range(3):
+            impulse[k] -= h_after[k]
+        dw = scratch[_W_V2:_W_V2 + 3]
         _solve3(J, impulse, dw)
         s[9], s[10], s[11] = s[9] + dw[0], s[10] + dw[1], s[11] + dw[2]
     # Ground: no passing through; resting when the thrust cannot lift the vehicle.

@@ -165,6 +165,7 @@ kind = "constant"
 amplitude = [0.5, 0.0, 0]
 [fidelity]
 arm_momentum = true
+inertia_rate = true
 [initial]
 position = [1.0, 2.0, 3.0]
 configuration = "T"
@@ -174,7 +175,7 @@ configuration = "T"
     assert cfg.airframe.d == Airframe().d
     assert cfg.d1.kind == "constant" and cfg.d1.amplitude == (0.5, 0.0, 0.0)
     assert cfg.d2 == SimConfig().d2
-    assert cfg.fidelity.arm_momentum and not cfg.fidelity.inertia_rate
+    assert cfg.fidelity.arm_momentum and not cfg.fidelity.rotor_reaction
     assert cfg.initial.position == (1.0, 2.0, 3.0) and cfg.initial.configuration == "T"
 
 
@@ -206,6 +207,7 @@ configuration = "T"
         ("[d2]\namplitude = [0.01, nan, 0.01]\n", ["amplitude", "finite"]),
         ("[d1]\ncomponents = 0\n", ["components"]),
         ("[fidelity]\ninertia_rate = 1\n", ["fidelity.inertia_rate", "true or false"]),
+        ("[fidelity]\narm_momentum = true\n", ["fidelity.arm_momentum", "inertia_rate"]),
         ("[initial]\nconfiguration = \"Z\"\n", ["configuration", "X, Y, YI, H, T, O"]),
         ("[initial]\nposition = [0, 0, -1]\n", ["initial.position", "ground"]),
         ("[initial]\nvelocity = [0, inf, 0]\n", ["initial.velocity", "finite"]),

@@ -360,45 +360,92 @@ def test_random_disturbance_is_seeded_bounded_and_smooth() -> None:
 # --- optional fidelity terms ---------------------------------------------------------------------
 
 
-def _arm_move_in_free_space(goal: float) -> tuple[float, float]:
-    """All four arms from T to ``goal`` in free space (rotors off, no friction) with the arm
-    momentum and J' terms on; returns the worst change of the angular momentum about z,
-    J_zz(sigma) r + J_a sum(sigma'), and the body yaw rate once the arms are still."""
-    af = FRICTIONLESS
+def _mass_points(sigma: np.ndarray, rates: np.ndarray, af: Airframe
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The vehicle as point masses with the exact mass, first and second moments of model-spec
+    §3.1 (the box as 8 points at +-a/(2 sqrt 3), each rod as its 2-point Gauss quadrature):
+    masses, body-frame positions and velocities relative to the body, from the arm angles and
+    rates alone (an independent check of the plant's J(sigma), J' and arm momentum)."""
+    masses, pos, vel = [], [], []
+    e = 1.0 / (2.0 * math.sqrt(3.0))
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            for sz in (-1, 1):
+                masses.append(af.m_body / 8)
+                pos.append((sx * e * af.a, sy * e * af.a, sz * e * af.h_body))
+                vel.append((0.0, 0.0, 0.0))
+    corners = af.a * np.array([[0.5, -0.5], [0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5]])
+    zero = np.array([-0.5, 0.0, 0.5, 1.0]) * math.pi
+    for i in range(4):
+        ang = zero[i] + sigma[i]
+        u, v = np.array([math.cos(ang), math.sin(ang), 0.0]), np.array([-math.sin(ang),
+                                                                         math.cos(ang), 0.0])
+        c = np.array([*corners[i], 0.0])
+        masses.append(af.m_servo)
+        pos.append(c)
+        vel.append(np.zeros(3))
+        for rho in (0.5 - e, 0.5 + e):
+            masses.append(af.m_arm / 2)
+            pos.append(c + rho * af.d * u)
+            vel.append(rho * af.d * rates[i] * v)
+        masses.append(af.m_motor)
+        pos.append(c + af.d * u + np.array([0.0, 0.0, af.h_motor]))
+        vel.append(af.d * rates[i] * v)
+    return np.array(masses), np.array(pos, dtype=float), np.array(vel, dtype=float)
+
+
+def _angular_momentum(state: np.ndarray, af: Airframe) -> np.ndarray:
+    """The vehicle's angular momentum about its CoG, world axes (rotors off)."""
+    m, r, v = _mass_points(state[16:20], state[20:24], af)
+    cog, cog_v = m @ r / m.sum(), m @ v / m.sum()
+    rel = r - cog
+    w = state[9:12]
+    body = np.sum(m[:, None] * np.cross(rel, np.cross(w, rel) + v - cog_v), axis=0)
+    return rot_zyx(*state[6:9]) @ body
+
+
+@pytest.mark.parametrize("h_motor", [0.0, 0.03])
+@pytest.mark.parametrize("goal", [3.0, math.pi])
+def test_angular_momentum_is_conserved_in_free_space_over_a_fold(goal: float,
+                                                                h_motor: float) -> None:
+    """model-spec §3.6: T->O-like, all arms counter-clockwise by 2.14-3 rad, with arm_momentum
+    and inertia_rate on, in free space (rotors off, no friction), the body tumbling at
+    (0.3, -0.2, 0.5) rad/s; at every step the angular momentum about the CoG in world axes,
+    summed over point masses independent of the plant's code, stays within 0.2 % of the peak
+    arm momentum of its start. goal = pi ends at the servo stop, whose impulse must hand the
+    arms' momentum to the body (without it the body kept spinning at -6 rad/s); h_motor: the
+    rotors above the arms' plane give the arm momentum x and y parts."""
+    af = FRICTIONLESS.replace(h_motor=h_motor)
     cfg = quiet(airframe=af, fidelity=Fidelity(arm_momentum=True, inertia_rate=True),
                 initial=Initial(position=(0.0, 0.0, 1000.0), configuration="T"))
     plant = Plant(cfg)
+    plant.state[9:12] = (0.3, -0.2, 0.5)
+    plant.state[12:16] = 0.0
     autopilot = Autopilot(airframe=af, sigma0=plant.state[16:20].copy())  # disarmed
     # a set-point step on all arms at once (no configuration has them all at ``goal``)
     autopilot.morphing.sigma_setpoint[:] = goal
     sensors = PaperSensors(plant, autopilot.sensors)
-    j_arm = af.m_arm * af.d**2 / 3 + af.m_motor * af.d**2
-    worst = 0.0
+    l0 = _angular_momentum(plant.state, af)
+    worst, peak = 0.0, 0.0
     for k in range(2000):
         sensors.sample(k * DT_US)
-        plant.step(k * DT_US, DT_US, autopilot.step(k * DT_US))
-        _, J, _ = frame_at(plant.state[16:20], af)
-        worst = max(worst, abs(J[2, 2] * plant.state[11] + j_arm * plant.state[20:24].sum()))
+        cmd = autopilot.step(k * DT_US).copy()
+        cmd[0:4] = 0.0  # rotors off: free space
+        plant.step(k * DT_US, DT_US, cmd)
+        worst = max(worst, float(np.linalg.norm(_angular_momentum(plant.state, af) - l0)))
+        m, r, v = _mass_points(plant.state[16:20], plant.state[20:24], af)
+        peak = max(peak, float(np.linalg.norm(np.sum(m[:, None] * np.cross(r, v), axis=0))))
     assert np.abs(plant.state[16:20] - goal).max() < 0.02  # the arms got there
     assert np.abs(plant.state[20:24]).max() < 1e-2  # and have stopped
-    return worst, float(plant.state[11])
+    assert peak > 0.05  # the arms did carry momentum
+    assert worst < 2e-3 * peak, (worst, peak)
 
 
-def test_arm_momentum_turns_the_body_and_conserves_angular_momentum() -> None:
-    """model-spec §3.6: T->O-like move, all arms counter-clockwise by 2.14-3 rad; the body
-    turns the other way while the arms move (~2 rad), and stops when they stop; L_z stays
-    within 1e-4 of 0 (J' by a forward difference) against a peak arm momentum of ~0.08."""
-    worst, rate = _arm_move_in_free_space(3.0)
-    assert worst < 1e-4
-    assert abs(rate) < 1e-2
-
-
-def test_arm_momentum_is_conserved_when_the_arms_reach_the_stop() -> None:
-    """T->O ends at sigma = pi, the servo stop: the stop's impulse must hand the arms'
-    momentum to the body, or the body keeps spinning (it did, at -6 rad/s)."""
-    worst, rate = _arm_move_in_free_space(math.pi)
-    assert abs(rate) < 1e-2
-    assert worst < 1e-4
+def test_the_arm_term_without_j_prime_is_refused() -> None:
+    """arm_momentum alone broke the conservation law (the body ended T->O spinning at +2.59
+    rad/s): the configuration is refused with the reason."""
+    with pytest.raises(ValueError, match="inertia_rate"):
+        Fidelity(arm_momentum=True)
 
 
 def test_disturbance_clock_restarts_at_the_first_arming() -> None:
