@@ -251,7 +251,8 @@ def test_the_sections_validate_on_their_own() -> None:
 
 
 def test_no_world_parameter_is_settable_over_mavlink() -> None:
-    """The world is set at start (--params): none of its fields is in the PARAM tables."""
+    """The world is set at start (--params): none of its fields is in the vehicle's own PARAM
+    tables (the wind's SIM_WIND_* are the simulator's, tests/test_wind_params.py)."""
     from dataclasses import fields
 
     from autopilot.mavlink.params import identity_specs

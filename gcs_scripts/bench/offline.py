@@ -56,6 +56,7 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     figures["us_per_tick_plant"] = med - copy_us
     rows.append(("plant.step (RK4, 1 ms)", f"{med - copy_us:.2f} us",
                  f"min {low - copy_us:.2f}, state reset between calls subtracted"))
+    rows += plant_part_rows(plant, cmd, s0, calls, repeats, copy_us, figures)
     rows += sensor_rows(names[0], calls, repeats, figures)
     for name in names:
         rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
@@ -164,6 +165,48 @@ def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:
     rows.append((f"sim square --no-figures ({controller}), end to end", f"{1e3 / us:.0f}x "
                  "real time", f"{us:.2f} us/tick: run directory, ULog, report; start-up "
                  f"excluded, median of {runs}"))
+    return rows
+
+
+#: The plant's realism parts, each on its own (sitl/default.toml's realistic values), then all.
+_PLANT_PARTS: dict[str, dict[str, dict]] = {
+    "rotor lag 12.5/25 ms": {"actuators": {"motor_tau": 0.0125, "motor_tau_down": 0.025}},
+    "ESC 400 Hz, 2000 steps": {"actuators": {"esc_rate": 400.0, "esc_steps": 2000}},
+    "voltage-limited rotors": {"actuators": {"voltage_limit": True}},
+    "wind 5 m/s + Dryden 1 m/s + gusts": {"wind": {"speed": 5.0, "turbulence": 1.0,
+                                                   "gust": 2.0}},
+    "J' + arm momentum": {"fidelity": {"inertia_rate": True, "arm_momentum": True}},
+}
+
+
+def plant_part_rows(plant, cmd: np.ndarray, s0: np.ndarray, calls: int,  # noqa: ANN001 (Plant)
+                    repeats: int, copy_us: float, figures: Figures) -> list[Row]:
+    """plant.step with each realism part on by itself, and with all of them, on the clock
+    (the wind samples at its own rate: a step's figure is the mean over its ticks)."""
+    from sitl.config import config_from_dict
+    from sitl.plant import Plant
+
+    parts = {**_PLANT_PARTS, "all of the above": {}}
+    for sections in _PLANT_PARTS.values():
+        for section, keys in sections.items():
+            parts["all of the above"].setdefault(section, {}).update(keys)
+    rows: list[Row] = []
+    base = plant.config.to_dict()
+    for label, sections in parts.items():
+        data = {k: base[k] for k in ("airframe", "d1", "d2", "initial")}
+        part = Plant(config_from_dict({**data, **sections}))
+        clock = [0]
+
+        def step(p=part, c=clock) -> None:  # noqa: ANN001
+            p.state[:] = s0
+            p.step(c[0], 1000, cmd)
+            c[0] += 1000
+
+        med, low = _per_call_us(step, calls, repeats)
+        key = "us_per_tick_plant_" + "".join(ch if ch.isalnum() else "_" for ch in label)
+        figures[key] = med - copy_us
+        rows.append((f"plant.step, {label}", f"{med - copy_us:.2f} us",
+                     f"min {low - copy_us:.2f}; paper world {figures['us_per_tick_plant']:.2f}"))
     return rows
 
 
