@@ -102,11 +102,10 @@ class WindModel:
         self.wind = wind
         rad, climb = math.radians(wind.direction), math.radians(wind.direction_z)
         # From ``direction`` (0 north, 90 east): it blows towards direction + 180.
-        down = np.array([-math.sin(rad), -math.cos(rad), 0.0])
-        self._axes = np.stack([down, np.cross([0.0, 0.0, 1.0], down), [0.0, 0.0, 1.0]])
-        self._gust_dir = np.array([down[0] * math.cos(climb), down[1] * math.cos(climb),
-                                   math.sin(climb)])
-        self._mean = wind.speed * self._gust_dir
+        self._down = (-math.sin(rad), -math.cos(rad))  # u's direction; v is its left, w up
+        self._along = (self._down[0] * math.cos(climb), self._down[1] * math.cos(climb),
+                       math.sin(climb))  # the mean wind's and the gusts' direction
+        self._mean = tuple(wind.speed * c for c in self._along)
         self.active = wind.speed > 0.0 or wind.turbulence > 0.0 or wind.gust > 0.0
         if wind.turbulence > 0.0:
             sigma_uv, sigma_w, l_uv, l_w = dryden_scales(wind.turbulence, wind.turbulence_height)
@@ -130,16 +129,21 @@ class WindModel:
         if self._next_us is not None and t_us < self._next_us:
             return
         self._next_us = t_us - t_us % PERIOD_US + PERIOD_US
-        v = self._mean.copy()
+        east, north, up = self._mean
         if self.wind.turbulence > 0.0:
-            v += self._turbulence() @ self._axes
+            u, v, w = self._turbulence()
+            dx, dy = self._down
+            east, north, up = east + u * dx - v * dy, north + u * dy + v * dx, up + w
         if self.wind.gust > 0.0:
-            v += self._gust(t_us * 1e-6) * self._gust_dir
-        self.velocity[:] = v
-        out[0:3] = v
+            g = self._gust(t_us * 1e-6)
+            ax, ay, az = self._along
+            east, north, up = east + g * ax, north + g * ay, up + g * az
+        vel = self.velocity
+        vel[0], vel[1], vel[2] = east, north, up
+        out[0], out[1], out[2] = east, north, up
         self.velocity_set = self.active
 
-    def _turbulence(self) -> np.ndarray:
+    def _turbulence(self) -> tuple[float, float, float]:
         """One Dryden step: (u, v, w) along the wind, across it, up (in scalars: numpy's
         small-matrix products cost ~10x more at these sizes)."""
         if self._used == len(self._noise):
@@ -154,7 +158,7 @@ class WindModel:
                       pv[2] * x[1] + pv[3] * x[2] + lv[1] * n1 + lv[2] * n2)
         x[3], x[4] = (pw[0] * x[3] + pw[1] * x[4] + lw[0] * n3,
                       pw[2] * x[3] + pw[3] * x[4] + lw[1] * n3 + lw[2] * n4)
-        return np.array([cu * x[0], cv[0] * x[1] + cv[1] * x[2], cw[0] * x[3] + cw[1] * x[4]])
+        return cu * x[0], cv[0] * x[1] + cv[1] * x[2], cw[0] * x[3] + cw[1] * x[4]
 
     def _gust(self, t_s: float) -> float:
         """The 1-cosine gust's speed at ``t_s``; the next one starts a seeded exponential

@@ -26,7 +26,7 @@ def _series(wind: Wind, seconds: float, seed: int = 0) -> np.ndarray:
     return samples
 
 
-@pytest.mark.slow  # 360 000 samples of the model: ~15 s quiet
+@pytest.mark.slow  # 360 000 samples of the model: ~5-10 s
 def test_dryden_psd_matches_the_mil_f_8785c_form() -> None:
     """One hour at 100 Hz (seed 0) of turbulence sigma_w = 1 m/s at 10 m in a 20 m/s wind
     from the north (u = south, v = east, w = up): Welch's PSD (Hann, 164 s segments, ~44 of
