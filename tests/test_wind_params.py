@@ -65,3 +65,20 @@ def test_a_refused_sim_wind_value_keeps_the_old_wind(value: float) -> None:
     h.run(0.1)
     assert h.plant.wind.wind.speed == 5.0
     assert _wind(h) == pytest.approx([0.0, -5.0, 0.0], abs=1e-12)
+
+
+def test_the_sitl_vehicle_serves_the_wind_parameters() -> None:
+    """``morphquad sitl``'s vehicle (sitl.build) serves every SIM_WIND_* among its
+    parameters, at the --params file's values, bound to its plant's wind."""
+    from sitl.build import mavlink_vehicle
+    from sitl.wind import WIND_PARAMS
+
+    sim = mavlink_vehicle(SimConfig(wind=Wind(speed=2.0, gust=1.0)))
+    service = sim.mavlink.params
+    assert all(name in service.index for name, _, _ in WIND_PARAMS)
+    table, _ = service.entries[service.index["SIM_WIND_SPD"]]
+    assert table["SIM_WIND_SPD"] == 2.0 and table["SIM_WIND_GUST"] == 1.0
+    assert table.set("SIM_WIND_SPD", 6.0) is None
+    assert sim.plant.wind.wind.speed == 6.0
+    assert table.set("SIM_WIND_GUST_T", 0.0) is not None  # below its range: refused
+    assert sim.plant.wind.wind.gust_duration == 2.0
