@@ -344,3 +344,26 @@ def test_paper_world_telemetry_is_built_from_the_exact_state() -> None:
     assert imu.abs_pressure == pytest.approx(isa_pressure(DEFAULT_HOME[2]) / 100.0)
     gps = msgs["GPS_RAW_INT"]
     assert (gps.h_acc, gps.v_acc, gps.satellites_visible) == (500, 800, 12)
+
+
+def test_the_benchs_sensor_file_turns_every_model_on() -> None:
+    """``morphquad bench``'s SITL run with the sensors flies the world this file makes."""
+    from gcs_scripts.bench.sitl_process import sensors_params_file
+    from sitl.config import load_config
+
+    sensors = load_config(sensors_params_file()).sensors
+    assert all(getattr(sensors, n).enabled for n in ALL)
+
+
+def test_the_bench_measures_the_sensors_of_the_loop() -> None:
+    """``morphquad bench``'s sensor rows time the worlds that the loop builds (how fast is for
+    the bench to say)."""
+    from autopilot.controllers import controller_names
+    from gcs_scripts.bench.offline import sensor_rows
+
+    figures: dict[str, float] = {}
+    rows = sensor_rows(controller_names()[0], 50, 1, figures)
+    assert len(rows) == 4 and "crash" not in rows[-1][2]
+    for key in ("paper", "imu", "all"):
+        assert math.isfinite(figures[f"us_per_tick_sensors_{key}"])
+    assert figures["us_per_tick_realistic_sensors"] > 0

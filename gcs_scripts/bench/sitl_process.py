@@ -22,7 +22,9 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from gcs_scripts.bench import Row
 from gcs_scripts.fleet.spawn import Sitl
@@ -154,13 +156,14 @@ def run_summary(sitl: Sitl) -> dict:
 
 
 def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
-             instance: int = 90) -> RunResult:
-    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client;
-    the figures are the ones its status file gives when it stops."""
+             instance: int = 90, extra: Sequence[str] = ()) -> RunResult:
+    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client
+    (``extra``: more arguments of the SITL); the figures are the ones its status file gives
+    when it stops."""
     gcs, api = free_port(), free_port()
     args = ["--instance", str(instance), "--speed", speed, "--duration", str(duration_s),
             "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local", "0",
-            "--api-local", "0"]
+            "--api-local", "0", *extra]
     if zenoh:
         args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(tcp=True)}"]
     else:
@@ -260,7 +263,23 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
         rows.append((f"sitl --speed max real-time factor ({bus})", f"{r.rtf:.0f}x",
                      f"target >= 50x; {r.sim_s:.0f} s simulated in {r.wall_s:.1f} s, takeoff "
                      f"and hover, both profiles to a client ({r.telemetry_msgs} datagrams)"))
+    r = run_sitl("1", paced_s, False, extra=["--params", str(sensors_params_file())])
+    figures["sitl_cpu_share_sensors"] = r.cpu_share
+    rows.append(("sitl CPU share, all six sensor models on (no Zenoh)",
+                 f"{100 * r.cpu_share:.0f} % of a core",
+                 f"--speed 1, {r.sim_s:.0f} s, as the paper world's run above; target <= 30 %"))
     return rows
+
+
+def sensors_params_file() -> Path:
+    """A --params file that turns every sensor model of the realistic world on."""
+    import tempfile
+
+    from gcs_scripts.bench.offline import SENSOR_MODELS
+
+    path = Path(tempfile.mkdtemp(prefix="morphquad-bench-")) / "sensors.toml"
+    path.write_text("".join(f"[sensors.{n}]\nenabled = true\n" for n in SENSOR_MODELS))
+    return path
 
 
 if __name__ == "__main__":
