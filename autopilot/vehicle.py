@@ -13,9 +13,10 @@ import numpy as np
 
 from autopilot.airframe import Airframe
 from autopilot.controllers import Controller, controller_names, controller_specs, make_controller
+from autopilot.estimation import EKF_SPECS, Ekf
 from autopilot.events import CRITICAL, INFO, Event, EventHub
 from autopilot.guidance import Guidance, HoldHere
-from autopilot.io import CMD_LEN, SensorInput
+from autopilot.io import CMD_LEN, CMD_OMEGA, SensorInput
 from autopilot.morphing import FoldState, MorphingManager
 from autopilot.onboard import (
     MD_COG,
@@ -36,11 +37,15 @@ from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
 from autopilot.reference import REF_LEN
 from autopilot.wire import CONFIG_BY_NAME, EVENT_ARMING, EVENT_NUMERICAL, NUMERICAL_CONTROLLER
 
+#: What fills the state the controllers fly on: the exact-state reading (the paper world) or
+#: the EKF on the realistic world's sensors.
+ESTIMATORS = ("exact", "ekf")
+
 
 def onboard_specs() -> tuple[ParamSpec, ...]:
     """The vehicle's parameter table: CTL_TYPE and the registered controllers' parameters,
-    then the morphing manager's and the servos'."""
-    return (*controller_specs(), *MORPHING_SPECS)
+    then the morphing manager's and the servos', then the estimator's."""
+    return (*controller_specs(), *MORPHING_SPECS, *EKF_SPECS)
 
 
 class StepRecord:
@@ -72,7 +77,11 @@ class Autopilot:
         params: ParamTable | None = None,
         controller: str | None = None,
         sigma0: np.ndarray | None = None,
+        estimator: str = "exact",
     ) -> None:
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator {estimator!r} unknown (choose from "
+                             f"{', '.join(ESTIMATORS)})")
         self.airframe = airframe or Airframe()
         self.params = params or ParamTable(onboard_specs())
         self._af = self.airframe.packed()
@@ -83,9 +92,11 @@ class Autopilot:
         self.morphing = MorphingManager(self.airframe, self.params, start, self.events)
         #: What the world's sensors last measured (the world writes it after each of its steps).
         self.sensors = SensorInput()
+        #: The on-board EKF (estimator "ekf"), None when flying on the exact state.
+        self.ekf = Ekf(self.params, self.airframe.g) if estimator == "ekf" else None
         #: The vehicle state the autopilot flies on (autopilot.io state layout): the paper
-        #: world's exact-state reading (an estimator's output once the world is realistic).
-        self.state = self.sensors.state.values
+        #: world's exact-state reading, or the EKF's output.
+        self.state = self.sensors.state.values if self.ekf is None else self.ekf.out
         self.guidance: Guidance = HoldHere()
         self._armed = False
         self._by_type = controller_names()  #: CTL_TYPE -> name
@@ -162,6 +173,8 @@ class Autopilot:
 
     def step(self, t_us: int) -> np.ndarray:
         """Actuator commands (autopilot.io CMD layout) at ``t_us``, from the sensor input."""
+        if self.ekf is not None:  # rotor speeds: the last commands (ESCs follow them)
+            self.ekf.update(t_us, self.sensors, self._cmd[CMD_OMEGA])
         sensors = self.state
         dt = 1e-3 if self._t_prev_us is None else (t_us - self._t_prev_us) * 1e-6
         self._t_prev_us = t_us

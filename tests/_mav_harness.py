@@ -102,9 +102,11 @@ class Harness:
     """One vehicle on one link (``profile`` gcs or api), and a client with sysid 255/190."""
 
     def __init__(self, profile: str = "gcs", sysid: int = 1, config: SimConfig | None = None,
-                 nav: dict[str, float] | None = None, wall_clock=None) -> None:
+                 nav: dict[str, float] | None = None, wall_clock=None,
+                 estimator: str = "exact", sensors=None) -> None:
+        """``sensors(plant, inputs)`` builds the world's sensors (default: the paper's)."""
         self.plant = Plant(config or SimConfig())
-        self.autopilot = Autopilot(sigma0=self.plant.state[16:20].copy())
+        self.autopilot = Autopilot(sigma0=self.plant.state[16:20].copy(), estimator=estimator)
         table = nav_params()
         table.update(nav or {})
         self.commander = Commander(self.autopilot, table, TangentPlane(*HOME))
@@ -118,7 +120,9 @@ class Harness:
         self.endpoint = MavlinkEndpoint(self.vehicle)
         self.link = self.endpoint.add("test", profile, self.port)
         weakref.finalize(self, _close, self.endpoint, self.inbox.sock)
-        self.loop = SimLoop(self.plant, self.autopilot, [self.endpoint, self.inbox])
+        self.loop = SimLoop(self.plant, self.autopilot, [self.endpoint, self.inbox],
+                            sensors=None if sensors is None
+                            else sensors(self.plant, self.autopilot.sensors))
         self.client = mavlink.MAVLink(_Sink(), 255, 190)
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True

@@ -25,6 +25,7 @@ from autopilot.controllers import (
     register,
 )
 from autopilot.controllers.kernel import SHARED_SPECS
+from autopilot.estimation import EKF_SPECS
 from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
 from autopilot.vehicle import Autopilot, onboard_specs
 
@@ -58,7 +59,8 @@ def test_the_table_holds_every_controllers_parameters_once_then_the_autopilots()
     names = [s.name for s in specs]
     assert len(names) == len(set(names))
     assert names[0] == "CTL_TYPE"
-    assert names[-len(MORPHING_SPECS):] == [s.name for s in MORPHING_SPECS]
+    autopilots = [s.name for s in (*MORPHING_SPECS, *EKF_SPECS)]
+    assert names[-len(autopilots):] == autopilots
     for spec in SHARED_SPECS:  # kappa and the command filter: declared once, shared by two
         assert names.count(spec.name) == 1
     for name in ("ST_LAM1_X", "BS_C_X", "MPC_XY_P", "MC_ROLLRATE_P"):

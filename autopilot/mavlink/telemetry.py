@@ -52,6 +52,10 @@ PROFILES: dict[str, dict[int, float]] = {
         M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 2.0,
     },
 }
+#: ESTIMATOR_STATUS's rate [Hz] per profile (PX4 Normal / Onboard, mavlink-interop.md §1.8),
+#: streamed by default when the vehicle flies on its EKF (SET_MESSAGE_INTERVAL asks for it
+#: otherwise).
+ESTIMATOR_RATES = {GCS_PROFILE: 0.5, API_PROFILE: 1.0}
 #: Highest rate a stream can have: one message per simulation tick.
 MIN_INTERVAL_US = 1000
 #: Grid of the profiles' default intervals (15 Hz is sent every 70 ms, 30 Hz every 30 ms).
@@ -89,8 +93,14 @@ class Telemetry(MessageBuilders):
     def add_link(self, link: Link, t_us: int = 0) -> None:
         self.streams[id(link)] = [
             Stream(mid, _interval(rate), _aligned(t_us, _interval(rate)))
-            for mid, rate in PROFILES[link.profile].items()
+            for mid, rate in self._rates(link.profile).items()
         ]
+
+    def _rates(self, profile: str) -> dict[int, float]:
+        """The default rates of ``profile`` on this vehicle."""
+        if self.autopilot.ekf is None:
+            return PROFILES[profile]
+        return {**PROFILES[profile], M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: ESTIMATOR_RATES[profile]}
 
     def due(self, link: Link) -> int:
         return min((st.next_us for st in self.streams[id(link)]), default=2**62)
@@ -126,7 +136,7 @@ class Telemetry(MessageBuilders):
                 streams.remove(st)
             return None
         if interval_us == 0:
-            rate = PROFILES[link.profile].get(msg_id)
+            rate = self._rates(link.profile).get(msg_id)
             if rate is None:
                 for st in current:
                     streams.remove(st)

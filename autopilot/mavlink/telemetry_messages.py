@@ -51,6 +51,9 @@ _SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
 _PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
+_EXACT_FLAGS = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT
+                | M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS
+                | M.ESTIMATOR_POS_VERT_ABS)
 
 
 class View:
@@ -134,6 +137,7 @@ class MessageBuilders:
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._fold_cfg,
+            M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._estimator_status,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda _w: identity.autopilot_version(
                 self.sysid),
             300: lambda _w: identity.protocol_version(),  # PROTOCOL_VERSION (dialect extra)
@@ -329,6 +333,19 @@ class MessageBuilders:
         s = w.s
         values = s[OMEGA].tolist() + s[SIGMA].tolist() + _ZERO24
         return _fields(M.MAVLink_actuator_output_status_message, w.t_us, 0xFF, values)
+
+    def _estimator_status(self, w: View) -> Fields:
+        """The EKF's innovation test ratios (innovation^2 / (gate^2 variance): above 1 the
+        measurement was rejected), accuracies and flags; on the exact state, a perfect
+        solution."""
+        ekf = self.autopilot.ekf
+        if ekf is None:
+            return _fields(M.MAVLink_estimator_status_message, w.t_us, _EXACT_FLAGS,
+                           0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        r = ekf.ratios.tolist()
+        horiz, vert = ekf.accuracy()
+        return _fields(M.MAVLink_estimator_status_message, w.t_us, ekf.flags,
+                       r[0], r[1], r[2], r[3], 0.0, 0.0, horiz, vert)
 
     def _fold_cfg(self, w: View) -> Fields:
         return _fields(M.MAVLink_named_value_float_message, w.boot_ms, _FOLD_NAME,

@@ -79,6 +79,8 @@ class Commander(FlightRequests):
         self.ap = autopilot
         self.p = params if params is not None else settings.nav_params()
         self.origin = origin or frames.TangentPlane(*DEFAULT_HOME)
+        if autopilot.ekf is not None:  # GNSS positions go into the commander's local frame
+            autopilot.ekf.origin = self.origin
         self.link_time_scale = 1.0
         self.flight = FlightState()
         self.nav = Navigator(self.p, self.flight, autopilot.reset_controller)
@@ -195,7 +197,8 @@ class Commander(FlightRequests):
         """Why arming would be refused now, regardless of the mode; None if it would not."""
         ap = self.ap
         return prearm_problem(self.sensors, self.crashed, self.flight.landed, ap.morphing,
-                              ap.airframe, ap.params["MORPH_HOV_MRG"])
+                              ap.airframe, ap.params["MORPH_HOV_MRG"],
+                              None if ap.ekf is None else ap.ekf.prearm_problem())
 
     def home_global(self) -> tuple[float, float, float]:
         """Home as (lat deg, lon deg, alt m AMSL)."""

@@ -16,12 +16,16 @@ ARM_TILT = math.radians(20.0)
 
 
 def prearm_problem(s: np.ndarray | None, crashed: bool, landed: bool, arms: MorphingManager,
-                   airframe: Airframe, hover_margin: float) -> str | None:
-    """None when arming would be allowed, else the reason it is refused."""
+                   airframe: Airframe, hover_margin: float,
+                  estimator: str | None = None) -> str | None:
+    """None when arming would be allowed, else the reason it is refused; ``estimator`` is the
+    estimator's own check (``Ekf.prearm_problem``; None when flying on the exact state)."""
     if crashed:
         return "vehicle crashed"
     if s is None:
         return "no sensor data yet"
+    if estimator is not None:
+        return estimator
     if not landed:
         return "not landed"
     if abs(s[6]) > ARM_TILT or abs(s[7]) > ARM_TILT:

@@ -60,6 +60,7 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     rows += sensor_rows(names[0], calls, repeats, figures)
     for name in names:
         rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
+    rows += _estimator_rows(calls, repeats, figures)
     runs = 1 if quick else 3
     for scen in (SQUARE,) if quick else SCENARIOS.values():
         for controller in names:
@@ -251,6 +252,41 @@ def _controller_rows(name: str, s0: np.ndarray, calls: int, repeats: int, figure
         rows.append((f"loop tick, {name}, recording 4 topics", f"{med:.2f} us",
                      f"{1e3 / med:.0f}x real time" + _crash_note(vehicle.plant)))
     return rows
+
+
+def _estimator_rows(calls: int, repeats: int, figures: Figures) -> list[Row]:
+    """The on-board EKF's cost per tick (autopilot.estimation.Ekf.update) on the samples of a
+    vehicle at rest: a new IMU sample every tick, GNSS at 10 Hz, barometer and magnetometer at
+    50 Hz, so the figure is the mean of prediction and fusion ticks."""
+    from autopilot.estimation import EKF_SPECS, Ekf
+    from autopilot.io import SensorInput
+    from autopilot.params import ParamTable
+    from autopilot.wire import DEFAULT_HOME
+
+    inputs = SensorInput()
+    inputs.imu.values[:] = (0.0, 0.0, 0.0, 0.0, 0.0, 9.81)
+    inputs.mag.values[:] = (0.01, -0.21, -0.43)  # the field seen facing east, FLU [gauss]
+    inputs.gps.values[:] = (*DEFAULT_HOME, 0.0, 0.0, 0.0, 0.5, 0.8, 3, 10)
+    inputs.baro.values[:] = (95_600.0, 20.0)
+    ekf = Ekf(ParamTable(EKF_SPECS), 9.81)
+    omega = np.zeros(4)
+    clock = [0]
+
+    def update() -> None:
+        t = clock[0] = clock[0] + 1000
+        inputs.imu.t_us = t
+        if t % 20_000 == 0:
+            inputs.baro.t_us = inputs.mag.t_us = t
+            if t % 100_000 == 0:
+                inputs.gps.t_us = t
+        ekf.update(t, inputs, omega)
+
+    for _ in range(2000):  # past the start, into the fusing filter
+        update()
+    med, low = _per_call_us(update, calls, repeats)
+    figures["us_per_tick_ekf"] = med
+    return [("ekf update (IMU 1 kHz, GNSS 10 Hz, baro+mag 50 Hz)", f"{med:.2f} us",
+             f"min {low:.2f}; " + ("fusing" if ekf.initialised else "NOT STARTED, invalid"))]
 
 
 def _crash_note(plant) -> str:  # noqa: ANN001 (sitl.plant.Plant)

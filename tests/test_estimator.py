@@ -1,0 +1,204 @@
+"""The on-board EKF (autopilot.estimation) against a known truth: RMS errors and consistency at
+rest, on a moving trajectory and in the offline square; the GNSS delay compensation; arming
+refused over MAVLink until it has converged. The readings are synthesised from the truth
+(tests/_ekf_truth.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _ekf_truth import ACCEL_BIAS, GYRO_BIAS, PlantSensors, TrajectorySensors
+from _mav_harness import Harness, mavlink
+
+from autopilot.estimation import EKF_SPECS, Ekf
+from autopilot.estimation import kernel as k
+from autopilot.frames import rot_zyx
+from autopilot.io import SensorInput
+from autopilot.params import ParamTable
+from autopilot.vehicle import Autopilot
+
+SETTLE_US = 10_000_000  #: errors are taken after this [us]
+
+
+def attitude_error(est_euler: np.ndarray, true_euler: np.ndarray) -> np.ndarray:
+    """Body-frame rotation vector from the estimated attitude to the true one [rad]."""
+    d = rot_zyx(*est_euler).T @ rot_zyx(*true_euler)
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(d) - 1.0) / 2.0)))
+    axis = np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+    n = np.linalg.norm(axis)
+    return axis * (angle / n) if n > 1e-12 else 0.5 * axis
+
+
+def fly(moving: bool, seconds: float, params: dict[str, float] | None = None,
+        seed: int = 0) -> dict[str, np.ndarray]:
+    """Run the EKF on synthesised readings; RMS errors, mean NEES per dimension of position,
+    velocity and attitude, the accepted share of GNSS position fusions, the final biases."""
+    inputs = SensorInput()
+    world = TrajectorySensors(inputs, moving, seed)
+    table = ParamTable(EKF_SPECS)
+    table.update(params or {})
+    ekf = Ekf(table, 9.81)
+    omega = np.zeros(4)
+    errors, nees, ratios = [], [], []
+    gps_t = -1
+    for i in range(round(seconds * 1000)):
+        t = i * 1000
+        world.sample(t)
+        ekf.update(t, inputs, omega)
+        if t < SETTLE_US:
+            continue
+        p, v, e = world.truth(t)
+        o = ekf.out
+        err = np.concatenate([o[0:3] - p, o[3:6] - v, attitude_error(o[6:9], e)])
+        errors.append(err)
+        err[6:9] = -err[6:9]  # the filter's error is estimate minus truth in its own sign
+        cov = ekf.P[:9, :9]
+        nees.append([err[b] @ np.linalg.solve(cov[b, b], err[b]) / 3.0
+                     for b in (slice(0, 3), slice(3, 6), slice(6, 9))])
+        if inputs.gps.t_us != gps_t:
+            gps_t = inputs.gps.t_us
+            ratios.append(ekf.ratios[1])
+    e = np.array(errors)
+    rms = np.sqrt((e ** 2).mean(axis=0))
+    return {"rms": rms, "nees": np.mean(nees, axis=0),
+            "accepted": np.mean(np.array(ratios) <= 1.0), "x": ekf.x.copy()}
+
+
+def report(name: str, r: dict[str, np.ndarray]) -> None:
+    rms = r["rms"]
+    print(f"{name}: RMS position {np.round(rms[0:3], 3)} m, velocity {np.round(rms[3:6], 3)} m/s, "
+          f"attitude {np.round(np.degrees(rms[6:9]), 3)} deg; NEES/dim pos, vel, att "
+          f"{np.round(r['nees'], 2)}; GNSS accepted {r['accepted']:.1%}")
+
+
+def test_at_rest_errors_and_consistency() -> None:
+    r = fly(False, 40.0)
+    report("rest", r)
+    rms = r["rms"]
+    assert np.all(rms[0:3] < 0.3) and np.all(rms[3:6] < 0.1)
+    # at rest a horizontal accelerometer bias and a tilt are one thing: 0.1 m/s^2 is 0.6 deg
+    assert np.all(np.degrees(rms[6:8]) < 1.0) and math.degrees(rms[8]) < 3.0
+    assert np.allclose(r["x"][k.X_BG:k.X_BA], GYRO_BIAS, atol=2e-3)
+    # not overconfident: the errors are within what the covariance claims
+    assert np.all(r["nees"] < 3.0) and np.all(r["nees"] > 0.0)
+    assert r["accepted"] > 0.99
+
+
+def test_moving_errors_biases_and_consistency() -> None:
+    r = fly(True, 60.0)
+    report("circle", r)
+    rms = r["rms"]
+    assert np.all(rms[0:3] < 0.3) and np.all(rms[3:6] < 0.1)
+    assert np.all(np.degrees(rms[6:9]) < 1.0)
+    # moving makes the horizontal accelerometer bias observable
+    assert np.allclose(r["x"][k.X_BA:k.X_LEN], ACCEL_BIAS, atol=0.03)
+    assert np.all(r["nees"] < 3.0)
+    assert r["accepted"] > 0.99
+
+
+def test_gnss_delay_compensation_matters() -> None:
+    """The GNSS readings are 110 ms old: fused as if they were new they are 1.2 m/s x 0.11 s =
+    0.13 m behind on the circle; with EKF2_GPS_DELAY they are fused at their time."""
+    right = fly(True, 30.0)["rms"]
+    wrong = fly(True, 30.0, {"EKF2_GPS_DELAY": 0.0})["rms"]
+    print("horizontal position RMS with the delay", np.round(right[0:2], 3), "without",
+          np.round(wrong[0:2], 3))
+    assert np.linalg.norm(wrong[0:2]) > 1.5 * np.linalg.norm(right[0:2])
+
+
+def test_exact_state_passthrough_is_the_default() -> None:
+    ap = Autopilot()
+    assert ap.ekf is None and ap.state is ap.sensors.state.values
+    with pytest.raises(ValueError, match="estimator 'kalman' unknown"):
+        Autopilot(estimator="kalman")
+
+
+def test_refused_parameter_keeps_the_old_value() -> None:
+    table = ParamTable(EKF_SPECS)
+    ekf = Ekf(table, 9.81)
+    assert table.set("EKF2_GYR_NOISE", -1.0) is not None
+    assert table.set("EKF2_PREDICT_US", 2500.5) is not None
+    assert ekf.noise[k.N_GYR] == 0.015 and ekf.noise[k.N_PREDICT_S] == 0.01
+    assert table.set("EKF2_GYR_NOISE", 0.02) is None and ekf.noise[k.N_GYR] == 0.02
+
+
+def _arm(h: Harness):
+    return h.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+
+def test_arming_refused_until_the_estimator_has_converged() -> None:
+    h = Harness(estimator="ekf", sensors=PlantSensors)
+    try:
+        h.run(0.01)
+        ack = _arm(h)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert "Arming denied: waiting for estimator to initialize" in h.texts()
+        h.run(5.0)
+        assert h.autopilot.ekf.prearm_problem() is None
+        ack = _arm(h)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED, h.texts()
+    finally:
+        h.close()
+
+
+def test_arming_refused_without_enough_satellites() -> None:
+    h = Harness(estimator="ekf",
+                sensors=lambda plant, inputs: PlantSensors(plant, inputs, sats=4))
+    try:
+        h.run(5.0)
+        ack = _arm(h)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert h.texts()[-1] == "Arming denied: waiting for estimator to initialize"
+        assert not h.autopilot.armed
+    finally:
+        h.close()
+
+
+@pytest.mark.slow
+def test_square_flown_on_the_estimate() -> None:
+    """The offline square flown by st on the EKF (readings of the plant's state)."""
+    from autopilot.frames import wrap_pi
+    from sitl.build import scenario_vehicle
+    from sitl.offline import FoldSchedule
+    from sitl.scenarios import SQUARE
+
+    v = scenario_vehicle(SQUARE, "st", estimator="ekf")
+    v.loop.sensors = PlantSensors(v.plant, v.autopilot.sensors)
+    v.loop.sensors.sample(0)
+    v.loop.attachments.append(FoldSchedule(SQUARE, v.autopilot))
+    errors = []
+    while v.loop.t_us < round(SQUARE.duration_s * 1e6) and not v.plant.crashed:
+        v.loop.tick()
+        s, o = v.plant.state, v.autopilot.state
+        if v.loop.t_us > 1_000_000:
+            errors.append(np.r_[o[0:6] - s[0:6], [wrap_pi(o[6 + j] - s[6 + j]) for j in range(3)]])
+    assert not v.plant.crashed, v.plant.crash_reason
+    rms = np.sqrt((np.array(errors) ** 2).mean(axis=0))
+    print("square on the EKF: RMS position", np.round(rms[0:3], 3), "velocity",
+          np.round(rms[3:6], 3), "attitude deg", np.round(np.degrees(rms[6:9]), 3))
+    assert np.all(rms[0:3] < 0.3) and np.all(rms[3:6] < 0.15) and np.all(np.degrees(rms[6:9]) < 2)
+
+
+def test_estimator_status_and_attitude_come_from_the_estimate() -> None:
+    h = Harness(estimator="ekf", sensors=PlantSensors)
+    try:
+        h.run(5.0)
+        h.new()
+        status = h.wait_for("ESTIMATOR_STATUS", timeout=3.0)
+        assert status is not None
+        want = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ
+                | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_POS_VERT_ABS)
+        assert status.flags & want == want
+        assert not status.flags & mavlink.ESTIMATOR_CONST_POS_MODE
+        assert 0.0 < status.pos_horiz_accuracy < 1.0 and 0.0 < status.pos_vert_accuracy < 1.0
+        assert max(status.vel_ratio, status.pos_horiz_ratio, status.pos_vert_ratio,
+                   status.mag_ratio) < 1.0
+        att = h.wait_for("ATTITUDE", timeout=1.0)
+        est, truth = h.autopilot.state, h.plant.state
+        # NED/FRD roll is the FLU roll; the message holds the estimate of its tick, not the truth
+        assert abs(att.roll - est[6]) < 1e-3
+        assert abs(est[6] - truth[6]) > 1e-5
+    finally:
+        h.close()
