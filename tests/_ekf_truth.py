@@ -1,6 +1,8 @@
 """Sensor readings synthesised from a known truth, for the estimator's tests only (the
 product's sensor models live in ``sitl``): white noise and a constant bias on the IMU, white
-noise on GNSS and barometer, the GNSS delayed by GPS_DELAY_US. Two truths: an analytic
+noise on GNSS and barometer, the GNSS delivered GPS_DELAY_US late and stamped with the time
+measured (as ``sitl.sensors``) or, ``arrival_stamps``, when it arrives (as PX4's drivers
+stamp it). Two truths: an analytic
 trajectory (``TrajectorySensors``) and the plant of a loop (``PlantSensors``, which also keeps
 the paper world's readings: the exact state, battery, magnetometer)."""
 
@@ -48,8 +50,10 @@ def euler_rates_to_body(e: np.ndarray, de: np.ndarray) -> np.ndarray:
 class _Writer:
     """Writes the IMU, barometer, GNSS (and, without a plant, magnetometer) readings."""
 
-    def __init__(self, inputs: SensorInput, seed: int, sats: int = 10) -> None:
+    def __init__(self, inputs: SensorInput, seed: int, sats: int = 10,
+                 arrival_stamps: bool = False) -> None:
         self.inputs = inputs
+        self.arrival_stamps = arrival_stamps
         self.rng = np.random.default_rng(seed)
         self.plane = TangentPlane(*DEFAULT_HOME)
         self.field_enu = NED_TO_ENU @ np.array(EARTH_FIELD_NED)
@@ -75,15 +79,17 @@ class _Writer:
             pm = pm + rng.normal(0, GPS_POS_SD, 3)
             vm = vm + rng.normal(0, GPS_VEL_SD, 3)
             lat, lon, alt = self.plane.to_global(*pm)
-            s.gps.write(t_us, np.array([lat, lon, alt, vm[1], vm[0], -vm[2],
+            stamp = t_us if self.arrival_stamps else t_us - GPS_DELAY_US
+            s.gps.write(stamp, np.array([lat, lon, alt, vm[1], vm[0], -vm[2],
                                         GPS_POS_SD, GPS_POS_SD * 1.5, 3, self.sats]))
 
 
 class TrajectorySensors(_Writer):
     """Readings of the analytic ``trajectory``."""
 
-    def __init__(self, inputs: SensorInput, moving: bool, seed: int = 0) -> None:
-        super().__init__(inputs, seed)
+    def __init__(self, inputs: SensorInput, moving: bool, seed: int = 0,
+                 arrival_stamps: bool = False) -> None:
+        super().__init__(inputs, seed, arrival_stamps=arrival_stamps)
         self.moving = moving
 
     def truth(self, t_us: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -32,11 +32,11 @@ def attitude_error(est_euler: np.ndarray, true_euler: np.ndarray) -> np.ndarray:
 
 
 def fly(moving: bool, seconds: float, params: dict[str, float] | None = None,
-        seed: int = 0) -> dict[str, np.ndarray]:
+        seed: int = 0, arrival_stamps: bool = False) -> dict[str, np.ndarray]:
     """Run the EKF on synthesised readings; RMS errors, mean NEES per dimension of position,
     velocity and attitude, the accepted share of GNSS position fusions, the final biases."""
     inputs = SensorInput()
-    world = TrajectorySensors(inputs, moving, seed)
+    world = TrajectorySensors(inputs, moving, seed, arrival_stamps)
     table = ParamTable(EKF_SPECS)
     table.update(params or {})
     ekf = Ekf(table, 9.81)
@@ -99,13 +99,16 @@ def test_moving_errors_biases_and_consistency() -> None:
 
 
 def test_gnss_delay_compensation_matters() -> None:
-    """The GNSS readings are 110 ms old: fused as if they were new they are 1.2 m/s x 0.11 s =
-    0.13 m behind on the circle; with EKF2_GPS_DELAY they are fused at their time."""
-    right = fly(True, 30.0)["rms"]
-    wrong = fly(True, 30.0, {"EKF2_GPS_DELAY": 0.0})["rms"]
+    """GNSS readings 110 ms old, stamped at arrival: fused as if they were new they are
+    1.2 m/s x 0.11 s = 0.13 m behind on the circle; with EKF2_GPS_DELAY they are fused
+    against the state of their time, as well as readings stamped with the time measured."""
+    stamped = fly(True, 30.0)["rms"]
+    right = fly(True, 30.0, {"EKF2_GPS_DELAY": 110.0}, arrival_stamps=True)["rms"]
+    wrong = fly(True, 30.0, arrival_stamps=True)["rms"]
     print("horizontal position RMS with the delay", np.round(right[0:2], 3), "without",
           np.round(wrong[0:2], 3))
     assert np.linalg.norm(wrong[0:2]) > 1.5 * np.linalg.norm(right[0:2])
+    assert np.allclose(right, stamped, rtol=0.05, atol=0.0)
 
 
 def test_exact_state_passthrough_is_the_default() -> None:

@@ -31,8 +31,10 @@ EKF_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("EKF2_GPS_V_NOISE", 0.3, 0.01, 5.0, "m/s", "GNSS velocity noise (at least)"),
     ParamSpec("EKF2_GPS_P_GATE", 5.0, 1.0, 10.0, "SD", "GNSS position innovation gate"),
     ParamSpec("EKF2_GPS_V_GATE", 5.0, 1.0, 10.0, "SD", "GNSS velocity innovation gate"),
-    ParamSpec("EKF2_GPS_DELAY", 110.0, 0.0, 250.0, "ms",
-              "GNSS measurement delay relative to the IMU (at most the 256 ms state history)"),
+    ParamSpec("EKF2_GPS_DELAY", 0.0, 0.0, 250.0, "ms",
+              "GNSS delay beyond the reading's time stamp (the readings here carry the time "
+              "measured: 0; PX4's 110 ms is for stamps at arrival; at most the 256 ms "
+              "state history)"),
     ParamSpec("EKF2_REQ_EPH", 3.0, 2.0, 100.0, "m", "largest GNSS EPH to start or arm on"),
     ParamSpec("EKF2_REQ_NSATS", 6.0, 4.0, 12.0, "", "fewest satellites to start or arm on",
               integer=True),
@@ -40,7 +42,8 @@ EKF_SPECS: tuple[ParamSpec, ...] = (
               integer=True),
     ParamSpec("EKF2_BARO_NOISE", 3.5, 0.01, 15.0, "m", "barometer height noise"),
     ParamSpec("EKF2_BARO_GATE", 5.0, 1.0, 10.0, "SD", "barometer innovation gate"),
-    ParamSpec("EKF2_BARO_DELAY", 0.0, 0.0, 250.0, "ms", "barometer measurement delay"),
+    ParamSpec("EKF2_BARO_DELAY", 0.0, 0.0, 250.0, "ms",
+              "barometer delay beyond the reading's time stamp"),
     ParamSpec("EKF2_MAG_TYPE", 0.0, 0.0, 5.0, "",
               "magnetometer fusion: 5 none, any other value heading (PX4's 0 automatic and "
               "1 heading; 3D field fusion is not implemented)", integer=True),
@@ -54,7 +57,8 @@ EKF_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("EKF2_EVP_NOISE", 0.1, 0.001, 1.0, "m", "vision position noise (at least)"),
     ParamSpec("EKF2_EVA_NOISE", 0.1, 0.001, 1.0, "rad", "vision yaw noise (at least)"),
     ParamSpec("EKF2_EVP_GATE", 5.0, 1.0, 10.0, "SD", "vision position innovation gate"),
-    ParamSpec("EKF2_EV_DELAY", 0.0, 0.0, 250.0, "ms", "vision measurement delay"),
+    ParamSpec("EKF2_EV_DELAY", 0.0, 0.0, 250.0, "ms",
+              "vision delay beyond the reading's time stamp"),
     ParamSpec("COM_ARM_EKF_POS", 0.5, 0.1, 1.0, "",
               "largest position innovation test ratio to arm on"),
     ParamSpec("COM_ARM_EKF_VEL", 0.5, 0.1, 1.0, "",
