@@ -29,6 +29,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
                 "record MAVLink (tlog) and the Zenoh streams of a vehicle"),
     "fly": ("gcs_scripts.flights.fly",
             "fly the paper's square or circle over MAVLink and report it"),
+    "campaign": ("gcs_scripts.campaign.cli",
+                 "Monte Carlo campaign of offline flights on Dask, one Parquet row each"),
     "bench": ("gcs_scripts.bench.bench",
               "step cost, real-time factor, pacing lag and bus figures"),
     "router": ("gcs_scripts.fleet.router",

@@ -100,6 +100,7 @@ def _baseline(name: str, tmp: Path) -> list[str]:
                  "--zenoh-connect", zenoh,
                  "--schema-timeout", "0.3", "--duration", "0.5", "--quiet"],
         "export": [str(tmp / "no-such-run"), "--out", str(tmp / "export-out")],
+        "campaign": [str(tmp / "no-such-spec.toml"), "--out", str(tmp / "campaign-out")],
     }.get(name, [])
 
 

@@ -34,7 +34,7 @@ from gcs_scripts.report.report import write_report
 from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
 from sitl.config import SimConfig, load_config
 from sitl.offline import OfflineResult, compile_kernels, run_offline
-from sitl.scenarios import SCENARIOS, scenario
+from sitl.scenarios import SCENARIOS, Scenario, scenario
 from sitl.worlds import PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
@@ -85,12 +85,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def fly_to_directory(
-    scenario_name: str, controller: str, out: Path, config: SimConfig,
+    scenario_name: str | Scenario, controller: str, out: Path, config: SimConfig,
     params: dict[str, float], figures: bool, progress: bool = False, ulog: bool = True,
 ) -> tuple[OfflineResult, dict]:
-    """One offline run written into the new run directory ``out``, then reported (and
-    written as ``flight.ulg`` unless ``ulog`` is False)."""
-    scen = scenario(scenario_name)
+    """One offline run of a scenario (by name, or itself: a campaign's may be cut short)
+    written into the new run directory ``out``, then reported (and written as ``flight.ulg``
+    unless ``ulog`` is False)."""
+    scen = scenario(scenario_name) if isinstance(scenario_name, str) else scenario_name
     manifest = {
         "kind": "sim", "scenario": scen.name, "controller": controller,
         "description": scen.description, "seed": config.seed, "speed": 0, "sysid": 1,

@@ -22,6 +22,13 @@ from gcs_scripts.runs.rundir import Run, RunDirError, write_json_atomic
 METRICS_NAME = "metrics.json"
 POSITION_AXES = ("x", "y", "z")
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
+#: The keys of ``compute_metrics``, in its order (a campaign's table has a column for each).
+METRIC_KEYS: tuple[str, ...] = (
+    "mse_position", "mse_attitude", "msi",
+    *(f"mse_{a}" for a in (*POSITION_AXES, *ATTITUDE_AXES)), *(f"msi_u{i}" for i in range(1, 5)),
+    "n_samples", "t_start_s", "t_end_s", "duration_s", "max_position_error",
+    "rms_position_error",
+)
 
 
 def wrap_pi(angle: np.ndarray) -> np.ndarray:

@@ -5,6 +5,7 @@
     morphquad report RUN_DIR --compare OTHER overlay other runs, print the table beside the paper's
     morphquad report RUN_DIR --ulog          also (re)write flight.ulg (the run as a PX4 log)
     morphquad report RUN_DIR --rerun         also RUN_DIR/flight.rrd, to open with ``rerun``
+    morphquad report CAMPAIGN_DIR            a campaign's summary and figures (morphquad campaign)
 
 The same code reads an offline run and a captured SITL flight (docs/run-directory.md).
 """
@@ -18,6 +19,7 @@ import os
 import sys
 import warnings
 from collections.abc import Iterable
+from pathlib import Path
 
 from gcs_scripts.report import tables
 from gcs_scripts.report.metrics import METRICS_NAME, write_metrics
@@ -83,7 +85,8 @@ def summary(run: Run, metrics: dict, figure_count: int) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``morphquad report`` arguments."""
-    parser.add_argument("dir", metavar="DIR", help="run directory (offline run or capture)")
+    parser.add_argument("dir", metavar="DIR",
+                        help="run directory (offline run or capture), or a campaign directory")
     parser.add_argument("--no-figures", action="store_true", help="write metrics.json only")
     parser.add_argument("--json", action="store_true",
                         help="print the metrics as JSON instead of the summary")
@@ -116,7 +119,28 @@ def _write_rrd(run: Run) -> os.PathLike:
     return rerun_rundir.write_run_rrd(run)
 
 
+def _report_campaign(args: argparse.Namespace) -> int:
+    """A campaign directory (``morphquad campaign``): its summary and figures, from its table."""
+    from gcs_scripts.campaign.report import write_summary
+
+    if args.compare or args.ulog or args.rerun:
+        print("morphquad report: --compare, --ulog and --rerun are for run directories; "
+              f"{args.dir} is a campaign (morphquad campaign replay DIR ROW re-flies one row)",
+              file=sys.stderr)
+        return 1
+    text = write_summary(args.dir, figures=not args.no_figures)
+    if args.json:
+        print((Path(args.dir) / "summary.json").read_text(encoding="utf-8"), end="")
+    else:
+        print(text)
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
+    from gcs_scripts.campaign.store import is_campaign_dir
+
+    if is_campaign_dir(args.dir):
+        return _report_campaign(args)
     if args.rerun and importlib.util.find_spec("rerun") is None:
         print("morphquad report: --rerun needs the Rerun SDK: pip install 'morphquad[view]'",
               file=sys.stderr)

@@ -253,6 +253,17 @@ def open_run(path: str | os.PathLike, require: Iterable[str] = REPORT_TOPICS) ->
     return run
 
 
+def run_in_memory(manifest: dict, records: dict[str, bytes], schema: dict | None = None) -> Run:
+    """A Run whose streams are raw bytes of whole records held in memory (a campaign's flight,
+    never written), read by the same code as a directory; ``schema`` defaults to this
+    morphquad's."""
+    schema = wire.schema() if schema is None else schema
+    run = Run(Path("<memory>"), manifest, schema, check_schema(schema, "<memory>"))
+    for topic, data in records.items():
+        run._streams[topic] = np.frombuffer(data, dtype=run.dtypes[topic])
+    return run
+
+
 # --- writer ------------------------------------------------------------------------------------
 
 

@@ -1,0 +1,1 @@
+"""Monte Carlo campaigns: many offline flights under drawn parameters, on Dask (ground side)."""
