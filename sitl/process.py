@@ -111,7 +111,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"{describe()} (default: the CTL_TYPE parameter)")
     parser.add_argument("--world", choices=WORLDS, default=None,
                         help="the simulated world (sitl/worlds.py): paper (the paper's) or "
-                             "realistic (rotor lag, the fidelity terms, a model mismatch, ...); "
+                             "realistic (rotor chain, wind, sensors, the fidelity terms, a model "
+                             "mismatch); "
                              "default: the --params file's world, else paper")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="TOML file overriding the simulated world, laid over the --world "

@@ -19,9 +19,15 @@ PAPER, REALISTIC = "paper", "realistic"
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     PAPER: {},
     REALISTIC: {
-        # rotors spin up with a lag: model-spec §6's 30 ms, between Gazebo's 12.5/25 ms and
-        # PX4 SIH's 50 ms (realism-and-link §4); the paper's rotors are algebraic
-        "actuators": {"motor_tau": 0.03},
+        # the rotors' actuator chain (realism-and-link §4): Gazebo's motor lag, 12.5 ms up and
+        # 25 ms down; PX4's 400 Hz ESC update; DShot's 2000 throttle steps; and the top speed
+        # falling with the battery's voltage as it drains
+        "actuators": {"motor_tau": 0.0125, "motor_tau_down": 0.025, "esc_rate": 400.0,
+                      "esc_steps": 2000, "voltage_limit": True},
+        # a 3 m/s breeze with MIL-F-8785C's light turbulence (sigma_w 0.77 m/s at low
+        # altitude); gusts are left to the user. The paper's drag coefficients make wind a weak
+        # force (1.7 mN at 3 m/s), so the paper's d1/d2 stay, as the forces nobody modelled
+        "wind": {"speed": 3.0, "turbulence": 0.77},
         # the terms the paper neglects that a morphing frame has (model-spec §3.6, §5.1): J
         # changes as the arms move, the arms' own momentum reacts on the body (only together
         # with J', which conserves the angular momentum), and so does the rotors' spin-up
@@ -29,6 +35,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # no model is exact: a payload 5 % of the mass the autopilot does not know of, and an
         # inertia 10 % above the point-mass model's (wires, frame, propellers)
         "mismatch": {"mass": 0.05, "inertia": 0.1},
+        # an outdoor vehicle's sensors at their datasheet/Gazebo values (sitl/default.toml);
+        # motion capture (vision) is the indoor alternative to GPS, on request
+        "sensors": {name: {"enabled": True} for name in ("imu", "baro", "mag", "gps", "arms")},
     },
 }
 WORLDS = tuple(PRESETS)

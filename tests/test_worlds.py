@@ -34,6 +34,12 @@ def test_the_realistic_world_turns_its_parts_on() -> None:
     assert cfg.fidelity.inertia_rate and cfg.fidelity.arm_momentum and cfg.fidelity.rotor_reaction
     assert not cfg.mismatch.exact and cfg.believed_airframe == SimConfig().airframe
     assert cfg.airframe.mass > cfg.believed_airframe.mass
+    assert cfg.actuators.motor_tau_down > cfg.actuators.motor_tau > 0
+    assert cfg.actuators.esc_rate > 0 and cfg.actuators.esc_steps > 0
+    assert cfg.actuators.voltage_limit
+    assert cfg.wind.speed > 0 and cfg.wind.turbulence > 0
+    assert all(getattr(cfg.sensors, n).enabled for n in ("imu", "baro", "mag", "gps", "arms"))
+    assert not cfg.sensors.vision.enabled
     assert cfg != SimConfig()
 
 
@@ -44,9 +50,10 @@ def test_the_files_world_key_selects_and_the_command_line_wins(tmp_path: Path) -
 
 
 def test_a_params_file_overrides_the_preset_key_by_key(tmp_path: Path) -> None:
-    path = _file(tmp_path, "[actuators]\nmotor_tau = 0.0\n[fidelity]\nrotor_reaction = false\n")
+    path = _file(tmp_path, "[actuators]\nmotor_tau = 0.02\n[fidelity]\nrotor_reaction = false\n")
     cfg = load_config(path, REALISTIC)
-    assert cfg.actuators.motor_tau == 0.0 and not cfg.fidelity.rotor_reaction
+    assert cfg.actuators.motor_tau == 0.02 and not cfg.fidelity.rotor_reaction
+    assert cfg.actuators.motor_tau_down == PRESETS[REALISTIC]["actuators"]["motor_tau_down"]
     assert cfg.fidelity.inertia_rate and not cfg.mismatch.exact  # the rest of the preset stays
     assert cfg.world == REALISTIC
 
@@ -80,8 +87,9 @@ def test_sim_refuses_both_worlds_for_one_run(capsys, tmp_path: Path) -> None:  #
 
 
 def test_a_crashed_realistic_flight_is_a_row_with_its_time_and_cause(tmp_path: Path) -> None:
-    """st on the square in the realistic world crashes (the rotor lag): its row says when and
-    why, with no metrics of the partial flight, and the other rows keep theirs."""
+    """st on the square in the realistic world crashes (it does not stand the rotor lag): its
+    row says when and why, with no metrics of the partial flight, and the other rows keep
+    theirs."""
     result, metrics = sim.fly_to_directory("square", "st", tmp_path / "st",
                                            load_config(None, REALISTIC), {}, figures=False,
                                            ulog=False)
@@ -98,7 +106,7 @@ def test_a_crashed_realistic_flight_is_a_row_with_its_time_and_cause(tmp_path: P
     text = tables.format_text(sources, paper=False, world=REALISTIC)
     assert "square, realistic world" in text and "paper" not in text
     st_line = next(line for line in text.splitlines() if line.split()[:2] == ["offline", "st"])
-    assert f"CRASHED at {result.sim_s:.1f} s: hit the ground" in st_line
+    assert f"CRASHED at {result.sim_s:.1f} s: {result.crash_reason}" in st_line
     assert "flown to the end" in next(line for line in text.splitlines() if "backstepping" in line)
     assert "CRASHED at" in tables.format_markdown(sources, paper=False, world=REALISTIC)
 
@@ -145,3 +153,11 @@ def test_compare_both_worlds_prints_the_realistic_tables_after_the_papers(
     assert json.loads((out / "comparison.json").read_text())["world"] is None
     assert json.loads((out / "comparison-realistic.json").read_text())["world"] == REALISTIC
     assert (out / "comparison.txt").read_text().strip() == text.strip()
+
+
+def test_a_nested_section_of_the_file_overrides_the_preset_key_by_key(tmp_path: Path) -> None:
+    cfg = load_config(_file(tmp_path, "[sensors.gps]\nrate = 10.0\n"), REALISTIC)
+    assert cfg.sensors.gps.enabled and cfg.sensors.gps.rate == 10.0  # the preset's switch stays
+    assert cfg.sensors.imu.enabled and not cfg.sensors.vision.enabled
+    off = load_config(_file(tmp_path, "[sensors.imu]\nenabled = false\n"), REALISTIC)
+    assert not off.sensors.imu.enabled and off.sensors.baro.enabled

@@ -71,10 +71,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="NAME=VALUE", help="on-board parameter, e.g. CTL_KAP_YAW=8000")
     parser.add_argument("--world", choices=[*WORLDS, BOTH], default=None,
                         help="the simulated world (sitl/worlds.py): paper (the paper's, Tables "
-                             "5 and 6 bit for bit), realistic (rotor lag, the fidelity terms, "
-                             "a model mismatch, ...), or both (compare only: the realistic "
-                             "tables after the paper's); default: the --params file's world, "
-                             "else paper")
+                             "5 and 6 bit for bit), realistic (rotor chain, wind, sensors, the "
+                             "fidelity terms, a model mismatch), or both (compare only: the "
+                             "realistic tables after the paper's); default: the --params "
+                             "file's world, else paper")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
