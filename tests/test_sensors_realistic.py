@@ -229,6 +229,13 @@ def test_vision_and_arm_angles_carry_their_noise_and_steps() -> None:
     assert a.std(axis=0) == pytest.approx(np.full(4, 0.0035), rel=0.06)
     assert np.allclose(a / 0.00115, np.round(a / 0.00115), atol=1e-9)
     assert arms.period_us == 1000
+    plant, inputs, world = _world({"vision": {"enabled": True, "latency": 0.0}})
+    plant.state[8] = math.pi - 1e-9  # facing west: noise must not push the yaw past pi
+    yaws = []
+    for t in range(0, 1_000_000, 10_000):
+        world.sample(t)
+        yaws.append(inputs.vision.values[5])
+    assert max(yaws) <= math.pi and min(yaws) < 0.0  # wrapped to (-pi, pi]
 
 
 def test_the_same_seed_reproduces_every_reading_and_another_seed_does_not() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.frames import wrap_pi
 from autopilot.io import EULER, POS, VISION_EULER, VISION_POS, Reading
 from sitl.config import VisionSensor
 from sitl.sensors.kernels import ErrorProcess
@@ -26,3 +27,4 @@ class Vision(SampledSensor):
         err = self.errors.block[self.errors.take()]
         self.out[VISION_POS] = self._state[POS] + err[0:3]
         self.out[VISION_EULER] = self._state[EULER] + err[3:6]
+        self.out[VISION_EULER.stop - 1] = wrap_pi(float(self.out[VISION_EULER.stop - 1]))  # yaw
