@@ -54,12 +54,13 @@ from autopilot.wire import (
 )
 from sitl import bus as state_bus
 from sitl.build import mavlink_vehicle
-from sitl.config import load_config
+from sitl.config import Wind, load_config
 from sitl.exposure import exposure_refusal
 from sitl.loop import SimLoop
 from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
 from sitl.plant import Plant
 from sitl.udp import MavlinkEndpoint, UdpPort, parse_address
+from sitl.wind import wind_param_specs
 from sitl.worlds import WORLDS
 
 #: Link-loss timeouts at --speed max are scaled by this many times the measured speed, so
@@ -118,7 +119,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="TOML file overriding the simulated world, laid over the --world "
                              "preset (sitl/default.toml)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="on-board parameter at boot, repeatable, e.g. MIS_TAKEOFF_ALT=5")
+                        help="parameter at boot, repeatable, e.g. MIS_TAKEOFF_ALT=5 or "
+                             "SIM_WIND_SPD=4 (the wind's, over the --params file's [wind])")
     parser.add_argument("--home", default=None, metavar="LAT,LON,ALT",
                         help="origin of the local frame and first home, degrees and m AMSL "
                              f"(default {','.join(str(v) for v in DEFAULT_HOME)})")
@@ -212,7 +214,8 @@ class _Options:
     @staticmethod
     def _assignment(text: str) -> tuple[str, float]:
         try:
-            return parse_assignment(text, (*onboard_specs(), *NAV_PARAM_SPECS, *identity_specs(1)))
+            return parse_assignment(text, (*onboard_specs(), *NAV_PARAM_SPECS, *identity_specs(1),
+                                           *wind_param_specs(Wind())))
         except ValueError as exc:
             raise ValueError(f"--set: {exc}") from None
 
@@ -297,7 +300,7 @@ def run(args: argparse.Namespace) -> int:
     plant, autopilot, commander, vehicle = sim.plant, sim.autopilot, sim.commander, sim.mavlink
     assert commander is not None and vehicle is not None
     for name, value in opts.settings:
-        table = next(t for t in (params, nav, vehicle.identity_params) if name in t)
+        table = next(t for t in vehicle.params.tables if name in t)
         reason = table.set(name, value)
         if reason is not None:
             print(f"morphquad sitl: --set {reason}", file=sys.stderr)

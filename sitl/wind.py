@@ -189,14 +189,19 @@ WIND_PARAMS = (
 )
 
 
+def wind_param_specs(wind: Wind) -> list[ParamSpec]:
+    """The SIM_WIND_* parameters, their defaults ``wind``'s settings, their ranges the
+    wind's physical ranges."""
+    return [ParamSpec(name, getattr(wind, field), WIND_RANGES[field].lo,
+                      WIND_RANGES[field].hi, WIND_RANGES[field].unit, doc)
+            for name, field, doc in WIND_PARAMS]
+
+
 def wind_params(model: WindModel) -> ParamTable:
     """The SIM_WIND_* parameters of ``model``, starting at its settings (the --params file's
     [wind]); an accepted change reconfigures it from the next tick, a refused one leaves it."""
     fields = {name: field for name, field, _ in WIND_PARAMS}
-    specs = [ParamSpec(name, getattr(model.wind, field), WIND_RANGES[field].lo,
-                       WIND_RANGES[field].hi, WIND_RANGES[field].unit, doc)
-             for name, field, doc in WIND_PARAMS]
-    table = ParamTable(specs)
+    table = ParamTable(wind_param_specs(model.wind))
 
     def changed(name: str, value: float) -> None:
         model.configure(replace(model.wind, **{fields[name]: value}))

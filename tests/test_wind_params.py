@@ -82,3 +82,40 @@ def test_the_sitl_vehicle_serves_the_wind_parameters() -> None:
     assert sim.plant.wind.wind.speed == 6.0
     assert table.set("SIM_WIND_GUST_T", 0.0) is not None  # below its range: refused
     assert sim.plant.wind.wind.gust_duration == 2.0
+
+
+def test_sitl_set_takes_a_wind_parameter_and_refuses_one_out_of_range() -> None:
+    import argparse
+
+    from sitl import process
+
+    parser = argparse.ArgumentParser()
+    process.add_arguments(parser)
+    opts = process._Options(parser.parse_args(["--set", "SIM_WIND_SPD=4", "--set",
+                                               "SIM_WIND_DIR=270"]))
+    assert not opts.error and opts.settings == [("SIM_WIND_SPD", 4.0), ("SIM_WIND_DIR", 270.0)]
+    bad = process._Options(parser.parse_args(["--set", "SIM_WIND_SPD=99"]))
+    assert "SIM_WIND_SPD" in bad.error and "50" in bad.error
+
+
+@pytest.mark.slow
+def test_a_spawned_sitl_serves_the_wind_set_at_boot() -> None:
+    """``morphquad sitl --set SIM_WIND_SPD=3``: a pymavlink client reads 3 back."""
+    from _sitl_process import sitl
+    from pymavlink import mavutil
+
+    with sitl("--set", "SIM_WIND_SPD=3") as vehicle:
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{vehicle.gcs}",
+                                          source_system=255)
+        try:
+            assert conn.wait_heartbeat(timeout=60) is not None
+            value = None
+            for _ in range(20):  # bounded: 20 requests of 1 s
+                conn.mav.param_request_read_send(vehicle.sysid, 1, b"SIM_WIND_SPD", -1)
+                msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+                if msg is not None and msg.param_id == "SIM_WIND_SPD":
+                    value = msg.param_value
+                    break
+            assert value == pytest.approx(3.0)
+        finally:
+            conn.close()
