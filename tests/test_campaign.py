@@ -174,6 +174,18 @@ def test_a_crashing_and_a_raising_flight_are_rows() -> None:
     assert set(METRIC_KEYS) <= set(c)
 
 
+@pytest.mark.slow
+def test_the_example_spec_is_valid_and_flies() -> None:
+    source = load_spec(ROOT / "docs" / "campaign-example.toml")
+    spec = parse_spec(source)
+    assert spec.flights == 200 and [c.label for c in spec.cases] == ["st", "backstepping"]
+    assert spec.scenarios == ("square", "circle") and spec.success == {"max_position_error": 1.0}
+    short = parse_spec({**source, "duration_s": 1.0, "samples": 1})
+    row = fly(short, 1)
+    assert row["controller"] == "backstepping" and row["error"] == "" and row["n_samples"] == 1000
+    assert -0.2 <= row["mismatch.mass"] <= 0.2 and 0.5 <= row["d1.amplitude"] <= 4.0
+
+
 # --- campaigns on Dask (slow) -------------------------------------------------------------------
 
 
