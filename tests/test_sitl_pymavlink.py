@@ -311,9 +311,12 @@ def test_ground_station_loss_at_speed_max_is_the_timeout_times_twice_the_measure
     failsafe comes 2 x 2 s x that speed of simulated time after the ground station's last
     heartbeat. An unpaced run's speed follows the machine's load, so the gap is judged against
     the speeds the vehicle ran at during it: its own clock (time_boot_ms) over quarter seconds
-    of the receiver's, the slowest and the fastest, with 20 % for the receiver's own jitter.
-    Measured at load 8 to 9 on 2 cores: speeds 5.7x to 43x within one gap, the gap inside the
-    band each time. Unscaled the gap would be 2 s; scaled by the start-up guess of 200, 800 s."""
+    of the receiver's, the slowest and the fastest. It fires at a dip of the speed, so near the
+    band's low end: in 13 runs at load 7 to 11 on 2 cores (speeds 5.7x to 44x within one gap)
+    from 1.04 times the low end to 0.85 times the high end. Held to 0.6 x low .. 1.5 x high (the
+    receiver's own jitter, a receiver that falls behind reads the speeds low). Unscaled the gap
+    would be 2 s; scaled by the speed alone (margin 1), about half the low end; by the start-up
+    guess of 200, 800 s."""
     from sitl.process import MAX_SPEED_MARGIN
 
     loss_s = 2.0
@@ -347,4 +350,4 @@ def test_ground_station_loss_at_speed_max_is_the_timeout_times_twice_the_measure
     low, high = (loss_s * MAX_SPEED_MARGIN * v for v in (min(speeds), max(speeds)))
     print(f"--speed max: gap {gap_s:.1f} s simulated; speeds {min(speeds):.1f}x to "
           f"{max(speeds):.1f}x: band {low:.1f} to {high:.1f} s")
-    assert 0.8 * low <= gap_s <= 1.25 * high, (gap_s, low, high)
+    assert 0.6 * low <= gap_s <= 1.5 * high, (gap_s, low, high)
