@@ -17,6 +17,8 @@ from typing import NoReturn
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("gcs_scripts.flights.sim",
             "fly a paper scenario offline, unpaced, into a run directory"),
+    "estimator": ("gcs_scripts.flights.estimator",
+                  "the on-board EKF against the truth on the realistic sensors, offline"),
     "sitl": ("sitl.process",
              "run the vehicle: 1 kHz plant + autopilot, MAVLink over UDP, Zenoh"),
     "report": ("gcs_scripts.report.report",

@@ -14,21 +14,12 @@ from _mav_harness import Harness, mavlink
 
 from autopilot.estimation import EKF_SPECS, Ekf
 from autopilot.estimation import kernel as k
-from autopilot.frames import rot_zyx
 from autopilot.io import SensorInput
 from autopilot.params import ParamTable
 from autopilot.vehicle import Autopilot
+from gcs_scripts.flights.estimator import attitude_error
 
 SETTLE_US = 10_000_000  #: errors are taken after this [us]
-
-
-def attitude_error(est_euler: np.ndarray, true_euler: np.ndarray) -> np.ndarray:
-    """Body-frame rotation vector from the estimated attitude to the true one [rad]."""
-    d = rot_zyx(*est_euler).T @ rot_zyx(*true_euler)
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(d) - 1.0) / 2.0)))
-    axis = np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
-    n = np.linalg.norm(axis)
-    return axis * (angle / n) if n > 1e-12 else 0.5 * axis
 
 
 def fly(moving: bool, seconds: float, params: dict[str, float] | None = None,
