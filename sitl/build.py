@@ -70,16 +70,18 @@ def world_params(plant: Plant) -> list[ParamTable]:
 def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None = None,
                     params: ParamTable | None = None, nav: ParamTable | None = None,
                     home: tuple[float, float, float] = DEFAULT_HOME,
-                    sysid: int = 1, estimator: str = "exact") -> SimVehicle:
+                    sysid: int = 1, estimator: str | None = None) -> SimVehicle:
     """A vehicle flown over MAVLink (``morphquad sitl``): on the ground, disarmed, its
     commander as the autopilot's guidance, home (the origin of its local frame) at ``home``.
     ``params`` (on-board) and ``nav`` (flight-mode) parameter tables default to fresh ones;
-    ``estimator`` (autopilot.vehicle.ESTIMATORS) fills the state the controllers fly on."""
+    ``estimator`` (autopilot.vehicle.ESTIMATORS; default: the config's) fills the state the
+    controllers fly on."""
     config = config or SimConfig()
     plant = Plant(config)
     autopilot = Autopilot(params=params if params is not None else ParamTable(onboard_specs()),
                           controller=controller, airframe=config.believed_airframe,
-                          sigma0=plant.state[16:20].copy(), estimator=estimator)
+                          sigma0=plant.state[16:20].copy(),
+                          estimator=estimator or config.estimator)
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
     autopilot.guidance = commander  # the flight modes produce the reference
@@ -96,16 +98,18 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
 def scenario_vehicle(scenario: Scenario, controller: str | None = None,
                      config: SimConfig | None = None,
                      params: dict[str, float] | None = None,
-                     estimator: str = "exact") -> SimVehicle:
+                     estimator: str | None = None) -> SimVehicle:
     """A vehicle that flies ``scenario`` by itself (the offline run): the plant at the
     scenario's start, its trajectory as the guidance (mode Mission), armed. ``params``
-    override on-board parameters by name (ValueError naming a refused one)."""
+    override on-board parameters by name (ValueError naming a refused one); ``estimator`` as
+    for ``mavlink_vehicle``."""
     config = replace(config or SimConfig(), initial=scenario.initial)
     plant = Plant(config)
     table = ParamTable(onboard_specs())
     table.update(params or {})
     autopilot = Autopilot(params=table, controller=controller, airframe=config.believed_airframe,
-                          sigma0=plant.state[16:20].copy(), estimator=estimator)
+                          sigma0=plant.state[16:20].copy(),
+                          estimator=estimator or config.estimator)
     autopilot.guidance = ScenarioGuidance(scenario)
     autopilot.mode = (PX4_MAIN_AUTO, PX4_AUTO_MISSION)
     autopilot.arm()

@@ -19,6 +19,7 @@ import numpy as np
 
 from autopilot.airframe import Airframe
 from autopilot.ranges import Range, check_fields, check_number
+from autopilot.vehicle import ESTIMATORS
 from autopilot.wire import CONFIG_BY_NAME
 from sitl.mismatch import Mismatch
 from sitl.worlds import PAPER, check_world, with_preset
@@ -398,6 +399,9 @@ class SimConfig:
     #: seed of the random disturbance, the sensors' noise, the turbulence and the gusts
     seed: int = 0
     world: str = PAPER  #: the preset the sections were laid over (sitl.worlds)
+    #: what the autopilot flies on (autopilot.vehicle.ESTIMATORS): the exact state, or the
+    #: on-board EKF on the sensor models
+    estimator: str = "exact"
 
     @property
     def believed_airframe(self) -> Airframe:
@@ -460,7 +464,7 @@ def config_from_dict(data: dict, base: SimConfig | None = None,
         world = named
     if world is not None:
         data = with_preset(check_world(world), data)
-    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed", "world"]
+    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed", "world", "estimator"]
     unknown = set(data) - set(valid)
     if unknown:
         raise ValueError(
@@ -473,7 +477,16 @@ def config_from_dict(data: dict, base: SimConfig | None = None,
     seed = data.get("seed", base.seed)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return SimConfig(**parts, seed=seed, world=base.world if world is None else world)
+    estimator = data.get("estimator", base.estimator)
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"estimator {estimator!r} unknown (choose from {', '.join(ESTIMATORS)})")
+    sensors = parts["sensors"]
+    if estimator == "ekf" and not (sensors.imu.enabled
+                                   and (sensors.gps.enabled or sensors.vision.enabled)):
+        raise ValueError("estimator = \"ekf\" needs [sensors.imu] and [sensors.gps] or "
+                         "[sensors.vision] enabled")
+    return SimConfig(**parts, seed=seed, world=base.world if world is None else world,
+                     estimator=estimator)
 
 
 def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, Mismatch]:

@@ -15,8 +15,9 @@ from typing import Any
 
 PAPER, REALISTIC = "paper", "realistic"
 
-#: world name -> sections, as in a --params file (sitl/default.toml documents every key)
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+#: world name -> sections (and top-level keys), as in a --params file (sitl/default.toml
+#: documents every key)
+PRESETS: dict[str, dict[str, Any]] = {
     PAPER: {},
     REALISTIC: {
         # the rotors' actuator chain (realism-and-link §4): Gazebo's motor lag, 12.5 ms up and
@@ -38,6 +39,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         # an outdoor vehicle's sensors at their datasheet/Gazebo values (sitl/default.toml);
         # motion capture (vision) is the indoor alternative to GPS, on request
         "sensors": {name: {"enabled": True} for name in ("imu", "baro", "mag", "gps", "arms")},
+        # and the autopilot flies on its EKF's estimate of them, not on the exact state
+        "estimator": "ekf",
     },
 }
 WORLDS = tuple(PRESETS)

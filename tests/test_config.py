@@ -263,6 +263,6 @@ def test_no_world_parameter_is_settable_over_mavlink() -> None:
     wire_names = {s.name.lower() for s in (*onboard_specs(), *NAV_PARAM_SPECS,
                                            *identity_specs(1))}
     world = {f.name.lower() for section in fields(SimConfig)
-             if section.name not in ("seed", "world", "believed")  # believed: Airframe or None
+             if section.name not in ("seed", "world", "estimator", "believed")  # not sections
              for f in fields(getattr(SimConfig(), section.name))}
     assert world and not world & wire_names

@@ -39,7 +39,7 @@ def test_the_realistic_world_turns_its_parts_on() -> None:
     assert cfg.actuators.voltage_limit
     assert cfg.wind.speed > 0 and cfg.wind.turbulence > 0
     assert all(getattr(cfg.sensors, n).enabled for n in ("imu", "baro", "mag", "gps", "arms"))
-    assert not cfg.sensors.vision.enabled
+    assert not cfg.sensors.vision.enabled and cfg.estimator == "ekf"
     assert cfg != SimConfig()
 
 
@@ -159,5 +159,21 @@ def test_a_nested_section_of_the_file_overrides_the_preset_key_by_key(tmp_path: 
     cfg = load_config(_file(tmp_path, "[sensors.gps]\nrate = 10.0\n"), REALISTIC)
     assert cfg.sensors.gps.enabled and cfg.sensors.gps.rate == 10.0  # the preset's switch stays
     assert cfg.sensors.imu.enabled and not cfg.sensors.vision.enabled
-    off = load_config(_file(tmp_path, "[sensors.imu]\nenabled = false\n"), REALISTIC)
-    assert not off.sensors.imu.enabled and off.sensors.baro.enabled
+    off = load_config(_file(tmp_path, "[sensors.baro]\nenabled = false\n"), REALISTIC)
+    assert not off.sensors.baro.enabled and off.sensors.imu.enabled
+
+
+def test_the_realistic_autopilot_flies_on_its_ekf_which_needs_the_sensors(tmp_path: Path) -> None:
+    from sitl.build import scenario_vehicle
+    from sitl.scenarios import SQUARE
+
+    cfg = load_config(None, REALISTIC)
+    assert cfg.estimator == "ekf" and SimConfig().estimator == "exact"
+    assert scenario_vehicle(SQUARE, config=cfg).autopilot.ekf is not None
+    assert scenario_vehicle(SQUARE, config=SimConfig()).autopilot.ekf is None
+    exact = load_config(_file(tmp_path, 'estimator = "exact"\n'), REALISTIC)
+    assert exact.estimator == "exact" and exact.sensors.imu.enabled
+    with pytest.raises(ValueError, match="needs \\[sensors.imu\\] and \\[sensors.gps\\]"):
+        load_config(_file(tmp_path, "[sensors.imu]\nenabled = false\n"), REALISTIC)
+    with pytest.raises(ValueError, match="estimator 'kalman' unknown"):
+        load_config(_file(tmp_path, 'estimator = "kalman"\n'))

@@ -20,8 +20,8 @@ from autopilot.vehicle import onboard_specs
 from gcs_scripts.campaign.sampling import Distribution, parse_distribution
 from sitl.config import SimConfig, config_from_dict, load_config
 from sitl.scenarios import SCENARIOS
+from sitl.worlds import WORLDS
 
-WORLDS = ("paper", "realistic")
 #: The keys of a spec's top level (``[parameters]``, ``[presets]``, ``[success]`` are tables).
 TOP_KEYS = ("name", "seed", "samples", "scenarios", "controllers", "world", "params",
             "duration_s", "parameters", "presets", "success", "base_world")
@@ -139,9 +139,6 @@ def _base_world(data: dict) -> SimConfig:
     try:
         return config_from_dict(base)
     except ValueError as exc:
-        if world != "paper" and "world" in str(exc):
-            raise SpecError(f"world = {world!r} is not available in this morphquad "
-                            "(only the paper world)") from None
         raise SpecError(f"base world: {exc}") from None
 
 
