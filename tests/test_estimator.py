@@ -196,3 +196,15 @@ def test_estimator_status_and_attitude_come_from_the_estimate() -> None:
         assert abs(est[6] - truth[6]) > 1e-5
     finally:
         h.close()
+
+
+def test_arm_angles_and_their_filtered_rates_come_from_the_potentiometers() -> None:
+    inputs = SensorInput()
+    ekf = Ekf(ParamTable(EKF_SPECS), 9.81)
+    rates = np.array([1.0, -0.5, 0.0, 2.0])
+    for i in range(500):  # 0.5 s of a ramp, one reading a tick
+        inputs.arms.write(i * 1000, 0.1 + rates * i * 1e-3)
+        ekf.update(i * 1000, inputs, np.arange(4.0))
+    assert np.allclose(ekf.out[16:20], 0.1 + rates * 0.499)
+    assert np.allclose(ekf.out[20:24], rates, rtol=1e-6, atol=1e-9)
+    assert np.array_equal(ekf.out[12:16], np.arange(4.0))  # the last commanded rotor speeds

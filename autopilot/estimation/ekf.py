@@ -42,8 +42,6 @@ from autopilot.io import (
     IMU_ACCEL,
     IMU_GYRO,
     OMEGA,
-    SIGMA,
-    SIGMA_RATE,
     VISION_EULER,
     VISION_POS,
     SensorInput,
@@ -164,15 +162,13 @@ class Ekf:
         self.out[OMEGA] = omega_cmd
 
     def _arms(self, sensors: SensorInput) -> None:
-        arms, out = sensors.arms, self.out
+        arms = sensors.arms
         if arms.t_us < 0:
             return
         prev, self._arms_t = self._arms_t, arms.t_us
-        if prev >= 0:
-            dt = (arms.t_us - prev) * 1e-6
-            a = lowpass_alpha(self._arm_cutoff, dt)
-            out[SIGMA_RATE] += a * ((arms.values - out[SIGMA]) / dt - out[SIGMA_RATE])
-        out[SIGMA] = arms.values
+        dt = (arms.t_us - prev) * 1e-6 if prev >= 0 else 0.0
+        alpha = lowpass_alpha(self._arm_cutoff, dt) if dt > 0.0 else 0.0
+        k.arm_output(self.out, arms.values, dt, alpha)
 
     # -- start ------------------------------------------------------------------------------
 

@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
+from autopilot.io import SIGMA, SIGMA_RATE
 from autopilot.io import STATE_LEN as OUT_LEN  # the output: the state the controllers fly on
 
 X_P, X_V, X_Q, X_BG, X_BA, X_LEN = 0, 3, 6, 10, 13, 16
@@ -311,6 +312,20 @@ def inject(x: np.ndarray, dx: np.ndarray, hist: np.ndarray, meta: np.ndarray) ->
             hist[row, H_V + i] += dx[E_V + i]
         quat_rotate_local(hist[row, H_Q:H_W], dx[E_TH], dx[E_TH + 1], dx[E_TH + 2])
     dx[:] = 0.0
+
+
+_SIGMA0, _SIGMA_RATE0 = SIGMA.start, SIGMA_RATE.start
+
+
+@njit(cache=True)
+def arm_output(out: np.ndarray, arms: np.ndarray, dt: float, alpha: float) -> None:
+    """The arm angles of the potentiometers into ``out`` and their rates, the difference since
+    the last reading (``dt`` before; none when dt <= 0) low-passed with ``alpha``."""
+    for i in range(4):
+        if dt > 0.0:
+            rate = out[_SIGMA_RATE0 + i]
+            out[_SIGMA_RATE0 + i] = rate + alpha * ((arms[i] - out[_SIGMA0 + i]) / dt - rate)
+        out[_SIGMA0 + i] = arms[i]
 
 
 @njit(cache=True)
