@@ -73,8 +73,13 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
     """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
     conditioned; returns True when the damped inverse was used."""
     b, kd = af[B_THRUST], af[K_DRAG]
-    scale = np.array([1.0 / b, 5.0 / b, 5.0 / b, 1.0 / kd])
-    Mn = M * scale.reshape(4, 1)
+    # The row-normalised matrix goes into Minv, overwritten below: no allocation per call
+    # (the arms move on most ticks of a flight).
+    Mn = Minv
+    scale = (1.0 / b, 5.0 / b, 5.0 / b, 1.0 / kd)
+    for i in range(4):
+        for j in range(4):
+            Mn[i, j] = M[i, j] * scale[i]
     # The bound (with a margin far above its rounding) settles nearly every case without
     # the SVD; np.linalg.cond decides the rest, so the branch taken is the same.
     if cond_bound(Mn) <= COND_LIMIT * (1.0 - 1e-9) or np.linalg.cond(Mn) <= COND_LIMIT:
