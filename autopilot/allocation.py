@@ -110,7 +110,7 @@ def refresh_model(
 
 
 @njit(cache=True)
-def _max_scale(base: np.ndarray, direction: np.ndarray, lo: float, hi: float) -> float:
+def _max_scale(base: tuple, direction: tuple, lo: float, hi: float) -> float:
     """Largest s in [0, 1] that keeps base + s*direction inside [lo, hi] (base inside)."""
     s = 1.0
     for i in range(4):
@@ -122,7 +122,7 @@ def _max_scale(base: np.ndarray, direction: np.ndarray, lo: float, hi: float) ->
 
 
 @njit(cache=True)
-def _inside(w2: np.ndarray, lo: float, hi: float) -> bool:
+def _inside(w2: tuple, lo: float, hi: float) -> bool:
     for i in range(4):
         if w2[i] < lo or w2[i] > hi:
             return False
@@ -130,27 +130,41 @@ def _inside(w2: np.ndarray, lo: float, hi: float) -> bool:
 
 
 @njit(cache=True)
+def _column(Minv: np.ndarray, k: int, u: float) -> tuple[float, float, float, float]:
+    """Minv[:, k] * u."""
+    return Minv[0, k] * u, Minv[1, k] * u, Minv[2, k] * u, Minv[3, k] * u
+
+
+@njit(cache=True)
+def _plus(a: tuple, b: tuple, s: float) -> tuple[float, float, float, float]:
+    """a + s * b (s = 1.0 exactly: a + b, the same floats)."""
+    return a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2], a[3] + s * b[3]
+
+
+@njit(cache=True)
 def allocate(Minv: np.ndarray, U: np.ndarray, af: np.ndarray, omega: np.ndarray) -> int:
     """Rotor speeds ``omega`` for the demand ``U`` through the (pseudo-)inverse ``Minv``;
     returns the saturation flags."""
     lo, hi = af[OMEGA_MIN] ** 2, af[OMEGA_MAX] ** 2
-    thrust = Minv[:, 0] * U[0]
-    roll_pitch = Minv[:, 1] * U[1] + Minv[:, 2] * U[2]
-    yaw = Minv[:, 3] * U[3]
+    # Tuples, not arrays: nothing allocated per tick (the same products and sums).
+    thrust = _column(Minv, 0, U[0])
+    roll = _column(Minv, 1, U[1])
+    roll_pitch = _plus(roll, _column(Minv, 2, U[2]), 1.0)
+    yaw = _column(Minv, 3, U[3])
     flags = 0
-    w2 = thrust + roll_pitch + yaw
+    base = _plus(thrust, roll_pitch, 1.0)
+    w2 = _plus(base, yaw, 1.0)
     if not _inside(w2, lo, hi):
-        base = thrust + roll_pitch
         if _inside(base, lo, hi):
             flags |= SAT_YAW
-            w2 = base + _max_scale(base, yaw, lo, hi) * yaw
+            w2 = _plus(base, yaw, _max_scale(base, yaw, lo, hi))
         else:
             flags |= SAT_YAW | SAT_ROLL_PITCH
             if _inside(thrust, lo, hi):
-                w2 = thrust + _max_scale(thrust, roll_pitch, lo, hi) * roll_pitch
+                w2 = _plus(thrust, roll_pitch, _max_scale(thrust, roll_pitch, lo, hi))
             else:
                 flags |= SAT_CLIPPED
-                w2 = thrust.copy()
+                w2 = thrust
     for i in range(4):
         omega[i] = math.sqrt(min(max(w2[i], lo), hi))
     return flags
