@@ -97,6 +97,7 @@ def test_a_world_with_per_tick_inputs_flies_per_tick_and_says_why() -> None:
         "the wind model moves the air each tick"
 
 
+@pytest.mark.slow
 def test_an_in_memory_flight_gives_the_run_directorys_metrics(offline_flights) -> None:
     """What campaigns and the bench do: a flight's records collected from its sink, read as a
     Run held in memory by the report's own code, give the metrics of the run directory."""

@@ -64,6 +64,7 @@ def report(name: str, r: dict[str, np.ndarray]) -> None:
           f"{np.round(r['nees'], 2)}; GNSS accepted {r['accepted']:.1%}")
 
 
+@pytest.mark.slow
 def test_at_rest_errors_and_consistency() -> None:
     r = fly(False, 40.0)
     report("rest", r)
@@ -77,6 +78,7 @@ def test_at_rest_errors_and_consistency() -> None:
     assert r["accepted"] > 0.99
 
 
+@pytest.mark.slow
 def test_moving_errors_biases_and_consistency() -> None:
     r = fly(True, 60.0)
     report("circle", r)
@@ -89,6 +91,7 @@ def test_moving_errors_biases_and_consistency() -> None:
     assert r["accepted"] > 0.99
 
 
+@pytest.mark.slow
 def test_gnss_delay_compensation_matters() -> None:
     """GNSS readings 110 ms old, stamped at arrival: fused as if they were new they are
     1.2 m/s x 0.11 s = 0.13 m behind on the circle; with EKF2_GPS_DELAY they are fused

@@ -46,6 +46,7 @@ def test_the_square_is_flown_on_the_estimate(aiding: str) -> None:
     assert np.all(c.rejected == 0.0)
 
 
+@pytest.mark.slow
 def test_bad_arguments_are_one_line() -> None:
     for args in (["--duration", "nan"], ["--preroll", "-1"], ["--set", "EKF2_GYR_NOISE=9"]):
         proc = subprocess.run([sys.executable, "-m", "gcs_scripts.cli", "estimator", "rest",
