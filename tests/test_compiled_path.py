@@ -41,6 +41,12 @@ def test_the_square_with_its_folds_gives_the_same_bytes_on_both_paths() -> None:
     assert result.ticks == 60_000 and not result.crashed
 
 
+def test_the_implicit_st_gives_the_same_bytes_on_both_paths() -> None:
+    """ST_DISC = 1, the implicit sign terms, rides in the controller's block to both paths."""
+    result = _assert_same_flight("square", "st", params={"ST_DISC": 1})
+    assert result.ticks == 60_000 and not result.crashed
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
 @pytest.mark.parametrize("scenario_name", ["square", "circle"])

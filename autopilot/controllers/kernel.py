@@ -11,7 +11,8 @@ so that rho2' = upsilon2 (+ disturbance). The two controllers differ only in ups
 
 - LAW_SUPER_TWISTING (the paper, eqs. 78-83):
       upsilon2 = -lambda1 |rho2|^(1/2) sign(rho2) - lambda2 I,   I' = sign(rho2)
-  (the paper's "integral of sign(rho(z)) dz" is a time integral, model-spec §12);
+  (the paper's "integral of sign(rho(z)) dz" is a time integral, model-spec §12),
+  discretised by explicit Euler (the paper's) or implicitly (``implicit_sign``);
 - LAW_CLASSICAL (baseline, model-spec §9, since ref. [4] is unavailable):
       upsilon2 = -rho1 - c rho2
   which, under a constant disturbance d, leaves the steady error rho1 = d / (1 + c kappa).
@@ -53,13 +54,14 @@ LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
 
 # Gain matrix rows (each a length-6 vector over the channels x, y, z, phi, theta, psi).
 G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
-# Settings vector.
-S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX = 0, 1, 2, 3, 4
+# Settings vector (S_ST_DISC: the super-twisting's discretisation, ST_DISC_*).
+S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX, S_ST_DISC = 0, 1, 2, 3, 4, 5
+ST_DISC_EXPLICIT, ST_DISC_IMPLICIT = 0, 1
 # Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
 F_LEN = 5
 # The controller's block: everything it keeps, one array so that one argument carries it;
 # the diagnostics (controllers.base D_* layout) and last the law.
-C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 29, 34, 40
+C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 30, 35, 41
 C_LAW = C_DIAG + D_LEN
 C_LEN = C_LAW + 1
 
@@ -79,10 +81,32 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@njit(cache=True, inline="always")
+def implicit_sign(s: float, v: float, h: float, k1: float, k2: float) -> tuple[float, float]:
+    """The super-twisting's sign solved by implicit (backward) Euler, in closed form.
+
+    One step of s' = -k1 |s|^(1/2) Sgn(s) + v, v' = -k2 Sgn(s), with Sgn set-valued and both
+    its occurrences taken at the step's end (Brogliato, Polyakov & Efimov, "The implicit
+    discretization of the super-twisting sliding-mode control algorithm", IEEE TAC 65(8),
+    2020): with z = s + h v, the state the step reaches without the sign terms, the sign
+    xi in Sgn(s_next) is the projection of z / (h^2 k2) onto [-1, 1], and r = |s_next|^(1/2)
+    solves r^2 + h k1 r = |z| - h^2 k2 (0 inside the projection's linear part, where the step
+    lands on s = 0). Returns (xi, r); the control is -k1 r xi + v - h k2 xi."""
+    z = s + h * v
+    a = h * h * k2
+    if abs(z) <= a:
+        return (z / a if a > 0.0 else 0.0), 0.0
+    c = abs(z) - a
+    b = h * k1
+    # r = (-b + sqrt(b^2 + 4c)) / 2, written without the cancellation when 4c << b^2.
+    return _sign(z), 2.0 * c / (b + math.sqrt(b * b + 4.0 * c))
+
+
 @njit(cache=True)
 def _channel(
     k: int,
     law: int,
+    disc: float,
     dt: float,
     q: float,
     dq: float,
@@ -99,7 +123,13 @@ def _channel(
     ups1 = dr - kappa * rho1
     dups1 = ddr - kappa * (dq - dr)
     rho2 = dq - ups1
-    if law == LAW_SUPER_TWISTING:
+    if law == LAW_SUPER_TWISTING and disc == ST_DISC_IMPLICIT:
+        # rho2' = upsilon2 (nominal), v = -lambda2 I: both sign terms at the step's end.
+        lam1, lam2 = gains[G_LAM1, k], gains[G_LAM2, k]
+        xi, root = implicit_sign(rho2, -lam2 * integral[k], dt, lam1, lam2)
+        integral[k] += xi * dt
+        ups2 = -lam1 * root * xi - lam2 * integral[k]
+    elif law == LAW_SUPER_TWISTING:
         s = _sign(rho2)
         ups2 = -gains[G_LAM1, k] * math.sqrt(abs(rho2)) * s - gains[G_LAM2, k] * integral[k]
         integral[k] += s * dt
@@ -138,6 +168,7 @@ def backstepping_step(
     filt = ctl[C_FILT:C_INT]
     integral = ctl[C_INT:C_DIAG]
     diag = ctl[C_DIAG:C_LAW]
+    disc = settings[S_ST_DISC]
     if grounded:
         for k in (0, 1, 3, 4, 5):
             integral[k] = 0.0
@@ -164,9 +195,9 @@ def backstepping_step(
         theta_d = 0.0 if grounded else _clip(ref[REF_PITCH], tilt)
     else:
         # Translation (eqs. 18-21, 80-83).
-        ax = _channel(0, law, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
-        ay = _channel(1, law, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
-        az = _channel(2, law, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
+        ax = _channel(0, law, disc, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
+        ay = _channel(1, law, disc, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
+        az = _channel(2, law, disc, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
         u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
         u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
         ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
@@ -204,9 +235,9 @@ def backstepping_step(
     f_theta = ((jzz - jxx) * dphi * dpsi + jr * omega_r * dphi
                - af[K_AF_Y] * dtheta * abs(dtheta)) / jyy
     f_psi = ((jxx - jyy) * dphi * dtheta - af[K_AF_Z] * dpsi * abs(dpsi)) / jzz
-    a_phi = _channel(3, law, dt, phi, dphi, phi_f, dphi_f, ddphi_f, gains, integral, diag)
-    a_th = _channel(4, law, dt, theta, dtheta, th_f, dth_f, ddth_f, gains, integral, diag)
-    a_psi = _channel(5, law, dt, psi, dpsi, psi_d, ref[10], ref[11], gains, integral, diag)
+    a_phi = _channel(3, law, disc, dt, phi, dphi, phi_f, dphi_f, ddphi_f, gains, integral, diag)
+    a_th = _channel(4, law, disc, dt, theta, dtheta, th_f, dth_f, ddth_f, gains, integral, diag)
+    a_psi = _channel(5, law, disc, dt, psi, dpsi, psi_d, ref[10], ref[11], gains, integral, diag)
     u[0] = u1
     u[1] = jxx * (-f_phi + a_phi)
     u[2] = jyy * (-f_theta + a_th)

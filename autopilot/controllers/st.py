@@ -6,20 +6,28 @@ from autopilot.controllers.kernel import (
     G_LAM1,
     G_LAM2,
     LAW_SUPER_TWISTING,
+    S_ST_DISC,
+    ST_DISC_EXPLICIT,
+    ST_DISC_IMPLICIT,
     TABLE4_LAMBDA1,
     KernelController,
     channel,
     per_channel,
 )
 from autopilot.controllers.registry import register
-from autopilot.params import ParamTable
+from autopilot.params import ParamSpec, ParamTable
 
 
 @register
 class SuperTwistingBackstepping(KernelController):
     """The paper's: backstepping with a super-twisting correction (eqs. 78-83).
 
-    upsilon2 = -lambda1 |rho2|^(1/2) sign(rho2) - lambda2 I,  I' = sign(rho2)."""
+    upsilon2 = -lambda1 |rho2|^(1/2) sign(rho2) - lambda2 I,  I' = sign(rho2).
+
+    ST_DISC chooses how its sign terms are discretised: explicit Euler at the step's start
+    (the paper's; on the sliding surface upsilon2 switches by about h lambda1^2 every step of
+    h), or implicit Euler at its end (``kernel.implicit_sign``), which lands on the surface
+    in finitely many steps and stays there without switching."""
 
     name = "st"
     ctl_type = 0
@@ -30,8 +38,12 @@ class SuperTwistingBackstepping(KernelController):
                      "super-twisting lambda1 (square-root term)"),
         *per_channel("ST_LAM2", dict(X=0.2, Y=0.2, Z=0.1, RLL=0.2, PIT=0.2, YAW=0.01), 0.0,
                      1.0e3, "", "super-twisting lambda2 (integral term)"),
+        ParamSpec("ST_DISC", ST_DISC_EXPLICIT, ST_DISC_EXPLICIT, ST_DISC_IMPLICIT, "",
+                  "discretisation of the sign terms: 0 explicit Euler (the paper's), "
+                  "1 implicit (Brogliato, Polyakov & Efimov 2020)", integer=True),
     )
 
     def load_law_gains(self, params: ParamTable) -> None:
         self.gains[G_LAM1] = channel(params, "ST_LAM1")
         self.gains[G_LAM2] = channel(params, "ST_LAM2")
+        self.settings[S_ST_DISC] = params["ST_DISC"]
