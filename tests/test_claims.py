@@ -130,7 +130,8 @@ def test_the_checks_catch_a_missing_test_a_bad_place_and_an_uncovered_page(
 
 def test_the_suite_has_a_per_test_timeout_and_a_fast_subset() -> None:
     """README § morphquad: a hung test fails after 300 s with its name; -m "not slow" leaves
-    out the slow tests (how fast the rest runs is measured, not asserted)."""
+    out the slow tests (how fast the rest runs is measured, not asserted); two workers run the
+    suite, a module on one."""
     import tomllib
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())
@@ -139,4 +140,7 @@ def test_the_suite_has_a_per_test_timeout_and_a_fast_subset() -> None:
     assert "--strict-markers" in options["addopts"]
     assert any(m.startswith("slow:") for m in options["markers"])
     assert any(d.startswith("pytest-timeout") for d in project["project"]
+               ["optional-dependencies"]["test"])
+    assert "-n 2 --dist loadscope" in options["addopts"]
+    assert any(d.startswith("pytest-xdist") for d in project["project"]
                ["optional-dependencies"]["test"])
