@@ -46,13 +46,13 @@ def offline_flyer():
 @pytest.fixture(scope="session")
 def offline_flights(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Flight]:
     """The paper's scenarios flown by the controllers of the tree (square/circle x st,
-    backstepping, pid), once per test session (about 2 s each): {(scenario, controller):
+    backstepping, pid, dob), once per test session (about 2 s each): {(scenario, controller):
     Flight}."""
     root = tmp_path_factory.mktemp("offline")
     return {
         (s, c): fly_offline(s, c, root / f"{s}-{c}")
         for s in ("square", "circle")
-        for c in ("st", "backstepping", "pid")
+        for c in ("st", "backstepping", "pid", "dob")
     }
 
 

@@ -48,7 +48,7 @@ def test_the_implicit_st_gives_the_same_bytes_on_both_paths() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid", "dob"])
 @pytest.mark.parametrize("scenario_name", ["square", "circle"])
 def test_every_paper_flight_gives_the_same_bytes_on_both_paths(scenario_name: str,
                                                                 controller: str) -> None:

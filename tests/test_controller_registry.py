@@ -49,7 +49,7 @@ def test_ctl_type_is_the_registry_order_and_says_what_each_value_means() -> None
     assert ctl_type.name == "CTL_TYPE" and ctl_type.integer
     assert (ctl_type.default, ctl_type.lo, ctl_type.hi) == (0, 0, len(names) - 1)
     assert ctl_type.doc == "controller: " + ", ".join(f"{i} {n}" for i, n in enumerate(names))
-    assert ctl_type.doc.startswith("controller: 0 st, 1 backstepping, 2 pid")
+    assert ctl_type.doc.startswith("controller: 0 st, 1 backstepping, 2 pid, 3 dob")
     for name in names:
         assert name in describe()
 
@@ -72,8 +72,8 @@ def test_a_registered_controller_joins_ctl_type_and_the_table(scratch_registry) 
     register(_controller("zz", (spec,)))
     register(_controller("aa"))
     names = controller_names()
-    assert names[:3] == ["st", "backstepping", "pid"]  # the tree's keep their numbers
-    assert names[3:] == ["aa", "zz"]  # the others by name
+    assert names[:4] == ["st", "backstepping", "pid", "dob"]  # the tree's keep their numbers
+    assert names[4:] == ["aa", "zz"]  # the others by name
     autopilot = Autopilot()
     assert autopilot.params.spec("CTL_TYPE").hi == len(names) - 1
     assert autopilot.params["ZZ_GAIN"] == 1.0
@@ -181,7 +181,7 @@ def test_plugins_are_found_and_broken_ones_are_left_out_with_one_line_each(tmp_p
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           timeout=120, cwd=ROOT, env={**_env(), "PYTHONPATH": str(site)})
     assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines() == ["['st', 'backstepping', 'pid', 'good']", "True"]
+    assert done.stdout.splitlines() == ["['st', 'backstepping', 'pid', 'dob', 'good']", "True"]
     warnings = [ln for ln in done.stderr.splitlines() if ln.startswith("morphquad:")]
     assert len(warnings) == 6, done.stderr
     expected = {

@@ -121,7 +121,7 @@ def test_switching_controllers_live_changes_the_disturbance_response() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["square", "circle"])
-@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid", "dob"])
 def test_paper_flights_do_not_saturate_persistently(offline_flights, scenario,
                                                     controller) -> None:
     """At most 1 % of the ticks saturated, never more than 50 consecutive ticks (50 ms), and
@@ -146,11 +146,11 @@ def test_paper_flights_do_not_saturate_persistently(offline_flights, scenario,
 
 
 def test_the_controllers_of_the_tree_are_registered_at_their_ctl_type() -> None:
-    """0 st and 1 backstepping as before the registry (saved parameter files), 2 pid."""
+    """0 st and 1 backstepping as before the registry (saved parameter files), 2 pid, 3 dob."""
     names = controller_names()
-    assert names[:3] == ["st", "backstepping", "pid"]
+    assert names[:4] == ["st", "backstepping", "pid", "dob"]
     af = Airframe().packed()
-    for name in ("st", "backstepping", "pid"):
+    for name in ("st", "backstepping", "pid", "dob"):
         ctl = make_controller(name, ParamTable(onboard_specs()), af)
         assert isinstance(ctl, Controller) and ctl.name == name
     assert type(make_controller("st", ParamTable(onboard_specs()), af)) is not type(

@@ -41,7 +41,7 @@ def test_the_papers_numbers_in_the_report_are_the_papers() -> None:
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid", "dob"])
 def test_every_flight_completes_without_crash_or_refused_fold(offline_flights, scenario,
                                                               controller) -> None:
     f = offline_flights[scenario, controller]
@@ -82,7 +82,7 @@ def test_classical_over_st_ratio_at_least_the_papers(offline_flights, scenario) 
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid", "dob"])
 def test_msi_is_dominated_by_hover_thrust(offline_flights, scenario, controller) -> None:
     """model-spec §11: MSI ~ (mg)^2 = 116.4 and U2..U4 add well under 0.1 %; a gentle
     flight stays within 2 % of it."""
@@ -94,7 +94,7 @@ def test_msi_is_dominated_by_hover_thrust(offline_flights, scenario, controller)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
-@pytest.mark.parametrize("controller", ["st", "backstepping", "pid"])
+@pytest.mark.parametrize("controller", ["st", "backstepping", "pid", "dob"])
 def test_metrics_agree_with_an_independent_computation_from_the_raw_streams(
     offline_flights, scenario, controller
 ) -> None:

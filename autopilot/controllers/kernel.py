@@ -7,7 +7,7 @@ For every channel k in (x, y, z, phi, theta, psi), with reference r and its deri
     rho2 = q' - upsilon1,
     q'' = f(q, q') + g(q) U  is made equal to  upsilon1' + upsilon2,
 
-so that rho2' = upsilon2 (+ disturbance). The two controllers differ only in upsilon2:
+so that rho2' = upsilon2 (+ disturbance). The controllers differ only in upsilon2:
 
 - LAW_SUPER_TWISTING (the paper, eqs. 78-83):
       upsilon2 = -lambda1 |rho2|^(1/2) sign(rho2) - lambda2 I,   I' = sign(rho2)
@@ -15,7 +15,10 @@ so that rho2' = upsilon2 (+ disturbance). The two controllers differ only in ups
   discretised by explicit Euler (the paper's) or implicitly (``implicit_sign``);
 - LAW_CLASSICAL (baseline, model-spec §9, since ref. [4] is unavailable):
       upsilon2 = -rho1 - c rho2
-  which, under a constant disturbance d, leaves the steady error rho1 = d / (1 + c kappa).
+  which, under a constant disturbance d, leaves the steady error rho1 = d / (1 + c kappa);
+- LAW_OBSERVER (``observer.py``): the classical law minus a disturbance observer's estimate,
+      upsilon2 = -rho1 - c rho2 - d_hat
+  where d_hat is kept, by the observer, in the integral slot of the channel.
 
 The desired roll and pitch come from eq. (60), limited to the tilt limit, and pass through a
 second-order command filter that supplies their first and second derivatives (model-spec §9).
@@ -50,7 +53,7 @@ from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
 from autopilot.params import ParamSpec, ParamTable
 from autopilot.reference import REF_ATTITUDE, REF_PITCH, REF_ROLL, REF_THRUST
 
-LAW_SUPER_TWISTING, LAW_CLASSICAL = 0, 1
+LAW_SUPER_TWISTING, LAW_CLASSICAL, LAW_OBSERVER = 0, 1, 2
 
 # Gain matrix rows (each a length-6 vector over the channels x, y, z, phi, theta, psi).
 G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
@@ -60,10 +63,12 @@ ST_DISC_EXPLICIT, ST_DISC_IMPLICIT = 0, 1
 # Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
 F_LEN = 5
 # The controller's block: everything it keeps, one array so that one argument carries it;
-# the diagnostics (controllers.base D_* layout) and last the law.
+# the diagnostics (controllers.base D_* layout), the law, and the acceleration each channel
+# asked for this step (upsilon1' + upsilon2: what a disturbance observer's model predicts).
 C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 30, 35, 41
 C_LAW = C_DIAG + D_LEN
-C_LEN = C_LAW + 1
+C_ACC = C_LAW + 1
+C_LEN = C_ACC + 6
 
 
 @njit(cache=True, inline="always")
@@ -135,9 +140,22 @@ def _channel(
         integral[k] += s * dt
     else:
         ups2 = -rho1 - gains[G_C, k] * rho2
+        if law == LAW_OBSERVER:
+            ups2 -= integral[k]
     diag[D_CORR + k] = ups2
     diag[D_INT + k] = integral[k]
     return dups1 + ups2
+
+
+@njit(cache=True, inline="always")
+def euler_rates(x: np.ndarray) -> tuple[float, float, float]:
+    """The Euler angles' rates from the body rates of the sensor vector: eta' = W(eta) Omega."""
+    phi, theta = x[6], x[7]
+    p, qb, rb = x[9], x[10], x[11]
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    cth, tth = math.cos(theta), math.tan(theta)
+    return (p + sphi * tth * qb + cphi * tth * rb, cphi * qb - sphi * rb,
+            (sphi * qb + cphi * rb) / cth)
 
 
 @njit(cache=True)
@@ -173,15 +191,11 @@ def backstepping_step(
         for k in (0, 1, 3, 4, 5):
             integral[k] = 0.0
         filt[4] = 0.0
+    acc = ctl[C_ACC:C_LEN]
     m, g = total_mass(af), af[GRAVITY]
     phi, theta, psi = x[6], x[7], x[8]
-    p, qb, rb = x[9], x[10], x[11]
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    cth, tth = math.cos(theta), math.tan(theta)
-    # Euler rates from body rates: eta' = W(eta) Omega.
-    dphi = p + sphi * tth * qb + cphi * tth * rb
-    dtheta = cphi * qb - sphi * rb
-    dpsi = (sphi * qb + cphi * rb) / cth
+    cphi, cth = math.cos(phi), math.cos(theta)
+    dphi, dtheta, dpsi = euler_rates(x)
 
     psi_d = ref[9]
     if ref[REF_ATTITUDE] != 0.0:
@@ -198,6 +212,7 @@ def backstepping_step(
         ax = _channel(0, law, disc, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
         ay = _channel(1, law, disc, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
         az = _channel(2, law, disc, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
+        acc[0], acc[1], acc[2] = ax, ay, az
         u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
         u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
         ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
@@ -238,6 +253,7 @@ def backstepping_step(
     a_phi = _channel(3, law, disc, dt, phi, dphi, phi_f, dphi_f, ddphi_f, gains, integral, diag)
     a_th = _channel(4, law, disc, dt, theta, dtheta, th_f, dth_f, ddth_f, gains, integral, diag)
     a_psi = _channel(5, law, disc, dt, psi, dpsi, psi_d, ref[10], ref[11], gains, integral, diag)
+    acc[3], acc[4], acc[5] = a_phi, a_th, a_psi
     u[0] = u1
     u[1] = jxx * (-f_phi + a_phi)
     u[2] = jyy * (-f_theta + a_th)
@@ -305,10 +321,12 @@ class KernelController(Controller):
     params = SHARED_SPECS
     tick = staticmethod(kernel_tick)
     attitude_setpoints = True
+    #: The block's length: C_LEN, or more for a law that keeps its own state after it.
+    block_len: int = C_LEN
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         super().__init__(params, airframe_packed)
-        self.block = np.zeros(C_LEN)
+        self.block = np.zeros(self.block_len)
         self.block[C_LAW] = self.law
         self.gains = self.block[C_GAINS:C_SET].reshape(4, 6)
         self.settings = self.block[C_SET:C_FILT]
