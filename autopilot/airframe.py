@@ -199,6 +199,25 @@ def allocation_matrix(r: np.ndarray, af: np.ndarray, M: np.ndarray) -> None:
         M[3, i] = -kd * SPIN[i]
 
 
+@njit(cache=True)
+def controls_of_speeds(sigma: np.ndarray, omega: np.ndarray, af: np.ndarray) -> np.ndarray:
+    """[U1, U2, U3, U4] = M(sigma) [w1^2 .. w4^2] of every row of ``sigma`` and ``omega``
+    (N x 4 each): the thrust and torques that rotor speeds make at those arm angles, e.g. the
+    controls a flight's rotor commands applied after the allocation's saturation."""
+    cog, J, r, M = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4))
+    out = np.empty((sigma.shape[0], 4))
+    for i in range(sigma.shape[0]):
+        if i == 0 or not np.array_equal(sigma[i], sigma[i - 1]):
+            mass_properties(sigma[i], af, cog, J, r)
+            allocation_matrix(r, af, M)
+        for k in range(4):
+            acc = 0.0
+            for j in range(4):
+                acc += M[k, j] * omega[i, j] * omega[i, j]
+            out[i, k] = acc
+    return out
+
+
 def servo_joints(airframe: Airframe) -> np.ndarray:
     """Where the four servo joints sit in the structural frame (4x2, x and y) [m]."""
     return airframe.a * _CORNER

@@ -114,5 +114,7 @@ def test_an_in_memory_flight_gives_the_run_directorys_metrics(offline_flights) -
     from gcs_scripts.runs.rundir import Run
 
     _, streams = _fly("circle", "st", "auto")
-    run = Run.from_streams({t: np.frombuffer(b, RECORDS[t]) for t, b in streams.items()})
+    # The controller's name, as a campaign's run has it: the raw eq. (60) angles are its.
+    run = Run.from_streams({t: np.frombuffer(b, RECORDS[t]) for t, b in streams.items()},
+                           {"controller": "st"})
     assert compute_metrics(run) == offline_flights[("circle", "st")].metrics

@@ -27,7 +27,7 @@ distribution that declares a controller class under the entry-point group
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import ClassVar
 
 import numpy as np
@@ -63,6 +63,14 @@ class Controller(ABC):
         self.diag = np.zeros(D_LEN)
         #: The array ``tick`` receives as the controller's own state (gains, integrals...).
         self.block = self.diag
+
+    @classmethod
+    def unfiltered_tilt(cls, control: np.ndarray, params: Mapping[str, float]) -> np.ndarray:
+        """The desired roll and pitch before any command filter, (N, 2), from a flight's
+        control records (``wire.RECORDS["control"]``) and its parameters: what the ground's
+        analysis compares the attitude with besides the recorded ``att_d``. This default is
+        for a controller that filters nothing: the recorded ones."""
+        return np.array(control["att_d"][:, :2], dtype=np.float64)
 
     @abstractmethod
     def reset(self) -> None:

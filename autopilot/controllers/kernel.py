@@ -31,6 +31,7 @@ kernel fused with the rest of the tick in one compiled call (``kernel_tick``).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from numba import njit
@@ -105,6 +106,29 @@ def implicit_sign(s: float, v: float, h: float, k1: float, k2: float) -> tuple[f
     b = h * k1
     # r = (-b + sqrt(b^2 + 4c)) / 2, written without the cancellation when 4c << b^2.
     return _sign(z), 2.0 * c / (b + math.sqrt(b * b + 4.0 * c))
+
+
+@njit(cache=True, inline="always")
+def desired_tilt(ux: float, uy: float, psi_d: float, tilt_max: float) -> tuple[float, float]:
+    """The desired roll and pitch of eq. (60) from the horizontal virtual controls and the
+    desired yaw, each limited to ``tilt_max`` [rad] (before the command filter)."""
+    s_lim = math.sin(tilt_max)
+    spd, cpd = math.sin(psi_d), math.cos(psi_d)
+    phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
+    theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
+    return phi_d, theta_d
+
+
+@njit(cache=True)
+def desired_tilt_series(ux: np.ndarray, uy: np.ndarray, psi_d: np.ndarray,
+                        tilt_max: float) -> np.ndarray:
+    """``desired_tilt`` of every sample of a flight, (N, 2): what the ground-side analysis
+    recomputes from the recorded ux, uy and desired yaw (the control stream keeps only the
+    command-filtered angles)."""
+    out = np.empty((ux.size, 2))
+    for i in range(ux.size):
+        out[i, 0], out[i, 1] = desired_tilt(ux[i], uy[i], psi_d[i], tilt_max)
+    return out
 
 
 @njit(cache=True)
@@ -218,11 +242,7 @@ def backstepping_step(
         ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
         uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
 
-        # Desired roll and pitch (eq. 60), limited to the tilt limit.
-        s_lim = math.sin(settings[S_TILT_MAX])
-        spd, cpd = math.sin(psi_d), math.cos(psi_d)
-        phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
-        theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
+        phi_d, theta_d = desired_tilt(ux, uy, psi_d, settings[S_TILT_MAX])
 
     # Command filter: phi_f'' = w^2 (phi_d - phi_f) - 2 zeta w phi_f'.
     w, z = settings[S_FILT_W], settings[S_FILT_Z]
@@ -311,6 +331,8 @@ SHARED_SPECS: tuple[ParamSpec, ...] = (
               "acceleration limit of the command-filtered desired roll and pitch"),
 )
 
+_SPEC_DEFAULTS = {s.name: s.default for s in SHARED_SPECS}
+
 
 class KernelController(Controller):
     """A controller that is a law of this kernel: gains and settings are read from the
@@ -348,6 +370,17 @@ class KernelController(Controller):
         self.settings[S_FILT_Z] = p["CTL_FILT_Z"]
         self.settings[S_RATE_MAX] = math.radians(p["CTL_ATT_RMAX"])
         self.settings[S_ACC_MAX] = math.radians(p["CTL_ATT_AMAX"])
+
+    @classmethod
+    def unfiltered_tilt(cls, control: np.ndarray, params: Mapping[str, float]) -> np.ndarray:
+        """Eq. (60)'s angles recomputed from the recorded ux, uy and desired yaw with the
+        flight's tilt limit (the control record keeps only the command-filtered ones)."""
+        tilt = params.get("CTL_TILT_MAX", _SPEC_DEFAULTS["CTL_TILT_MAX"])
+        return desired_tilt_series(np.ascontiguousarray(control["ux"], dtype=np.float64),
+                                   np.ascontiguousarray(control["uy"], dtype=np.float64),
+                                   np.ascontiguousarray(control["att_d"][:, 2],
+                                                        dtype=np.float64),
+                                   math.radians(tilt))
 
     def reset(self) -> None:
         self.filt[:] = 0.0

@@ -130,7 +130,10 @@ def fly(spec: CampaignSpec, row: int) -> dict[str, Any]:
         result = {"crashed": flown.crashed, "crash_reason": flown.crash_reason,
                   "crash_time_s": flown.sim_s if flown.crashed else None,
                   "refused_folds": "; ".join(flown.refused_folds), "sim_s": flown.sim_s}
-        run = run_in_memory({"scenario": inputs.scenario, "controller": inputs.controller},
+        # The parameters and the world as a run directory's manifest has them: the report
+        # recomputes eq. (60)'s angles and the applied controls with them.
+        run = run_in_memory({"scenario": inputs.scenario, "controller": inputs.controller,
+                             "parameters": params, "sim_config": config.to_dict()},
                             {t: b"".join(chunks) for t, chunks in streams.items()})
         try:
             metrics = compute_metrics(run)

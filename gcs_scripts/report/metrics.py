@@ -1,39 +1,97 @@
-"""The paper's eq. (84) from the 1 kHz samples of a run, with its per-axis parts.
+"""The metrics of a run, from its 1 kHz samples: the paper's eq. (84) with its per-axis parts,
+and what eq. (84) does not show (docs/run-directory.md lists every key).
 
     MSE_position = mean(ex² + ey² + ez²),   e = state.pos − reference.pos
     MSE_attitude = mean(eφ² + eθ² + eψ²),   e = state.euler − control.att_d (eψ wrapped to [−π, π])
-    MSI          = mean(U1² + U2² + U3² + U4²),  U = control.u
+    MSI          = mean(U1² + U2² + U3² + U4²),  U = control.u (as demanded)
 
-All three are taken over the same N samples: the ticks where state, reference and control
-share a ``t_us`` (``Run.join``), i.e. each reference/control beside the state it was computed
-from. Every sample is used; nothing is downsampled here.
+MSE_attitude is the paper-table column: its desired roll and pitch are the command-filtered
+ones (``mse_attitude_filtered`` is the same number under a name that says so);
+``mse_attitude_raw`` measures against eq. (60)'s angles before the filter, recomputed by the
+controller's own function (``Controller.unfiltered_tilt``) from the recorded ux, uy and yaw.
+
+Chattering: the total variation per second of U2..U4 and of the rotor speed commands, and the
+part of U2..U4 and of the rotor commands above ``HF_CUTOFF_HZ``. Saturation: the share of ticks
+where the allocation had to cut the demand. Peak errors: the largest position and attitude
+error. MSI_applied: eq. (84)'s MSI of the controls the rotor commands make (after saturation),
+``U = M(σ) ω_cmd²`` with the autopilot's allocation matrix.
+
+All are taken over the same N samples: the ticks where state, reference and control share a
+``t_us`` (``Run.join``), i.e. each reference/control beside the state it was computed from.
+Every sample is used; nothing is downsampled here.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from autopilot.airframe import Airframe, controls_of_speeds
+from autopilot.allocation import SAT_CLIPPED, SAT_ROLL_PITCH, SAT_YAW
+from autopilot.controllers import Controller, controllers
+from autopilot.wire import EVENT_CRASH, EVENT_NUMERICAL, NUMERICAL_PLANT
 from gcs_scripts.runs.rundir import Run, RunDirError, write_json_atomic
 
 METRICS_NAME = "metrics.json"
 POSITION_AXES = ("x", "y", "z")
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
-#: The keys of ``compute_metrics``, in its order (a campaign's table has a column for each).
+#: Chattering is the power above this frequency [Hz]: the desired attitude holds nothing
+#: faster (its command filter's corner is CTL_FILT_W = 40 rad/s, 6.4 Hz) and a motor does not
+#: follow it (a 30 ms rotor lag is a 5.3 Hz corner), while the 1 kHz loop resolves it well
+#: (Nyquist 500 Hz).
+HF_CUTOFF_HZ = 10.0
+#: Allocation flags that mean the demand was cut (autopilot.allocation): yaw or roll/pitch
+#: scaled down, or speeds clipped (a damped inverse alone is not a saturation).
+SATURATED = SAT_YAW | SAT_ROLL_PITCH | SAT_CLIPPED
+TORQUES = ("u2", "u3", "u4")
+#: The keys of ``compute_metrics``, in its order (a campaign's table has a column for each);
+#: the eq. (84) ones first, as they always were.
 METRIC_KEYS: tuple[str, ...] = (
     "mse_position", "mse_attitude", "msi",
     *(f"mse_{a}" for a in (*POSITION_AXES, *ATTITUDE_AXES)), *(f"msi_u{i}" for i in range(1, 5)),
     "n_samples", "t_start_s", "t_end_s", "duration_s", "max_position_error",
     "rms_position_error",
+    "mse_attitude_filtered", "mse_attitude_raw", "max_attitude_error", "max_attitude_error_raw",
+    *(f"tv_{u}" for u in TORQUES), "tv_rotor", "max_rotor_step",
+    *(f"hf_rms_{u}" for u in TORQUES), "hf_rms_rotor", *(f"hf_share_{u}" for u in TORQUES),
+    "saturation_share", "msi_applied",
 )
+#: The keys ``flight_outcome`` adds to ``metrics.json``: whether and when and why it crashed.
+OUTCOME_KEYS = ("crashed", "crash_time_s", "crash_reason")
 
 
 def wrap_pi(angle: np.ndarray) -> np.ndarray:
     """Angles wrapped to [−π, π): a yaw error of 359° is an error of −1°."""
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def total_variation_rate(x: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Σ|x[k+1] − x[k]| over the samples, per second of ``t_s`` (per column of an (N, m)
+    ``x``); NaN for fewer than two samples."""
+    span = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
+    if span <= 0.0:
+        return np.full(np.shape(x)[1:], math.nan)
+    return np.sum(np.abs(np.diff(x, axis=0)), axis=0) / span
+
+
+def high_frequency_part(x: np.ndarray, dt_s: float,
+                        cutoff_hz: float = HF_CUTOFF_HZ) -> tuple[np.ndarray, np.ndarray]:
+    """(RMS, share of the power) of the part of ``x`` above ``cutoff_hz``, per column of an
+    (N, m) ``x`` sampled every ``dt_s``: the periodogram of x minus its mean (Parseval: the
+    powers above and below add up to the variance). A constant signal has share 0."""
+    x = np.asarray(x, dtype=np.float64)
+    power = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    # One-sided: every bin but DC (and Nyquist for even N) stands for two.
+    power[1 : (x.shape[0] + 1) // 2] *= 2.0
+    above = np.fft.rfftfreq(x.shape[0], dt_s) > cutoff_hz
+    hf, total = power[above].sum(axis=0), power.sum(axis=0)
+    rms = np.sqrt(hf) / x.shape[0]
+    share = np.divide(hf, total, out=np.zeros_like(hf), where=total > 0.0)
+    return rms, share
 
 
 @dataclass(frozen=True)
@@ -73,10 +131,42 @@ def tracking(run: Run) -> Tracking:
     return Tracking(joined["t_us"] / 1e6, state, reference, control, e_pos, e_att)
 
 
+def _controller(run: Run) -> type[Controller] | None:
+    name = run.manifest.get("controller")
+    return next((c for c in controllers() if c.name == name), None)
+
+
+def raw_attitude_error(run: Run, tr: Tracking) -> np.ndarray:
+    """(N, 3) state.euler − eq. (60)'s desired roll and pitch (before the command filter) and
+    the desired yaw, yaw wrapped; NaN when the run's controller is not installed here."""
+    cls = _controller(run)
+    if cls is None:
+        return np.full_like(tr.e_att, math.nan)
+    tilt = cls.unfiltered_tilt(tr.control, run.manifest.get("parameters") or {})
+    e = tr.e_att.copy()
+    e[:, :2] = tr.state["euler"][:, :2] - tilt
+    return e
+
+
+def believed_airframe(run: Run) -> Airframe:
+    """The airframe the autopilot was told (the manifest's ``sim_config``; the default one
+    for a run that does not say)."""
+    config = run.manifest.get("sim_config") or {}
+    fields = config.get("believed") or config.get("airframe")
+    return Airframe(**fields) if fields else Airframe()
+
+
+def applied_controls(run: Run, tr: Tracking) -> np.ndarray:
+    """(N, 4) the U1..U4 the rotor speed commands make after the allocation's saturation, with
+    the autopilot's allocation matrix at the recorded arm angles."""
+    return controls_of_speeds(np.ascontiguousarray(tr.state["sigma"], dtype=np.float64),
+                              np.ascontiguousarray(tr.control["omega_cmd"], dtype=np.float64),
+                              believed_airframe(run).packed())
+
+
 def compute_metrics(run: Run) -> dict[str, float | int]:
-    """Eq. (84) and its parts as a plain dict of numbers (keys in the module docstring and
-    docs: ``mse_position``, ``mse_attitude``, ``msi``, ``mse_x`` ... ``msi_u4``, ``n_samples``,
-    ``duration_s``, ``t_start_s``, ``t_end_s``, ``max_position_error``, ``rms_position_error``)."""
+    """Every metric of ``METRIC_KEYS`` as a plain dict of numbers (their meaning: the module
+    docstring and docs/run-directory.md)."""
     tr = tracking(run)
     u = tr.control["u"]
     mse_pos_axes = np.mean(tr.e_pos**2, axis=0)
@@ -97,13 +187,61 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     out["duration_s"] = float(tr.t_s[-1] - tr.t_s[0])
     out["max_position_error"] = float(np.sqrt(pos_err_norm2.max()))
     out["rms_position_error"] = float(np.sqrt(pos_err_norm2.mean()))
+
+    e_raw = raw_attitude_error(run, tr)
+    out["mse_attitude_filtered"] = out["mse_attitude"]
+    out["mse_attitude_raw"] = float(np.mean(e_raw**2, axis=0).sum())
+    out["max_attitude_error"] = float(np.sqrt(np.sum(tr.e_att**2, axis=1).max()))
+    out["max_attitude_error_raw"] = float(np.sqrt(np.sum(e_raw**2, axis=1).max()))
+
+    omega = tr.control["omega_cmd"]
+    tv = total_variation_rate(u[:, 1:], tr.t_s)
+    out.update({f"tv_{name}": float(v) for name, v in zip(TORQUES, tv, strict=True)})
+    out["tv_rotor"] = float(total_variation_rate(omega, tr.t_s).mean())
+    out["max_rotor_step"] = (float(np.abs(np.diff(omega, axis=0)).max()) if tr.t_s.size > 1
+                             else math.nan)
+    dt_s = float(np.median(np.diff(tr.t_s))) if tr.t_s.size > 1 else 1e-3
+    rms, share = high_frequency_part(u[:, 1:], dt_s)
+    out.update({f"hf_rms_{name}": float(v) for name, v in zip(TORQUES, rms, strict=True)})
+    out["hf_rms_rotor"] = float(high_frequency_part(omega, dt_s)[0].mean())
+    out.update({f"hf_share_{name}": float(v) for name, v in zip(TORQUES, share, strict=True)})
+    out["saturation_share"] = float(np.mean((tr.control["saturation"] & SATURATED) != 0))
+    out["msi_applied"] = float(np.mean(applied_controls(run, tr) ** 2, axis=0).sum())
     return out
 
 
-def write_metrics(run: Run, path: str | os.PathLike | None = None) -> dict[str, float | int]:
-    """Compute the metrics and write them to ``path`` (default: ``metrics.json`` in the run
-    directory), atomically; non-finite values (a crashed run) are written as null."""
-    metrics = compute_metrics(run)
+def flight_outcome(run: Run) -> dict[str, bool | float | str | None]:
+    """Whether the flight crashed, and when [s] and why: the offline run's result in the
+    manifest, else the first crash event of the event stream (a SITL capture); no crash:
+    ``crashed`` False and the others None."""
+    result = run.manifest.get("result") or {}
+    if "crashed" in result:
+        if not result["crashed"]:
+            return {"crashed": False, "crash_time_s": None, "crash_reason": None}
+        return {"crashed": True, "crash_time_s": float(result["sim_s"]),
+                "crash_reason": str(result.get("crash_reason") or "")}
+    if "event" in run.topics:
+        events = run.stream("event")
+        crash = (events["kind"] == EVENT_CRASH) | (
+            (events["kind"] == EVENT_NUMERICAL) & (events["value"] == NUMERICAL_PLANT))
+        if crash.any():
+            first = events[np.flatnonzero(crash)[0]]
+            return {"crashed": True, "crash_time_s": int(first["t_us"]) / 1e6,
+                    "crash_reason": first["text"].decode("ascii", "replace")}
+    return {"crashed": False, "crash_time_s": None, "crash_reason": None}
+
+
+def flight_metrics(run: Run) -> dict[str, float | int | bool | str | None]:
+    """What ``metrics.json`` holds: ``compute_metrics`` and ``flight_outcome`` in one dict
+    (what another tool calls to judge a flight: e.g. ``crashed``, ``mse_position``,
+    ``tv_u2``..``tv_u4``)."""
+    return {**compute_metrics(run), **flight_outcome(run)}
+
+
+def write_metrics(run: Run, path: str | os.PathLike | None = None) -> dict:
+    """Compute ``flight_metrics`` and write them to ``path`` (default: ``metrics.json`` in the
+    run directory), atomically; non-finite values (a crashed run) are written as null."""
+    metrics = flight_metrics(run)
     if run.incomplete:
         metrics["incomplete"] = run.incomplete  # type: ignore[assignment]
     write_json_atomic(Path(path) if path is not None else run.path / METRICS_NAME, metrics)

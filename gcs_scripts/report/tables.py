@@ -55,6 +55,17 @@ def _number(value: object) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def crash_text(metrics: Metrics) -> str | None:
+    """When and why a flight crashed ("at 26.3 s: ..."), None if it did not: ``crashed`` as
+    that text, or True beside ``crash_time_s`` and ``crash_reason`` (metrics.json)."""
+    crash = metrics.get(CRASH_KEY)
+    if crash is True:
+        when = _number(metrics.get("crash_time_s"))
+        return (f"at {when:.1f} s: " if when is not None else "") + str(
+            metrics.get("crash_reason") or "crashed")
+    return str(crash) if crash else None
+
+
 def mse_ratio(results_of_scenario: Mapping[str, Metrics], controller: str) -> float | None:
     """MSE_position of ``controller`` over that of the paper's proposed one (None for that one
     itself, or when either is missing)."""
@@ -91,10 +102,10 @@ def comparison_data(sources: Sources, paper: bool = True, world: str | None = No
             by_controller = results.get(scenario)
             if not by_controller:
                 continue
-            flown = {c: m for c, m in by_controller.items() if not m.get(CRASH_KEY)}
+            flown = {c: m for c, m in by_controller.items() if not crash_text(m)}
             for controller in _ordered(list(by_controller), PAPER_CONTROLLERS):
                 row: dict = {"source": source, "controller": controller}
-                crash = by_controller[controller].get(CRASH_KEY) or None
+                crash = crash_text(by_controller[controller])
                 row.update({k: None if crash else _number(by_controller[controller].get(k))
                             for k in METRICS})
                 row[RATIO_KEY] = None if crash else mse_ratio(flown, controller)
