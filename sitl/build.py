@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from autopilot.controllers import gain_preset
 from autopilot.frames import TangentPlane
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
@@ -73,12 +74,15 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
                     sysid: int = 1, estimator: str | None = None) -> SimVehicle:
     """A vehicle flown over MAVLink (``morphquad sitl``): on the ground, disarmed, its
     commander as the autopilot's guidance, home (the origin of its local frame) at ``home``.
-    ``params`` (on-board) and ``nav`` (flight-mode) parameter tables default to fresh ones;
+    ``params`` (on-board: the config's gain preset is set in it) and ``nav`` (flight-mode)
+    parameter tables default to fresh ones;
     ``estimator`` (autopilot.vehicle.ESTIMATORS; default: the config's) fills the state the
     controllers fly on."""
     config = config or SimConfig()
     plant = Plant(config)
-    autopilot = Autopilot(params=params if params is not None else ParamTable(onboard_specs()),
+    params = params if params is not None else ParamTable(onboard_specs())
+    params.update(gain_preset(config.gains))
+    autopilot = Autopilot(params=params,
                           controller=controller, airframe=config.believed_airframe,
                           sigma0=plant.state[16:20].copy(),
                           estimator=estimator or config.estimator)
@@ -101,11 +105,12 @@ def scenario_vehicle(scenario: Scenario, controller: str | None = None,
                      estimator: str | None = None) -> SimVehicle:
     """A vehicle that flies ``scenario`` by itself (the offline run): the plant at the
     scenario's start, its trajectory as the guidance (mode Mission), armed. ``params``
-    override on-board parameters by name (ValueError naming a refused one); ``estimator`` as
-    for ``mavlink_vehicle``."""
+    override on-board parameters by name, over the config's gain preset (ValueError naming a
+    refused one); ``estimator`` as for ``mavlink_vehicle``."""
     config = replace(config or SimConfig(), initial=scenario.initial)
     plant = Plant(config)
     table = ParamTable(onboard_specs())
+    table.update(gain_preset(config.gains))
     table.update(params or {})
     autopilot = Autopilot(params=table, controller=controller, airframe=config.believed_airframe,
                           sigma0=plant.state[16:20].copy(),

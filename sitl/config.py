@@ -18,6 +18,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from autopilot.airframe import Airframe
+from autopilot.controllers import check_gains
+from autopilot.controllers.base import PAPER_GAINS
 from autopilot.ranges import Range, check_fields, check_number
 from autopilot.vehicle import ESTIMATORS
 from autopilot.wire import CONFIG_BY_NAME
@@ -402,6 +404,9 @@ class SimConfig:
     #: what the autopilot flies on (autopilot.vehicle.ESTIMATORS): the exact state, or the
     #: on-board EKF on the sensor models
     estimator: str = "exact"
+    #: the controllers' gain preset (autopilot.controllers GAIN_PRESETS): paper (Table 4, the
+    #: parameters' defaults) or robust (docs/gains.md); --set and PARAM_SET change single gains
+    gains: str = PAPER_GAINS
 
     @property
     def believed_airframe(self) -> Airframe:
@@ -464,7 +469,7 @@ def config_from_dict(data: dict, base: SimConfig | None = None,
         world = named
     if world is not None:
         data = with_preset(check_world(world), data)
-    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed", "world", "estimator"]
+    valid = [*_SECTIONS, *_MODEL_SECTIONS[1:], "seed", "world", "estimator", "gains"]
     unknown = set(data) - set(valid)
     if unknown:
         raise ValueError(
@@ -485,8 +490,9 @@ def config_from_dict(data: dict, base: SimConfig | None = None,
                                    and (sensors.gps.enabled or sensors.vision.enabled)):
         raise ValueError("estimator = \"ekf\" needs [sensors.imu] and [sensors.gps] or "
                          "[sensors.vision] enabled")
+    gains = check_gains(data.get("gains", base.gains))
     return SimConfig(**parts, seed=seed, world=base.world if world is None else world,
-                     estimator=estimator)
+                     estimator=estimator, gains=gains)
 
 
 def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, Mismatch]:

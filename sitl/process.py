@@ -1,7 +1,8 @@
 """``morphquad sitl``: the vehicle as a process, flown over MAVLink (and watched over Zenoh).
 
     morphquad sitl [--instance N] [--speed 1|N|max] [--controller NAME]
-                   [--world paper|realistic] [--params FILE] [--set NAME=VALUE] [--home LAT,LON,ALT]
+                   [--world paper|realistic] [--gains paper|robust] [--params FILE]
+                   [--set NAME=VALUE] [--home LAT,LON,ALT]
                    [--gcs HOST:PORT] [--api HOST:PORT] [--bind HOST]
                    [--signing-key FILE] [--state-dir DIR] [--insecure] ...
 
@@ -31,9 +32,10 @@ import socket
 import sys
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
-from autopilot.controllers import controller_names, describe
+from autopilot.controllers import GAIN_PRESETS, controller_names, describe
 from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE
 from autopilot.mavlink.params import identity_specs
 from autopilot.mavlink.signing import KeyStore, parse_key
@@ -115,6 +117,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "realistic (rotor chain, wind, sensors, the fidelity terms, a model "
                              "mismatch); "
                              "default: the --params file's world, else paper")
+    parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
+                        help="the controllers' gain preset: paper (Table 4) or robust "
+                             "(docs/gains.md); --set and PARAM_SET change single gains over it; "
+                             "default: the --params file's gains, else paper")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="TOML file overriding the simulated world, laid over the --world "
                              "preset (sitl/default.toml)")
@@ -188,6 +194,8 @@ class _Options:
             raise ValueError("--duration must be >= 0")
         self.duration_us = int(args.duration * 1e6)
         self.config = load_config(args.params, args.world)
+        if getattr(args, "gains", None) is not None:
+            self.config = replace(self.config, gains=args.gains)
         self.settings = [self._assignment(text) for text in args.set]
         self.status_file = getattr(args, "status_file", None)
         self.key_store = KeyStore(args.state_dir or default_state_dir(n))

@@ -262,7 +262,8 @@ def test_no_world_parameter_is_settable_over_mavlink() -> None:
 
     wire_names = {s.name.lower() for s in (*onboard_specs(), *NAV_PARAM_SPECS,
                                            *identity_specs(1))}
+    not_sections = ("seed", "world", "estimator", "gains", "believed")
     world = {f.name.lower() for section in fields(SimConfig)
-             if section.name not in ("seed", "world", "estimator", "believed")  # not sections
+             if section.name not in not_sections
              for f in fields(getattr(SimConfig(), section.name))}
     assert world and not world & wire_names

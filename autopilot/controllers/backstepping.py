@@ -3,9 +3,11 @@ available): upsilon2 = -rho1 - c rho2 with the same kappa as the paper's control
 
 from __future__ import annotations
 
+from autopilot.controllers.base import ROBUST_GAINS
 from autopilot.controllers.kernel import (
     G_C,
     LAW_CLASSICAL,
+    ROBUST_KAPPA,
     TABLE4_LAMBDA1,
     KernelController,
     channel,
@@ -29,6 +31,10 @@ class ClassicalBackstepping(KernelController):
         *per_channel("BS_C", TABLE4_LAMBDA1, 0.0, 1.0e3, "1/s",
                      "classical backstepping damping c (= ST lambda1)"),
     )
+    #: docs/gains.md: the same rule as st's (the attitude loop fast against the position loop
+    #: and slow against the rotors' lag), so that c = st's lambda1 holds in both presets
+    presets = {ROBUST_GAINS: {**ROBUST_KAPPA, "BS_C_RLL": 20.0, "BS_C_PIT": 20.0,
+                              "BS_C_YAW": 10.0}}
 
     def load_law_gains(self, params: ParamTable) -> None:
         self.gains[G_C] = channel(params, "BS_C")

@@ -17,6 +17,9 @@ business. A controller is one class, in one module, that declares
 - ``attitude_setpoints`` (optional, default False): whether it flies the reference's attitude
   block (offboard SET_ATTITUDE_TARGET: roll, pitch, yaw and thrust); one that does not has
   attitude setpoints refused with its name;
+- ``presets`` (optional): its parameters' values in the named gain presets other than
+  ``paper`` (``GAIN_PRESETS``; ``paper`` is the parameters' defaults), e.g.
+  ``{"robust": {"ST_LAM2_Z": 0.4}}``; a parameter a preset leaves out keeps its default;
 
 and registers itself with ``@register`` (``controllers.registry``). Nothing else in the tree
 names a controller: the registry finds every module of this package, and every installed
@@ -42,6 +45,11 @@ from autopilot.params import ParamSpec, ParamTable
 D_UX, D_UY, D_ATT, D_CORR, D_INT, D_RAW = 0, 1, 2, 5, 11, 17
 D_LEN = 19
 
+#: The gain presets (``--gains``): ``paper``, the parameters' defaults (the paper's Table 4),
+#: and ``robust``, derived for the realistic world (docs/gains.md).
+PAPER_GAINS, ROBUST_GAINS = "paper", "robust"
+GAIN_PRESETS = (PAPER_GAINS, ROBUST_GAINS)
+
 
 class Controller(ABC):
     """Base of every controller; see the module's doc for what a subclass declares."""
@@ -56,6 +64,8 @@ class Controller(ABC):
     #: yaw and thrust, offboard SET_ATTITUDE_TARGET); a controller that does not is refused
     #: them with its name.
     attitude_setpoints: ClassVar[bool] = False
+    #: preset name (GAIN_PRESETS but ``paper``) -> {parameter of ``params``: value}
+    presets: ClassVar[dict[str, dict[str, float]]] = {}
 
     def __init__(self, params: ParamTable, airframe_packed: np.ndarray) -> None:
         self.params = params

@@ -49,7 +49,17 @@ from autopilot.airframe import (
     OMEGA_MAX,
     total_mass,
 )
-from autopilot.controllers.base import D_ATT, D_CORR, D_INT, D_LEN, D_RAW, D_UX, D_UY, Controller
+from autopilot.controllers.base import (
+    D_ATT,
+    D_CORR,
+    D_INT,
+    D_LEN,
+    D_RAW,
+    D_UX,
+    D_UY,
+    ROBUST_GAINS,
+    Controller,
+)
 from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
 from autopilot.params import ParamSpec, ParamTable
 from autopilot.reference import REF_ATTITUDE, REF_PITCH, REF_ROLL, REF_THRUST
@@ -334,6 +344,13 @@ SHARED_SPECS: tuple[ParamSpec, ...] = (
 _SPEC_DEFAULTS = {s.name: s.default for s in SHARED_SPECS}
 
 
+#: The robust preset's kappa (docs/gains.md): roll and pitch converge at 4 1/s, faster than
+#: the translational loop they serve (time-scale separation of the cascade), where Table 4's
+#: 0.3 1/s is slower than the position loop's kappa_x = 0.25 plus lambda1 = 3; x, y, z, yaw keep
+#: Table 4's.
+ROBUST_KAPPA = {"CTL_KAP_RLL": 4.0, "CTL_KAP_PIT": 4.0}
+
+
 class KernelController(Controller):
     """A controller that is a law of this kernel: gains and settings are read from the
     parameter table and follow its changes live; the tick runs compiled, in one call. A
@@ -341,6 +358,7 @@ class KernelController(Controller):
 
     law: int = LAW_SUPER_TWISTING
     params = SHARED_SPECS
+    presets = {ROBUST_GAINS: ROBUST_KAPPA}
     tick = staticmethod(kernel_tick)
     attitude_setpoints = True
     #: The block's length: C_LEN, or more for a law that keeps its own state after it.

@@ -26,7 +26,7 @@ from importlib.metadata import entry_points
 
 import numpy as np
 
-from autopilot.controllers.base import Controller
+from autopilot.controllers.base import GAIN_PRESETS, PAPER_GAINS, Controller
 from autopilot.params import MORPHING_SPECS, ParamSpec, ParamTable
 
 ENTRY_POINT_GROUP = "morphquad.controllers"
@@ -86,6 +86,33 @@ def _check(cls: type[Controller]) -> None:
         if spec.name in declared and declared[spec.name] != spec:
             raise ValueError(f"controller {name!r}: parameter {spec.name} clashes with "
                              "another controller's")
+    _check_presets(cls)
+
+
+def _check_presets(cls: type[Controller]) -> None:
+    """A preset names a known preset and sets only the controller's own parameters, within
+    their ranges, to the values any other controller's same preset gives them (a parameter
+    shared by two controllers, such as CTL_KAP_*, has one value per preset)."""
+    name, own = cls.name, {s.name: s for s in cls.params}
+    if not isinstance(cls.presets, dict):
+        raise ValueError(f"controller {name!r}: presets must be a dict of preset -> values")
+    for preset, values in cls.presets.items():
+        if preset not in GAIN_PRESETS or preset == PAPER_GAINS:
+            raise ValueError(f"controller {name!r}: preset {preset!r} is not one of "
+                             f"{', '.join(p for p in GAIN_PRESETS if p != PAPER_GAINS)} "
+                             "(paper is the parameters' defaults)")
+        for param, value in values.items():
+            if param not in own:
+                raise ValueError(f"controller {name!r}: preset {preset} sets {param}, "
+                                 "not one of its parameters")
+            reason = own[param].check(value)
+            if reason is not None:
+                raise ValueError(f"controller {name!r}: preset {preset}: {reason}")
+            for other in _registered.values():
+                theirs = other.presets.get(preset, {}).get(param)
+                if theirs is not None and theirs != value:
+                    raise ValueError(f"controller {name!r}: preset {preset} sets {param} = "
+                                     f"{value:g}, {other.name} sets it to {theirs:g}")
 
 
 def _discover() -> None:
@@ -159,6 +186,29 @@ def make_controller(name: str, params: ParamTable, airframe_packed: np.ndarray) 
     if missing:
         raise ValueError(f"controller {name!r}: the parameter table lacks {', '.join(missing)}")
     return cls(params, airframe_packed)
+
+
+def check_gains(name: object) -> str:
+    """``name`` if it is a gain preset; ValueError listing them otherwise."""
+    if name not in GAIN_PRESETS:
+        raise ValueError(f"gains {name!r} unknown (choose from {', '.join(GAIN_PRESETS)})")
+    return str(name)
+
+
+def gain_preset(name: str) -> dict[str, float]:
+    """The on-board parameter values of the gain preset ``name``: every parameter that any
+    preset of any registered controller sets, at this preset's value or else its default
+    (``paper``: all defaults), so that setting a preset on a vehicle flying another one
+    leaves nothing of the other; ValueError for an unknown preset."""
+    check_gains(name)
+    values: dict[str, float] = {}
+    for cls in controllers():
+        defaults = {s.name: s.default for s in cls.params}
+        for preset in cls.presets.values():
+            values.update({p: defaults[p] for p in preset})
+    for cls in controllers():
+        values.update(cls.presets.get(name, {}))
+    return values
 
 
 def controller_specs() -> tuple[ParamSpec, ...]:

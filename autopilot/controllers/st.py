@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from autopilot.controllers.base import ROBUST_GAINS
 from autopilot.controllers.kernel import (
     G_LAM1,
     G_LAM2,
     LAW_SUPER_TWISTING,
+    ROBUST_KAPPA,
     S_ST_DISC,
     ST_DISC_EXPLICIT,
     ST_DISC_IMPLICIT,
@@ -42,6 +44,14 @@ class SuperTwistingBackstepping(KernelController):
                   "discretisation of the sign terms: 0 explicit Euler (the paper's), "
                   "1 implicit (Brogliato, Polyakov & Efimov 2020)", integer=True),
     )
+    #: docs/gains.md derives each value: lambda2 from the paper's condition (52) for the
+    #: realistic world's disturbance rates, lambda1 of roll/pitch/yaw from the rotors' lag
+    presets = {ROBUST_GAINS: {
+        **ROBUST_KAPPA,
+        "ST_LAM2_X": 0.3, "ST_LAM2_Y": 0.3, "ST_LAM2_Z": 0.4,
+        "ST_LAM1_RLL": 20.0, "ST_LAM1_PIT": 20.0, "ST_LAM2_RLL": 5.0, "ST_LAM2_PIT": 5.0,
+        "ST_LAM1_YAW": 10.0,
+    }}
 
     def load_law_gains(self, params: ParamTable) -> None:
         self.gains[G_LAM1] = channel(params, "ST_LAM1")

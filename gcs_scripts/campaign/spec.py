@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from autopilot.controllers import controller_names
+from autopilot.controllers import controller_names, gain_preset
 from autopilot.params import ParamSpec
 from autopilot.vehicle import onboard_specs
 from gcs_scripts.campaign.sampling import Distribution, parse_distribution
@@ -24,7 +24,7 @@ from sitl.worlds import WORLDS
 
 #: The keys of a spec's top level (``[parameters]``, ``[presets]``, ``[success]`` are tables).
 TOP_KEYS = ("name", "seed", "samples", "scenarios", "controllers", "world", "params",
-            "duration_s", "parameters", "presets", "success", "base_world")
+            "duration_s", "parameters", "presets", "success", "base_world", "gains")
 #: World sections the scenario sets itself (the offline run starts where the scenario does).
 SCENARIO_SECTIONS = ("initial",)
 MAX_SAMPLES = 10_000_000
@@ -148,6 +148,7 @@ def _cases(data: dict, specs: dict[str, ParamSpec]) -> tuple[Case, ...]:
     if not isinstance(presets, dict):
         raise SpecError("presets must be a table of [presets.NAME] tables")
     cases = []
+    gains = _gains(data.get("gains"), "gains")
     for label in _names(data, "controllers", known[:1]):
         if label in presets:
             preset = dict(presets[label]) if isinstance(presets[label], dict) else None
@@ -157,7 +158,7 @@ def _cases(data: dict, specs: dict[str, ParamSpec]) -> tuple[Case, ...]:
             if controller not in known:
                 raise SpecError(f"presets.{label}.controller must be one of "
                                 f"{', '.join(known)}, got {controller!r}")
-            params = {}
+            params = _gains(preset.pop("gains", None), f"presets.{label}.gains") or dict(gains)
             for name, value in preset.items():
                 spec = specs.get(name)
                 if spec is None or name == "CTL_TYPE":
@@ -168,7 +169,7 @@ def _cases(data: dict, specs: dict[str, ParamSpec]) -> tuple[Case, ...]:
                 params[name] = float(value)
             cases.append(Case(label, controller, params))
         elif label in known:
-            cases.append(Case(label, label, {}))
+            cases.append(Case(label, label, dict(gains)))
         else:
             raise SpecError(f"controllers: {label!r} is neither a controller "
                             f"({', '.join(known)}) nor a [presets.{label}] table")
@@ -176,6 +177,16 @@ def _cases(data: dict, specs: dict[str, ParamSpec]) -> tuple[Case, ...]:
     if unused:
         raise SpecError(f"presets {', '.join(sorted(unused))} are not named in controllers")
     return tuple(cases)
+
+
+def _gains(name: object, key: str) -> dict[str, float]:
+    """The on-board values of the gain preset ``name`` (none given: {}, the world's)."""
+    if name is None:
+        return {}
+    try:
+        return gain_preset(name)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise SpecError(f"{key}: {exc}") from None
 
 
 def world_field(base: SimConfig, key: str) -> tuple[str, str, Any] | None:

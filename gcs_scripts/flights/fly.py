@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.controllers import controller_names, describe
+from autopilot.controllers import GAIN_PRESETS, controller_names, describe, gain_preset
 from autopilot.frames import TangentPlane, enu_to_ned, yaw_enu_to_ned
 from autopilot.reference import REF_LEN
 from autopilot.wire import (
@@ -67,6 +67,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--world", choices=WORLDS, default=PAPER,
                         help="with --spawn: its --world (sitl/worlds.py), paper (default) or "
                              "realistic; compare's offline runs fly the same world")
+    parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
+                        help="the controllers' gain preset, set on the vehicle as parameters "
+                             "before the flight: paper (Table 4) or robust (docs/gains.md); "
+                             "default: the vehicle's own (a spawned one: paper)")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],
                         help=f"the vehicle's controller for the flight, set as CTL_TYPE: "
@@ -224,6 +228,8 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         link.connect(args.timeout)
         home = link.wait_ready(args.timeout)
         link.set_param("CTL_TYPE", controller_names().index(controller), integer=True)
+        for name, value in (gain_preset(args.gains) if args.gains else {}).items():
+            link.set_param(name, value)
         mission = None if args.offboard else mission_for(scen)
         for name, value in (mission.params if mission else {}).items():
             link.set_param(name, value)
@@ -282,7 +288,7 @@ def _compare(args: argparse.Namespace) -> int:
             print(_line(scen, ctl, metrics, out), file=sys.stderr)
             result, metrics = fly_to_directory(
                 scen, ctl, args.out / "offline" / f"{scen}-{ctl}", load_config(None, args.world),
-                {}, figures=False)
+                gain_preset(args.gains) if args.gains else {}, figures=False)
             offline.setdefault(scen, {})[ctl] = table_metrics(result, metrics)
     sources = {"SITL flight": flights, "offline": offline}
     paper, world = args.world == PAPER, None if args.world == PAPER else args.world

@@ -24,7 +24,7 @@ from datetime import datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from autopilot.controllers import controller_names, describe
+from autopilot.controllers import GAIN_PRESETS, controller_names, describe, gain_preset
 from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
@@ -75,6 +75,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "fidelity terms, a model mismatch), or both (compare only: the "
                              "realistic tables after the paper's); default: the --params "
                              "file's world, else paper")
+    parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
+                        help="the controllers' gain preset: paper (Table 4, Tables 5 and 6 bit "
+                             "for bit) or robust (derived for the realistic world: "
+                             "docs/gains.md); --set changes single gains over it; default: the "
+                             "--params file's gains, else paper")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -96,7 +101,8 @@ def fly_to_directory(
         "kind": "sim", "scenario": scen.name, "controller": controller,
         "description": scen.description, "seed": config.seed, "speed": 0, "sysid": 1,
         "version": package_version(), "record_version": RECORD_VERSION,
-        "parameters": {**dict(ParamTable(onboard_specs()).items()), **params},
+        "parameters": {**dict(ParamTable(onboard_specs()).items()),
+                       **gain_preset(config.gains), **params},
         "sim_config": config.to_dict(),
     }
 
@@ -207,6 +213,8 @@ def run(args: argparse.Namespace) -> int:
             print("morphquad sim: --seed must be >= 0", file=sys.stderr)
             return 2
         configs = [replace(config, seed=args.seed) for config in configs]
+    if args.gains is not None:
+        configs = [replace(config, gains=args.gains) for config in configs]
     params = dict(args.set)
     what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
     out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
