@@ -94,7 +94,7 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     def crashed(t_us: int, p: Plant) -> None:
         commander.report_crash(t_us, p.crash_reason, numerical=bool(p.failure))
 
-    sensors = world_sensors(plant, autopilot.sensors, home)
+    sensors = world_sensors(plant, autopilot.sensors, home, exact_state=autopilot.ekf is None)
     return SimVehicle(plant, autopilot, SimLoop(plant, autopilot, sensors=sensors,
                                                 on_crash=crashed), commander, mavlink)
 

@@ -45,7 +45,8 @@ class SimLoop:
         self._crash_told = False
         self.autopilot = autopilot
         self.attachments: list[Attachment] = list(attachments or [])
-        self.sensors = sensors or world_sensors(plant, autopilot.sensors)
+        self.sensors = sensors or world_sensors(plant, autopilot.sensors,
+                                                    exact_state=autopilot.ekf is None)
         self.t_us = 0  #: simulation time of the state the plant holds
         self.sensors.sample(self.t_us)
 

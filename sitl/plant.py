@@ -444,6 +444,7 @@ class Plant:
         #: The world's inputs over the next step (EXT_*): still air, a full pack.
         self.ext = np.zeros(EXT_LEN)
         self.ext[EXT_SUPPLY] = 1.0
+        self.battery_changed()
         #: The air: still in the paper world (inactive: never sampled, ext stays 0).
         self.wind = WindModel(config.wind, config.seed)
         self.state = np.zeros(STATE_LEN)
@@ -485,19 +486,25 @@ class Plant:
         """Advance by ``dt_us`` from time ``t_us`` under ``cmd``; a crashed plant stays put."""
         if self.status == STATUS_CRASHED:
             return self.status
-        if self.pp[P_VOLTAGE_LIMIT] > 0.0:
-            self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
         if self.wind.active or self.wind.velocity_set:
             self.wind.update(t_us, self.ext)
         status = rk4_step((t_us - self.disturbance_origin_us) * 1e-6, dt_us * 1e-6, self.state,
                           cmd, self.af, self.pp, self._terms, self.ext, self._ws)
         return self.settle(t_us, dt_us, status)
 
+    def battery_changed(self) -> None:
+        """The battery drained (at its monitor's samples, ``sitl.sensors``): with
+        actuators.voltage_limit the rotors' speed cap follows its voltage until the next."""
+        if self.pp[P_VOLTAGE_LIMIT] > 0.0:
+            self.ext[EXT_SUPPLY] = self.battery.voltage / self.battery.full_voltage
+
     def per_tick_inputs(self) -> list[str]:
         """What ``step`` computes in Python for the kernel each tick, in words (empty in the
         paper world): a compiled driver that steps the kernel alone cannot fly these."""
         inputs = []
         if self.pp[P_VOLTAGE_LIMIT] > 0.0:
+            # the battery drains at its monitor's samples, which the compiled driver hands
+            # over only after its batch: the cap would lag by up to a batch
             inputs.append("the supply voltage follows the battery")
         if self.wind.active:
             inputs.append("the wind model moves the air")

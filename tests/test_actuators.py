@@ -89,6 +89,7 @@ def test_thrust_ceiling_falls_with_the_battery_voltage() -> None:
     for consumed_mah in (0.0, 2500.0, 4500.0):
         plant = _plant(voltage_limit=True)
         plant.battery.consumed_mah = consumed_mah
+        plant.battery_changed()  # as the battery monitor's drain tells it
         w = _rotors(plant, [_cmd(1000.0)] * 5)[-1]
         share = plant.battery.voltage / plant.battery.full_voltage
         assert w == pytest.approx(np.full(4, 500.0 * share), rel=1e-12)

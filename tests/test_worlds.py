@@ -177,3 +177,18 @@ def test_the_realistic_autopilot_flies_on_its_ekf_which_needs_the_sensors(tmp_pa
         load_config(_file(tmp_path, "[sensors.imu]\nenabled = false\n"), REALISTIC)
     with pytest.raises(ValueError, match="estimator 'kalman' unknown"):
         load_config(_file(tmp_path, 'estimator = "kalman"\n'))
+
+
+def test_the_truth_reaches_the_autopilot_only_when_it_flies_on_it(tmp_path: Path) -> None:
+    from sitl.build import mavlink_vehicle, scenario_vehicle
+    from sitl.scenarios import SQUARE
+
+    ekf = mavlink_vehicle(load_config(None, REALISTIC))
+    exact = scenario_vehicle(SQUARE, config=load_config(
+        _file(tmp_path, 'estimator = "exact"\n'), REALISTIC))
+    for v in (ekf, exact):
+        v.loop.run_until(20_000)
+    assert ekf.autopilot.sensors.state.t_us == -1 and not ekf.autopilot.sensors.state.values.any()
+    assert ekf.autopilot.sensors.imu.t_us > 0  # the models it flies on do reach it
+    assert exact.autopilot.sensors.state.t_us == 20_000
+    assert (exact.autopilot.sensors.state.values == exact.plant.state).all()

@@ -39,12 +39,12 @@ PERIODIC_GRID_US = math.gcd(BATTERY_PERIOD_US, MAG_PERIOD_US)
 class PaperSensors:
     """The exact state, the battery monitor and the magnetometer of ``plant`` into
     ``inputs`` (``exact_mag`` False: no magnetometer, a model of the realistic world reads
-    it)."""
+    it; ``exact_state`` False: no exact state, an estimator on board flies on the models)."""
 
     def __init__(self, plant, inputs: SensorInput, battery: Battery | None = None,  # noqa: ANN001 (sitl.plant.Plant)
-                 exact_mag: bool = True) -> None:
+                 exact_mag: bool = True, exact_state: bool = True) -> None:
         self.plant = plant
-        self.exact_mag = exact_mag
+        self.exact_mag, self.exact_state = exact_mag, exact_state
         self.airframe: Airframe = plant.config.airframe
         self.inputs = inputs
         self.battery = battery or Battery()
@@ -56,8 +56,9 @@ class PaperSensors:
 
     def sample(self, t_us: int) -> None:
         """The samples due at ``t_us``: the plant holds the state of that time."""
-        self._state[:] = self._src
-        self._state_reading.t_us = t_us
+        if self.exact_state:
+            self._state[:] = self._src
+            self._state_reading.t_us = t_us
         self.sample_periodic(t_us, self._src)
 
     def sample_periodic(self, t_us: int, state: np.ndarray) -> None:
@@ -82,6 +83,7 @@ class PaperSensors:
         bat = self.battery
         if self._battery_t_us is not None:
             bat.drain((t_us - self._battery_t_us) * 1e-6, state[OMEGA], self.airframe)
+            self.plant.battery_changed()
         self._battery_t_us = t_us
         reading = self.inputs.battery.values
         reading[BAT_VOLTAGE], reading[BAT_CURRENT] = bat.voltage, bat.current_a

@@ -1,6 +1,7 @@
 """The world's sensors as configured: the paper world's (``PaperSensors``) when no model is
-on, which draws no random number; otherwise the paper world's exact state and battery monitor
-plus every model that is on, each with its own random stream of the world seed."""
+on, which draws no random number; otherwise the paper world's battery monitor, the exact state
+if the autopilot flies on it, and every model that is on, each with its own random stream of
+the world seed."""
 
 from __future__ import annotations
 
@@ -27,14 +28,17 @@ def sensor_rng(seed: int, name: str) -> np.random.Generator:
 
 
 class RealisticSensors:
-    """The paper world's exact state and battery, and the models of ``plant.config.sensors``
-    that are on, into ``inputs``; ``home`` (lat, lon, alt AMSL) places the world on Earth."""
+    """The paper world's battery (and exact state, if ``exact_state``: an estimator on board
+    flies on the models otherwise, and the truth stays off board), and the models of
+    ``plant.config.sensors`` that are on, into ``inputs``; ``home`` (lat, lon, alt AMSL) places
+    the world on Earth."""
 
     def __init__(self, plant, inputs: SensorInput,  # noqa: ANN001 (sitl.plant.Plant)
-                 home: tuple[float, float, float] = DEFAULT_HOME) -> None:
+                 home: tuple[float, float, float] = DEFAULT_HOME,
+                 exact_state: bool = True) -> None:
         cfg, seed, s = plant.config.sensors, plant.config.seed, plant.state
         self.paper = PaperSensors(plant, inputs, battery=plant.battery,
-                                  exact_mag=not cfg.mag.enabled)
+                                  exact_mag=not cfg.mag.enabled, exact_state=exact_state)
         self.plant, self.inputs = plant, inputs
         self.models: dict[str, SampledSensor] = {}
         if cfg.imu.enabled:
@@ -68,8 +72,9 @@ class RealisticSensors:
 
 def world_sensors(plant, inputs: SensorInput,  # noqa: ANN001 (sitl.plant.Plant)
                   home: tuple[float, float, float] = DEFAULT_HOME,
-                  ) -> PaperSensors | RealisticSensors:
-    """The sensors of ``plant.config``: the paper world's unless a model is on."""
+                  exact_state: bool = True) -> PaperSensors | RealisticSensors:
+    """The sensors of ``plant.config``: the paper world's unless a model is on;
+    ``exact_state`` False (the autopilot flies on an estimator) leaves the exact state out."""
     if not plant.config.sensors.any_enabled:
-        return PaperSensors(plant, inputs, battery=plant.battery)
-    return RealisticSensors(plant, inputs, home)
+        return PaperSensors(plant, inputs, battery=plant.battery, exact_state=exact_state)
+    return RealisticSensors(plant, inputs, home, exact_state)
