@@ -4,7 +4,7 @@ noise on GNSS and barometer, the GNSS delivered GPS_DELAY_US late and stamped wi
 measured (as ``sitl.sensors``) or, ``arrival_stamps``, when it arrives (as PX4's drivers
 stamp it). Two truths: an analytic
 trajectory (``TrajectorySensors``) and the plant of a loop (``PlantSensors``, which also keeps
-the paper world's readings: the exact state, battery, magnetometer)."""
+the paper world's readings: the exact state, battery)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,10 @@ import math
 import numpy as np
 
 from autopilot.frames import NED_TO_ENU, TangentPlane, rot_zyx
+from autopilot.geomag import ONBOARD_YEAR, wmm_field_ned
 from autopilot.io import SensorInput
 from autopilot.wire import DEFAULT_HOME
-from sitl.sensors import EARTH_FIELD_NED, PaperSensors
+from sitl.sensors import PaperSensors
 
 G = 9.81
 GYRO_SD, ACCEL_SD = 0.003, 0.03  # per 1 kHz sample
@@ -48,26 +49,28 @@ def euler_rates_to_body(e: np.ndarray, de: np.ndarray) -> np.ndarray:
 
 
 class _Writer:
-    """Writes the IMU, barometer, GNSS (and, without a plant, magnetometer) readings."""
+    """Writes the IMU, barometer, GNSS and magnetometer (the World Magnetic Model's field at
+    home, the one the vehicle looks its declination up in) readings."""
 
     def __init__(self, inputs: SensorInput, seed: int, sats: int = 10,
                  arrival_stamps: bool = False) -> None:
         self.inputs = inputs
         self.arrival_stamps = arrival_stamps
         self.rng = np.random.default_rng(seed)
+        self.mag_rng = self.rng
         self.plane = TangentPlane(*DEFAULT_HOME)
-        self.field_enu = NED_TO_ENU @ np.array(EARTH_FIELD_NED)
+        self.field_enu = NED_TO_ENU @ wmm_field_ned(*DEFAULT_HOME, ONBOARD_YEAR)
         self.sats = sats
         self._past: collections.deque = collections.deque()
 
-    def write(self, t_us: int, p, v, a, e, rates, mag: bool) -> None:  # noqa: ANN001
+    def write(self, t_us: int, p, v, a, e, rates) -> None:  # noqa: ANN001
         rng, s = self.rng, self.inputs
         R = rot_zyx(*e)
         f = R.T @ (a + np.array([0.0, 0.0, G]))
         s.imu.write(t_us, np.concatenate([rates + GYRO_BIAS + rng.normal(0, GYRO_SD, 3),
                                           f + ACCEL_BIAS + rng.normal(0, ACCEL_SD, 3)]))
-        if mag and t_us % MAG_PERIOD_US == 0:
-            s.mag.write(t_us, R.T @ self.field_enu + rng.normal(0, MAG_SD, 3))
+        if t_us % MAG_PERIOD_US == 0:
+            s.mag.write(t_us, R.T @ self.field_enu + self.mag_rng.normal(0, MAG_SD, 3))
         if t_us % BARO_PERIOD_US == 0:
             h = p[2] + DEFAULT_HOME[2] + rng.normal(0, BARO_SD)
             s.baro.write(t_us, np.array([101325.0 * (1 - h / 44330.77) ** (1 / 0.190263), 20.0]))
@@ -100,7 +103,7 @@ class TrajectorySensors(_Writer):
         t, h = t_us * 1e-6, 1e-5
         p, v, a, e = trajectory(t, self.moving)
         de = (trajectory(t + h, self.moving)[3] - trajectory(t - h, self.moving)[3]) / (2 * h)
-        self.write(t_us, p, v, a, e, euler_rates_to_body(e, de), mag=True)
+        self.write(t_us, p, v, a, e, euler_rates_to_body(e, de))
         self.inputs.arms.write(t_us, np.zeros(4))
 
 
@@ -110,7 +113,10 @@ class PlantSensors(_Writer):
 
     def __init__(self, plant, inputs: SensorInput, seed: int = 0, sats: int = 10) -> None:  # noqa: ANN001
         super().__init__(inputs, seed, sats)
-        self.paper = PaperSensors(plant, inputs)
+        self.paper = PaperSensors(plant, inputs, exact_mag=False)
+        # the magnetometer on a stream of its own: the GNSS and barometer draws stay those of
+        # the paper magnetometer's days (the arming tests stand on the ground on them)
+        self.mag_rng = np.random.default_rng([seed, 1])
         self.plant = plant
         self._v_prev: np.ndarray | None = None
         self._t_prev = 0
@@ -122,5 +128,5 @@ class PlantSensors(_Writer):
         dt = (t_us - self._t_prev) * 1e-6
         a = np.zeros(3) if self._v_prev is None or dt <= 0 else (v - self._v_prev) / dt
         self._v_prev, self._t_prev = v, t_us
-        self.write(t_us, s[0:3].copy(), v, a, s[6:9].copy(), s[9:12].copy(), mag=False)
+        self.write(t_us, s[0:3].copy(), v, a, s[6:9].copy(), s[9:12].copy())
         self.inputs.arms.write(t_us, s[16:20])

@@ -211,3 +211,30 @@ def test_arm_angles_and_their_filtered_rates_come_from_the_potentiometers() -> N
     assert np.allclose(ekf.out[16:20], 0.1 + rates * 0.499)
     assert np.allclose(ekf.out[20:24], rates, rtol=1e-6, atol=1e-9)
     assert np.array_equal(ekf.out[12:16], np.arange(4.0))  # the last commanded rotor speeds
+
+
+def test_the_declination_is_looked_up_at_the_gnss_position() -> None:
+    """Far from the default home (Anchorage, WMM2025 declination 14.2 deg east) the heading
+    is right with PX4's geo look-up (EKF2_DECL_TYPE bit 0) and off by the error of
+    EKF2_MAG_DECL without it."""
+    from autopilot.frames import wrap_pi
+    from autopilot.geomag import declination
+    from sitl.build import mavlink_vehicle
+    from sitl.config import load_config
+
+    home = (61.2181, -149.9003, 40.0)
+    errors = {}
+    for bits in (1, 0):
+        v = mavlink_vehicle(load_config(None, "realistic"), home=home)
+        assert v.autopilot.params.set("EKF2_DECL_TYPE", bits) is None
+        v.loop.run_until(4_000_000)
+        assert v.autopilot.ekf.initialised
+        errors[bits] = math.degrees(wrap_pi(v.autopilot.state[8] - v.plant.state[8]))
+    want = math.degrees(declination(*home))
+    print("yaw error with the look-up", round(errors[1], 2), "without", round(errors[0], 2),
+          "declination", round(want, 2))
+    assert want > 10.0
+    # what is left is the tilt error's share (inclination 77 deg: x tan 77 = 4.3)
+    assert abs(errors[1]) < 3.0
+    # the same world and draws: the two differ by the error of the default EKF2_MAG_DECL, 3.5
+    assert errors[0] - errors[1] == pytest.approx(want - 3.5, abs=0.5)

@@ -12,12 +12,12 @@ import pytest
 from autopilot import io as layout
 from autopilot.atmosphere import isa_pressure
 from autopilot.frames import TangentPlane
+from autopilot.geomag import wmm_field_ned
 from autopilot.io import IMU_ACCEL, IMU_GYRO, SensorInput
 from autopilot.wire import DEFAULT_HOME
 from sitl.config import SimConfig, config_from_dict
 from sitl.plant import Plant
 from sitl.sensors import PaperSensors, RealisticSensors, world_sensors
-from sitl.sensors.mag import wmm_field_ned
 
 ALL = ("imu", "baro", "mag", "gps", "vision", "arms")
 NEW = ("imu", "baro", "gps", "vision", "arms")  #: readings the paper world leaves alone

@@ -21,6 +21,7 @@ import numpy as np
 
 from autopilot.estimation import kernel as k
 from autopilot.estimation.params import (
+    DECL_GEO,
     EV_HPOS,
     EV_VPOS,
     EV_YAW,
@@ -30,6 +31,7 @@ from autopilot.estimation.params import (
     MAG_NONE,
 )
 from autopilot.frames import TangentPlane
+from autopilot.geomag import declination
 from autopilot.io import (
     BARO_PRESSURE,
     GPS_EPH,
@@ -106,6 +108,8 @@ class Ekf:
         self._imu_sum = np.zeros(3)
         self._imu_n = 0
         self._baro_offset: float | None = None
+        #: The World Magnetic Model's declination at the first usable GNSS fix [rad].
+        self.geo_declination: float | None = None
         self._rate_alpha = 1.0
         self._arm_cutoff = 30.0
         self._t_us = -1
@@ -177,6 +181,17 @@ class Ekf:
         return (g[GPS_FIX] >= FIX_3D and g[GPS_EPH] <= p["EKF2_REQ_EPH"]
                 and g[GPS_SATS] >= p["EKF2_REQ_NSATS"])
 
+    def _declination(self) -> float:
+        """The declination the heading is taken with [rad]: the look-up's once there is a
+        fix (EKF2_DECL_TYPE bit 0), EKF2_MAG_DECL otherwise."""
+        if self.geo_declination is not None and int(self.params["EKF2_DECL_TYPE"]) & DECL_GEO:
+            return self.geo_declination
+        return math.radians(self.params["EKF2_MAG_DECL"])
+
+    def _look_up_declination(self, g: np.ndarray) -> None:
+        if self.geo_declination is None:
+            self.geo_declination = declination(g[GPS_LAT], g[GPS_LON], g[R_ALT])
+
     def _try_start(self, sensors: SensorInput) -> None:
         """Start when tilt, heading and position sources all have a sample."""
         p = self.params
@@ -194,10 +209,12 @@ class Ekf:
         x = self.x
         x[:] = 0.0
         k.quat_from_euler(roll, pitch, 0.0, x[k.X_Q:k.X_BG])
+        if use_gps:
+            self._look_up_declination(sensors.gps.values)
         if yaw_vision:
             yaw = float(sensors.vision.values[VISION_EULER][2])
         else:
-            yaw = k.mag_yaw(sensors.mag.values, x, math.radians(p["EKF2_MAG_DECL"]))
+            yaw = k.mag_yaw(sensors.mag.values, x, self._declination())
         k.quat_from_euler(roll, pitch, yaw, x[k.X_Q:k.X_BG])
         if use_vision:
             x[k.X_P:k.X_V] = sensors.vision.values[VISION_POS]
@@ -230,6 +247,7 @@ class Ekf:
         bits = int(p["EKF2_GPS_CTRL"])
         if not self._gps_usable(g) or not bits:
             return
+        self._look_up_declination(g)
         t_meas = t_us - round(p["EKF2_GPS_DELAY"] * 1000.0)
         if bits & GPS_VEL:
             vn, ve, vd = g[GPS_VEL_NED]
@@ -277,7 +295,7 @@ class Ekf:
         p = self.params
         if int(p["EKF2_MAG_TYPE"]) == MAG_NONE:
             return
-        yaw = k.mag_yaw(m, self.x, math.radians(p["EKF2_MAG_DECL"]))
+        yaw = k.mag_yaw(m, self.x, self._declination())
         self._yaw(t_us, yaw, p["EKF2_HEAD_NOISE"], p["EKF2_HDG_GATE"])
 
     def _fuse_vision(self, t_us: int, v: np.ndarray) -> None:

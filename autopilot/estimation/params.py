@@ -14,6 +14,8 @@ GPS_HPOS, GPS_ALT, GPS_VEL = 1, 2, 4
 EV_HPOS, EV_VPOS, EV_YAW = 1, 2, 8
 #: EKF2_MAG_TYPE value that turns magnetometer fusion off (PX4's "None").
 MAG_NONE = 5
+#: Bit of EKF2_DECL_TYPE (PX4): the declination from the geo look-up at the GNSS position.
+DECL_GEO = 1
 
 EKF_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("EKF2_PREDICT_US", 10000.0, 1000.0, 50000.0, "us",
@@ -49,8 +51,13 @@ EKF_SPECS: tuple[ParamSpec, ...] = (
               "1 heading; 3D field fusion is not implemented)", integer=True),
     ParamSpec("EKF2_HEAD_NOISE", 0.3, 0.01, 1.0, "rad", "magnetic heading noise"),
     ParamSpec("EKF2_HDG_GATE", 2.6, 1.0, 10.0, "SD", "heading innovation gate"),
-    ParamSpec("EKF2_MAG_DECL", 2.7, -180.0, 180.0, "deg",
-              "magnetic declination (WMM at the default home: the sitl field 0.21 N, 0.01 E)"),
+    ParamSpec("EKF2_MAG_DECL", 3.5, -180.0, 180.0, "deg",
+              "magnetic declination used without the look-up (EKF2_DECL_TYPE bit 0 off, or "
+              "no GNSS fix yet): WMM2025 at the default home, 2026.0"),
+    ParamSpec("EKF2_DECL_TYPE", 1.0, 0.0, 7.0, "",
+              "declination bits: 1 from the World Magnetic Model at the first GNSS fix, as "
+              "PX4's geo look-up (PX4's 2 and 4, saving and fusing it, have no effect)",
+              integer=True),
     ParamSpec("EKF2_EV_CTRL", 0.0, 0.0, 15.0, "",
               "vision / motion capture fusion bits: 1 horizontal position, 2 vertical position, "
               "8 yaw (4, velocity, has no effect)", integer=True),

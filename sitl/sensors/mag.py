@@ -1,26 +1,17 @@
-"""The magnetometer: the World Magnetic Model's field at the home position, turned into the
-body frame, plus a hard-iron offset, white noise, a Gauss-Markov bias and quantisation."""
+"""The magnetometer: the World Magnetic Model's field (``autopilot.geomag``) at the home
+position, turned into the body frame, plus a hard-iron offset, white noise, a Gauss-Markov
+bias and quantisation."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from autopilot.frames import NED_TO_ENU
+from autopilot.geomag import wmm_field_ned
 from autopilot.io import EULER, Reading
 from sitl.config import MagSensor
 from sitl.sensors.kernels import ErrorProcess, body_from_world, quantise
 from sitl.sensors.sampled import SampledSensor
-
-NT_TO_GAUSS = 1e-5
-
-
-def wmm_field_ned(lat_deg: float, lon_deg: float, alt_m: float, year: float) -> np.ndarray:
-    """Earth's main field [gauss], NED, at a place and date (WMM2025, pygeomag)."""
-    from pygeomag import GeoMag  # imported only when a realistic magnetometer is built
-
-    r = GeoMag(coefficients_file="wmm/WMM_2025.COF").calculate(
-        glat=lat_deg, glon=lon_deg, alt=alt_m * 1e-3, time=year)
-    return np.array([r.x, r.y, r.z]) * NT_TO_GAUSS
 
 
 class Magnetometer(SampledSensor):
