@@ -82,6 +82,24 @@ def _own_state_home(tmp_path_factory: pytest.TempPathFactory) -> None:
     os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("state-home"))
 
 
+# --- the Python processes the tests start (every test that starts one) --------------------------
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _subprocesses_import_this_tree() -> None:
+    """Every Python the tests start imports the packages of this tree, whatever its working
+    directory (a guide's snippet runs in a temporary one, the console scripts from the venv's
+    bin): never a copy installed before an edit, and one on-disk cache of the compiled
+    kernels, since numba keys its cache by the source file's path: an installed copy beside
+    the tree would compile them all again (about 45 s of CPU on a fresh clone)."""
+    import os
+
+    root = str(Path(__file__).resolve().parents[1])
+    paths = [root, *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+                     if p and p != root)]
+    os.environ["PYTHONPATH"] = os.pathsep.join(paths)
+
+
 # --- one run directory written by `morphquad sim` (test_ulog.py, test_analysis.py) -----------
 
 
