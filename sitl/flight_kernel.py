@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import from_dtype, njit, types
 
+from autopilot.kernel_views import unowned
 from autopilot.morphing import (
     MOVE_ON,
     SV_GAINS,
@@ -72,6 +73,18 @@ def fly_ticks(
     snaps, snap_t,
 ):  # noqa: ANN001, ANN201 (typed by the signature)
     """Ticks from clock[CK_T] until ``stop_us`` or a STOP_*; see the module's doc."""
+    # The caller holds every array for the call: the kernels get them uncounted.
+    clock, legs, circle, x, ref, af = (unowned(clock), unowned(legs), unowned(circle),
+                                       unowned(x), unowned(ref), unowned(af))
+    block, servo, model, out, cmd, move = (unowned(block), unowned(servo), unowned(model),
+                                           unowned(out), unowned(cmd), unowned(move))
+    diag, s, plant_af, pp, terms, ext, ws = (unowned(diag), unowned(s), unowned(plant_af),
+                                             unowned(pp), unowned(terms), unowned(ext),
+                                             unowned(ws))
+    seq0, ref_tail = unowned(seq0), unowned(ref_tail)
+    snaps, snap_t = unowned(snaps), unowned(snap_t)
+    rec_state, rec_ref, rec_ctl, rec_est = (unowned(rec_state), unowned(rec_ref),
+                                            unowned(rec_ctl), unowned(rec_est))
     t, t_prev = clock[CK_T], clock[CK_T_PREV]
     n, k = clock[CK_ROWS], clock[CK_SNAPS]
     code = STOP_AT
