@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.np.linalg import _LAPACK, F_INT_nptype
 
 from autopilot.airframe import (
     B_THRUST,
@@ -68,10 +69,39 @@ def cond_bound(A: np.ndarray) -> float:
     return math.sqrt(a2) * math.sqrt(adj2) / abs(det)
 
 
+# LAPACK as numba's np.linalg.inv calls it: LU factors (getrf), then the inverse (getri).
+_GETRF = _LAPACK().numba_xxgetrf(types.float64)
+_GETRI = _LAPACK().numba_ez_xxgetri(types.float64)
+_DOUBLE = ord("d")
+#: Floats of scratch ``inverse_into`` keeps LAPACK's four pivot indices in.
+PIVOT_WORK = 4
+
+
 @njit(cache=True)
-def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
+def inverse_into(M: np.ndarray, Minv: np.ndarray, pivots: np.ndarray) -> None:
+    """Minv = np.linalg.inv(M) for a 4x4 M, bit for bit: the same LAPACK calls on the same
+    column-major copy of M, made in Minv itself, and the pivots in ``pivots`` (PIVOT_WORK
+    floats), so that nothing is allocated (the arms move on most ticks of a flight and
+    np.linalg.inv's three allocations cost more than its arithmetic)."""
+    for i in range(4):
+        for j in range(4):
+            if not math.isfinite(M[i, j]):
+                raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
+            Minv[j, i] = M[i, j]
+    ipiv = pivots.view(F_INT_nptype)
+    if _GETRF(_DOUBLE, 4, 4, Minv.ctypes, 4, ipiv.ctypes) != 0 \
+            or _GETRI(_DOUBLE, 4, Minv.ctypes, 4, ipiv.ctypes) != 0:
+        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+    for i in range(4):  # back from column-major
+        for j in range(i + 1, 4):
+            Minv[i, j], Minv[j, i] = Minv[j, i], Minv[i, j]
+
+
+@njit(cache=True)
+def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, pivots: np.ndarray) -> bool:
     """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
-    conditioned; returns True when the damped inverse was used."""
+    conditioned; returns True when the damped inverse was used. ``pivots``: PIVOT_WORK
+    floats of scratch."""
     b, kd = af[B_THRUST], af[K_DRAG]
     # The row-normalised matrix goes into Minv, overwritten below: no allocation per call
     # (the arms move on most ticks of a flight).
@@ -83,7 +113,7 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
     # The bound (with a margin far above its rounding) settles nearly every case without
     # the SVD; np.linalg.cond decides the rest, so the branch taken is the same.
     if cond_bound(Mn) <= COND_LIMIT * (1.0 - 1e-9) or np.linalg.cond(Mn) <= COND_LIMIT:
-        Minv[:, :] = np.linalg.inv(M)
+        inverse_into(M, Minv, pivots)
         return False
     W = np.diag(np.array([b * b, (0.2 * b) ** 2, (0.2 * b) ** 2, kd * kd]))
     Minv[:, :] = M.T @ np.linalg.inv(M @ M.T + DLS_LAMBDA**2 * W)
@@ -93,10 +123,11 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray) -> bool:
 @njit(cache=True)
 def refresh_model(
     sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, cog: np.ndarray, J: np.ndarray,
-    r: np.ndarray, M: np.ndarray, Minv: np.ndarray,
+    r: np.ndarray, M: np.ndarray, Minv: np.ndarray, pivots: np.ndarray,
 ) -> bool:
     """Re-evaluate CoG, inertia, allocation matrix and its inverse when the arm angles moved
-    since ``sigma_model`` (NaN forces it); True when they were re-evaluated."""
+    since ``sigma_model`` (NaN forces it); True when they were re-evaluated. ``pivots``:
+    mixer_inverse's scratch."""
     moved = False
     for i in range(4):
         if not abs(sigma[i] - sigma_model[i]) <= 1e-9:  # NaN compares False
@@ -104,7 +135,7 @@ def refresh_model(
     if moved:
         mass_properties(sigma, af, cog, J, r)
         allocation_matrix(r, af, M)
-        mixer_inverse(M, af, Minv)
+        mixer_inverse(M, af, Minv, pivots)
         sigma_model[:] = sigma
     return moved
 
