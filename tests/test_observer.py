@@ -13,8 +13,8 @@ import pytest
 
 from autopilot import wire
 from autopilot.airframe import GRAVITY, K_DF_X, K_DF_Z, Airframe
-from autopilot.controllers import make_controller
-from autopilot.controllers.kernel import C_DIAG, C_INT
+from autopilot.controllers import GAIN_PRESETS, gain_preset, make_controller
+from autopilot.controllers.kernel import C_DIAG, C_INT, CHANNELS
 from autopilot.controllers.observer import O_L, observer_correct, observer_predict
 from autopilot.onboard import MD_J, MD_LEN, OUT_LEN
 from autopilot.params import ParamTable
@@ -114,3 +114,14 @@ def test_dob_tracks_the_paper_flights_better_than_classical_and_st(offline_fligh
     assert dob["mse_attitude"] < offline_flights[scenario, "backstepping"].metrics[
         "mse_attitude"]
     assert math.isfinite(dob["msi"])
+
+
+def test_dob_is_classical_backstepping_plus_the_observer_in_both_presets() -> None:
+    """Its c is the classical controller's in the paper and the robust preset alike, so that
+    the comparison of the two is the observer's worth."""
+    defaults = {s.name: s.default for s in onboard_specs()}
+    for preset in GAIN_PRESETS:
+        g = {**defaults, **gain_preset(preset)}  # a preset lists the parameters it touches
+        for ch in CHANNELS:
+            assert g[f"DOB_C_{ch}"] == g[f"BS_C_{ch}"], (preset, ch)
+    assert gain_preset("robust")["DOB_L_X"] < gain_preset("paper")["DOB_L_X"]

@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.airframe import GRAVITY, K_DF_X, K_DF_Y, K_DF_Z, total_mass
+from autopilot.controllers.base import ROBUST_GAINS
 from autopilot.controllers.kernel import (
     C_ACC,
     C_DIAG,
@@ -38,6 +39,7 @@ from autopilot.controllers.kernel import (
     C_LEN,
     G_C,
     LAW_OBSERVER,
+    ROBUST_KAPPA,
     TABLE4_LAMBDA1,
     KernelController,
     backstepping_step,
@@ -163,6 +165,15 @@ class DisturbanceObserverBackstepping(KernelController):
                      "disturbance-observer backstepping damping c"),
         *OBSERVER_SPECS,
     )
+    #: docs/observer.md: c as classical backstepping's robust preset (the attitude loop fast
+    #: against the position loop, slow against the rotors' lag); L a quarter of the paper
+    #: preset's, since on the EKF's velocities the observer's error grows as (L noise)^(1/2)
+    #: (still proven for |d1'| <= 0.31 m/s^3, above the sine's 0.25)
+    presets = {ROBUST_GAINS: {
+        **ROBUST_KAPPA, "DOB_C_RLL": 20.0, "DOB_C_PIT": 20.0, "DOB_C_YAW": 10.0,
+        "DOB_L_X": 0.25, "DOB_L_Y": 0.25, "DOB_L_Z": 0.25,
+        "DOB_L_RLL": 0.5, "DOB_L_PIT": 0.5, "DOB_L_YAW": 0.5,
+    }}
 
     def load_law_gains(self, params: ParamTable) -> None:
         self.gains[G_C] = channel(params, "DOB_C")
