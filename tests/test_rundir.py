@@ -236,6 +236,28 @@ def test_join_skips_lost_samples_and_counts_them(tmp_path: Path) -> None:
     assert np.all(np.diff(j["t_us"]) > 0)
 
 
+def test_join_of_runs_in_order_is_the_sorting_join(tmp_path: Path) -> None:
+    """Streams in order with no repeats (every offline run) are joined without a sort and,
+    where the rows are consecutive, as views: the same records as the join through
+    np.unique, whole or with lost samples."""
+    recs = records(60)
+    for name, keep in (("whole", slice(None)), ("lost", np.r_[0:10, 13:60])):
+        w = RunWriter(tmp_path / name)
+        w.write("state", recs["state"][keep])
+        w.write("reference", recs["reference"])
+        w.write("control", recs["control"])
+        run = open_run(w.close({}))
+        j = run.join()
+        t = np.unique(run.stream("state")["t_us"])
+        for topic in ("reference", "control"):
+            t = np.intersect1d(t, np.unique(run.stream(topic)["t_us"]))
+        assert np.array_equal(j["t_us"], t)
+        for topic in ("state", "reference", "control"):
+            stream = run.stream(topic)
+            expected = stream[np.searchsorted(stream["t_us"], t)]
+            assert j[topic].tobytes() == expected.tobytes(), (name, topic)
+
+
 def test_open_run_accepts_pathlike_strings(tmp_path: Path) -> None:
     root = make_run(tmp_path / "run", 5)
     assert open_run(os.fspath(root)).path == root

@@ -216,16 +216,27 @@ class Run:
         if not key:
             raise ValueError("join needs at least one topic")
         t_common: np.ndarray | None = None
-        firsts: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        firsts: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}
         for topic in key:
-            t, first = np.unique(self.field(topic, "t_us"), return_index=True)
+            t_us = self.field(topic, "t_us")
+            if np.all(t_us[1:] > t_us[:-1]):  # in order, no repeats (every offline run):
+                t, first = t_us, None  # what np.unique gives, without its sort
+            else:
+                t, first = np.unique(t_us, return_index=True)
             firsts[topic] = (t, first)
             t_common = t if t_common is None else np.intersect1d(t_common, t, assume_unique=True)
         assert t_common is not None
         joined: dict[str, np.ndarray] = {"t_us": t_common}
         for topic, (t, first) in firsts.items():
-            rows = first[np.searchsorted(t, t_common)]
-            joined[topic] = self.stream(topic)[rows]
+            rows = np.searchsorted(t, t_common)
+            if first is not None:
+                rows = first[rows]
+            if first is None and rows.size and rows[-1] - rows[0] == rows.size - 1:
+                # Consecutive records: a view of them, not a copy (a 60 s flight's three
+                # topics are ~30 MB).
+                joined[topic] = self.stream(topic)[rows[0]:rows[-1] + 1]
+            else:
+                joined[topic] = self.stream(topic)[rows]
         self._joins[key] = joined
         return joined
 
