@@ -30,7 +30,9 @@ from sitl.loop import TICK_US
 from sitl.samples import SampleBuilder
 from sitl.scenarios import Scenario
 
-Sink = Callable[[str, bytes], None]
+#: Receives (topic, whole records); the data is the sink's to keep, read-only (bytes, or a
+#: memoryview of records built for it alone: no copy of a compiled stretch's records).
+Sink = Callable[[str, bytes | memoryview], None]
 #: Records are handed to the sink in batches of this many ticks.
 _BATCH_TICKS = 1000
 
@@ -89,9 +91,11 @@ class Recorder:
                 data.clear()
 
     def rows(self, topic: str, records: np.ndarray) -> None:
-        """Records built elsewhere (the compiled path), after those of the ticks before."""
+        """Records built elsewhere (the compiled path), after those of the ticks before; fresh
+        arrays of their own, so the sink gets their memory, not a copy (a 60 s flight's
+        streams are ~34 MB)."""
         self.flush()
-        self.sink(topic, records.tobytes())
+        self.sink(topic, memoryview(records).toreadonly().cast("B"))
 
 
 @dataclass
