@@ -174,7 +174,8 @@ RECORDS: dict[str, np.dtype] = {
     ),
     "estimate": _record(
         ("correction", "<f8", 6),  # robust correction term v2 per channel x,y,z,phi,theta,psi
-        ("integral", "<f8", 6),  # super-twisting integral state (0 for controllers without)
+        ("integral", "<f8", 6),  # super-twisting integral state; dob's disturbance estimate
+                                 # (m/s^2, rad/s^2); 0 for controllers with neither
     ),
     "timing": _record(
         ("lag_us", "<i8"),  # wall clock minus simulation clock, paced runs [us]
