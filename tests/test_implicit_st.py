@@ -4,6 +4,7 @@ nominal loop it closes landing on the sliding surface where explicit Euler chatt
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -85,3 +86,119 @@ def test_st_disc_is_a_parameter_of_the_st_with_the_paper_s_default() -> None:
     for bad in ("ST_DISC=2", "ST_DISC=0.5", "ST_DISC=nan"):
         with pytest.raises(ValueError, match="ST_DISC"):
             parse_assignment(bad, onboard_specs())
+
+
+# --- the square flown both ways: what `morphquad sim chattering` prints -------------------------
+
+
+def _fly_square(params: dict[str, float]) -> tuple[dict[str, float], np.ndarray]:
+    """The square flown by st (compiled, about 1 s): its table row from the report's own
+    metrics of the in-memory run, and the TV per second of each channel's upsilon2."""
+    from collections import defaultdict
+
+    from autopilot.wire import RECORDS
+    from gcs_scripts.flights.chattering import chattering_row
+    from gcs_scripts.report.metrics import compute_metrics, total_variation_rate
+    from gcs_scripts.runs.rundir import Run
+    from sitl.offline import run_offline
+    from sitl.scenarios import scenario
+
+    streams: dict[str, bytearray] = defaultdict(bytearray)
+    result = run_offline(scenario("square"), "st", params=params,
+                         sink=lambda topic, data: streams[topic].extend(data))
+    assert not result.crashed and result.path == "compiled"
+    run = Run.from_streams({t: np.frombuffer(b, RECORDS[t]) for t, b in streams.items()})
+    estimate = run.stream("estimate")
+    return (chattering_row(compute_metrics(run)),
+            total_variation_rate(estimate["correction"], estimate["t_us"] / 1e6))
+
+
+@pytest.fixture(scope="module")
+def square_pair() -> dict[str, tuple[dict[str, float], np.ndarray]]:
+    """The square with ST_DISC 0 and 1: {"explicit": (row, tv), "implicit": (row, tv)}."""
+    from gcs_scripts.flights.chattering import DISCRETISATIONS
+
+    return {name: _fly_square({"ST_DISC": disc}) for disc, name in DISCRETISATIONS.items()}
+
+
+@pytest.fixture(scope="module")
+def square_rows(square_pair) -> dict[str, dict[str, float]]:
+    return {name: row for name, (row, _) in square_pair.items()}
+
+
+def test_the_implicit_st_chatters_ten_times_less_at_equal_tracking(square_rows) -> None:
+    """The issue's bar: TV of U2..U4 (their sum) at least 10x lower, MSE_position at most 1.2x;
+    measured 15.5x at 1.013x. U4 (the yaw channel, bang-bang at +-0.02 N m explicitly) and the
+    rotor commands fall over 100x; U2 and U3 only ~1.4x, what stays in them being the
+    translation channels' oscillation through the desired angles (README § Chattering)."""
+    from gcs_scripts.flights.chattering import TV_SUM, ratios
+
+    r = ratios(square_rows["explicit"], square_rows["implicit"])
+    assert r[TV_SUM] >= 10.0
+    assert r["mse_position"] <= 1.2
+    assert r["tv_u4"] >= 100.0 and r["tv_rotor"] >= 100.0
+    assert r["max_rotor_step"] >= 3.0
+    assert 1.2 <= r["tv_u2"] < 10.0 and 1.2 <= r["tv_u3"] < 10.0
+    # The explicit row is the issue's baseline: U4 bang-bang, 28.6 N m/s.
+    assert square_rows["explicit"]["tv_u4"] == pytest.approx(28.6, rel=0.01)
+
+
+# --- the command ---------------------------------------------------------------------------------
+
+
+def _sim(*args: str) -> int:
+    from gcs_scripts.cli import main
+
+    try:
+        return main(["sim", *args])
+    except SystemExit as exc:
+        return int(exc.code)
+
+
+def test_chattering_refuses_an_st_disc_of_its_own(tmp_path, capsys) -> None:
+    out = tmp_path / "chat"
+    assert _sim("chattering", "--set", "ST_DISC=1", "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("morphquad sim: chattering flies ST_DISC=0 and ST_DISC=1 itself; leave "
+                       "ST_DISC out of --set")
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_sim_chattering_prints_and_writes_the_table_of_both_scenarios(tmp_path, capsys) -> None:
+    """Four compiled flights and their reports (about 6 s of CPU): the table's rows, the
+    ratios of the issue's bar in chattering.json, the run directories."""
+    out = tmp_path / "chat"
+    assert _sim("chattering", "--out", str(out), "--no-figures", "--no-ulog", "--jobs",
+                "1") == 0
+    printed = capsys.readouterr().out
+    assert printed.strip() == (out / "chattering.md").read_text().strip()
+    for scen in ("square", "circle"):
+        for name in ("explicit", "implicit", "explicit / implicit"):
+            assert f"| {scen} | {name} |" in printed
+        assert (out / f"{scen}-st-implicit" / "metrics.json").is_file()
+    data = json.loads((out / "chattering.json").read_text())
+    for scen in ("square", "circle"):
+        assert data[scen]["ratios"]["tv_u2_u4"] >= 10.0
+        assert data[scen]["ratios"]["mse_position"] <= 1.2
+        manifest = json.loads((out / f"{scen}-st-implicit" / "manifest.json").read_text())
+        assert manifest["parameters"]["ST_DISC"] == 1
+
+
+def test_what_stays_in_u2_u3_is_the_translation_channels_not_the_discretisations(
+        square_pair) -> None:
+    """Roll's and pitch's own upsilon2 chatter over 100x less implicitly; x's and y's move as
+    much in both discretisations (within 25 %): that is what U2 and U3 keep, through the
+    desired roll and pitch."""
+    explicit, implicit = square_pair["explicit"][1], square_pair["implicit"][1]
+    assert np.all(explicit[3:5] / implicit[3:5] > 100.0)
+    assert np.all(np.abs(explicit[:2] / implicit[:2] - 1.0) < 0.25)
+
+
+def test_a_smaller_translation_lambda1_takes_u2_u3_further_down(square_rows) -> None:
+    """ST_LAM1_X/Y = 1.5 with the implicit sign: TV_U2 and TV_U3 about 5x below the explicit
+    st at Table 4's gains (measured 5.1x, 4.9x), at 1.027x its MSE_position."""
+    row, _ = _fly_square({"ST_DISC": 1, "ST_LAM1_X": 1.5, "ST_LAM1_Y": 1.5})
+    explicit = square_rows["explicit"]
+    assert explicit["tv_u2"] / row["tv_u2"] > 4.5 and explicit["tv_u3"] / row["tv_u3"] > 4.5
+    assert row["mse_position"] / explicit["mse_position"] < 1.05

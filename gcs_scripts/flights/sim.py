@@ -3,6 +3,7 @@
     morphquad sim square --controller st --out DIR      one run: streams, metrics, figures
     morphquad sim compare --out DIR                     every controller on both, Tables 5, 6
     morphquad sim compare --world both --out DIR        and the same in the realistic world
+    morphquad sim chattering --out DIR                  st's sign terms explicit vs implicit
 
 The flight itself is the ``sitl`` package's (``sitl.offline``): no sockets, no pacing, the same
 1 ms loop as the SITL. This module writes the run directory and hands it to the report.
@@ -38,6 +39,7 @@ from sitl.scenarios import SCENARIOS, Scenario, scenario
 from sitl.worlds import PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
+CHATTERING = "chattering"  #: the st's explicit and implicit sign terms (flights.chattering)
 BOTH = "both"  #: --world of compare: the paper world and the realistic one
 
 
@@ -56,12 +58,15 @@ def _param_assignment(text: str) -> tuple[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE],
-                        help="the paper's scenario 1 (square), 2 (circle), or both with every "
-                             "controller")
+    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE, CHATTERING],
+                        help="the paper's scenario 1 (square), 2 (circle), both with every "
+                             "controller (compare), or both with st's sign terms discretised "
+                             "explicitly and implicitly, ST_DISC=0 and 1 (chattering: total "
+                             "variation of U2..U4 and of the rotor commands, MSE_position)")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],
-                        help=f"{describe()} (default: %(default)s; compare flies them all)")
+                        help=f"{describe()} (default: %(default)s; compare flies them all, "
+                             "chattering flies st)")
     parser.add_argument("--out", type=Path, default=None,
                         help="run directory to create (default: runs/sim-<what>-<time>)")
     parser.add_argument("--params", type=Path, default=None, metavar="FILE",
@@ -128,7 +133,9 @@ def fly_to_directory(
     return result, metrics
 
 
-def _job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
+def fly_job(args: tuple) -> tuple[str, str, OfflineResult, dict]:
+    """One run of a pool: (scenario, controller, out, config, params, figures, ulog) ->
+    (scenario, controller, result, metrics)."""
     scenario_name, controller, out, config, params, figures, ulog = args
     compile_kernels()  # a worker process loads them from the cache before the clock starts
     result, metrics = fly_to_directory(scenario_name, controller, out, config, params, figures,
@@ -169,7 +176,7 @@ def _compare(args: argparse.Namespace, out: Path, configs: list[SimConfig],
     results: dict[Path, dict[str, dict[str, dict]]] = {home: {} for home in homes}
     failed = False
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for job, (scen, ctl, result, metrics) in zip(jobs, pool.map(_job, jobs), strict=True):
+        for job, (scen, ctl, result, metrics) in zip(jobs, pool.map(fly_job, jobs), strict=True):
             print(_line(result, metrics, job[2]), file=sys.stderr)
             failed |= result.crashed and job[3].world == PAPER
             results[job[2].parent].setdefault(scen, {})[ctl] = table_metrics(result, metrics)
@@ -216,7 +223,14 @@ def run(args: argparse.Namespace) -> int:
     if args.gains is not None:
         configs = [replace(config, gains=args.gains) for config in configs]
     params = dict(args.set)
-    what = args.scenario if args.scenario == COMPARE else f"{args.scenario}-{args.controller}"
+    if args.scenario == CHATTERING:
+        from gcs_scripts.flights.chattering import refusal
+
+        if (reason := refusal(params)) is not None:
+            print(f"morphquad sim: {reason}", file=sys.stderr)
+            return 2
+    what = (args.scenario if args.scenario in (COMPARE, CHATTERING)
+            else f"{args.scenario}-{args.controller}")
     out = args.out or Path("runs") / f"sim-{what}-{datetime.now():%Y%m%d-%H%M%S}"
     started = time.perf_counter()
     print("loading the numerical kernels (compiled on the first run, then cached) ...",
@@ -227,6 +241,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.scenario == COMPARE:
             status = _compare(args, out, configs, params)
+        elif args.scenario == CHATTERING:
+            from gcs_scripts.flights.chattering import fly_chattering
+
+            status = fly_chattering(args, out, configs[0], params)
         else:
             result, metrics = fly_to_directory(args.scenario, args.controller, out, configs[0],
                                                params, not args.no_figures, progress=True,

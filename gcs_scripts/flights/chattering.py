@@ -1,0 +1,103 @@
+"""``morphquad sim chattering``: the super-twisting's chattering, its sign terms discretised
+explicitly (ST_DISC = 0, the paper's) against implicitly (ST_DISC = 1).
+
+Flies the square and the circle with the st controller both ways into DIR/<scenario>-st-
+<explicit|implicit> (run directories as ``sim`` writes them) and prints, per scenario, the total
+variation per second of U2, U3, U4 and of their sum, of the rotor speed commands, the largest
+rotor command step of one tick and MSE_position, each from the report's metrics, with the
+explicit one over the implicit one (MSE_position: implicit over explicit) below them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from sitl.config import SimConfig
+from sitl.scenarios import SCENARIOS
+
+CONTROLLER = "st"
+#: ST_DISC value -> the name of its rows and run directories.
+DISCRETISATIONS = {0: "explicit", 1: "implicit"}
+TORQUES = ("tv_u2", "tv_u3", "tv_u4")
+TV_SUM = "tv_u2_u4"  #: TV of U2 + TV of U3 + TV of U4: the torque vector's, in its 1-norm
+#: key -> heading, in the table's order; the first ones are reductions (explicit / implicit).
+COLUMNS = {"tv_u2": "TV_U2", "tv_u3": "TV_U3", "tv_u4": "TV_U4", TV_SUM: "TV_U2..U4",
+           "tv_rotor": "TV_rotor", "max_rotor_step": "max rotor step",
+           "mse_position": "MSE_position"}
+UNITS = "TV: per second (N·m/s; rotors: rad/s², the mean of the four); rotor step: rad/s"
+
+
+def chattering_row(metrics: dict) -> dict[str, float]:
+    """The table's numbers of one flight, from its metrics (``report.metrics``)."""
+    row = {k: float(metrics[k]) for k in COLUMNS if k != TV_SUM}
+    row[TV_SUM] = sum(row[k] for k in TORQUES)
+    return {k: row[k] for k in COLUMNS}
+
+
+def ratios(explicit: dict[str, float], implicit: dict[str, float]) -> dict[str, float]:
+    """Explicit over implicit for every column (how many times less the implicit one
+    chatters), but MSE_position: implicit over explicit (what its tracking costs)."""
+    out = {k: explicit[k] / implicit[k] if implicit[k] else float("inf")
+           for k in COLUMNS if k != "mse_position"}
+    out["mse_position"] = implicit["mse_position"] / explicit["mse_position"]
+    return out
+
+
+def format_table(rows: dict[str, dict[str, dict[str, float]]], world: str) -> str:
+    """One markdown table: per scenario its explicit and implicit rows and their ratios."""
+    head = ["scenario", "sign terms", *COLUMNS.values()]
+    lines = [f"Super-twisting chattering, explicit (ST_DISC=0, the paper's) vs implicit "
+             f"(ST_DISC=1), {world} world; {UNITS}",
+             "| " + " | ".join(head) + " |", "|---|---|" + "---:|" * len(COLUMNS)]
+    for scen, by_disc in rows.items():
+        for name in DISCRETISATIONS.values():
+            cells = [f"{by_disc[name][k]:.4g}" for k in COLUMNS]
+            lines.append(f"| {scen} | {name} | " + " | ".join(cells) + " |")
+        r = ratios(by_disc["explicit"], by_disc["implicit"])
+        cells = [f"{r[k]:.3g}x" for k in COLUMNS if k != "mse_position"]
+        lines.append(f"| {scen} | explicit / implicit | " + " | ".join(cells)
+                     + f" | implicit / explicit {r['mse_position']:.3f} |")
+    return "\n".join(lines)
+
+
+def refusal(params: dict[str, float]) -> str | None:
+    """Why these ``--set`` parameters cannot fly the comparison (None: they can)."""
+    if "ST_DISC" in params:
+        return "chattering flies ST_DISC=0 and ST_DISC=1 itself; leave ST_DISC out of --set"
+    return None
+
+
+def fly_chattering(args: argparse.Namespace, out: Path, config: SimConfig,
+                   params: dict[str, float]) -> int:
+    """The four flights (``params`` passed ``refusal``), the table printed and written
+    (chattering.md, chattering.json); 1 if a flight crashed (no table then)."""
+    from gcs_scripts.flights.sim import fly_job, table_metrics
+
+    jobs = [(s, CONTROLLER, out / f"{s}-{CONTROLLER}-{name}", config, {**params, "ST_DISC": d},
+             not args.no_figures, not args.no_ulog)
+            for s in SCENARIOS for d, name in DISCRETISATIONS.items()]
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
+    rows: dict[str, dict[str, dict[str, float]]] = {}
+    crashed = []
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        for job, (scen, _, result, metrics) in zip(jobs, pool.map(fly_job, jobs), strict=True):
+            name = DISCRETISATIONS[int(job[4]["ST_DISC"])]
+            if result.crashed:
+                crashed.append(f"{scen}/{name}: {table_metrics(result, metrics)['crashed']}")
+                continue
+            rows.setdefault(scen, {})[name] = chattering_row(metrics)
+    if crashed:
+        print("morphquad sim: crashed, no table: " + "; ".join(crashed), file=sys.stderr)
+        return 1
+    text = format_table(rows, config.world)
+    (out / "chattering.md").write_text(text + "\n")
+    (out / "chattering.json").write_text(json.dumps(
+        {s: {**r, "ratios": ratios(r["explicit"], r["implicit"])} for s, r in rows.items()},
+        indent=1))
+    print(text)
+    return 0
