@@ -202,3 +202,16 @@ def test_a_smaller_translation_lambda1_takes_u2_u3_further_down(square_rows) -> 
     explicit = square_rows["explicit"]
     assert explicit["tv_u2"] / row["tv_u2"] > 4.5 and explicit["tv_u3"] / row["tv_u3"] > 4.5
     assert row["mse_position"] / explicit["mse_position"] < 1.05
+
+
+def test_a_crashed_flight_is_a_row_with_its_time_and_cause_and_no_ratios(square_rows) -> None:
+    from gcs_scripts.flights.chattering import format_table
+
+    rows = {"square": square_rows,
+            "circle": {"explicit": square_rows["explicit"],
+                       "implicit": {"crashed": "at 19.0 s: |v| = 100 > 100 m/s"}}}
+    lines = format_table(rows, "realistic").splitlines()
+    assert "realistic world" in lines[0]
+    assert sum(line.startswith("| square | explicit / implicit |") for line in lines) == 1
+    assert not any(line.startswith("| circle | explicit / implicit |") for line in lines)
+    assert "| circle | implicit | CRASHED at 19.0 s: \\|v\\| = 100 > 100 m/s |" in "\n".join(lines)

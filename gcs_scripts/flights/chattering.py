@@ -5,7 +5,8 @@ Flies the square and the circle with the st controller both ways into DIR/<scena
 <explicit|implicit> (run directories as ``sim`` writes them) and prints, per scenario, the total
 variation per second of U2, U3, U4 and of their sum, of the rotor speed commands, the largest
 rotor command step of one tick and MSE_position, each from the report's metrics, with the
-explicit one over the implicit one (MSE_position: implicit over explicit) below them.
+explicit one over the implicit one (MSE_position: implicit over explicit) below them. A flight
+that crashes is a row saying when and why.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from gcs_scripts.report.tables import CRASH_KEY
 from sitl.config import SimConfig
 from sitl.scenarios import SCENARIOS
+from sitl.worlds import PAPER
 
 CONTROLLER = "st"
 #: ST_DISC value -> the name of its rows and run directories.
@@ -47,20 +50,25 @@ def ratios(explicit: dict[str, float], implicit: dict[str, float]) -> dict[str, 
     return out
 
 
-def format_table(rows: dict[str, dict[str, dict[str, float]]], world: str) -> str:
-    """One markdown table: per scenario its explicit and implicit rows and their ratios."""
+def format_table(rows: dict[str, dict[str, dict]], world: str) -> str:
+    """One markdown table: per scenario its explicit and implicit rows and their ratios; a
+    flight that crashed is a row saying when and why (and its scenario has no ratios)."""
     head = ["scenario", "sign terms", *COLUMNS.values()]
     lines = [f"Super-twisting chattering, explicit (ST_DISC=0, the paper's) vs implicit "
              f"(ST_DISC=1), {world} world; {UNITS}",
              "| " + " | ".join(head) + " |", "|---|---|" + "---:|" * len(COLUMNS)]
     for scen, by_disc in rows.items():
         for name in DISCRETISATIONS.values():
-            cells = [f"{by_disc[name][k]:.4g}" for k in COLUMNS]
+            row = by_disc[name]
+            crash = str(row.get(CRASH_KEY, "")).replace("|", "\\|")  # a cell of its own
+            cells = ([f"CRASHED {crash}", *[""] * (len(COLUMNS) - 1)]
+                     if CRASH_KEY in row else [f"{row[k]:.4g}" for k in COLUMNS])
             lines.append(f"| {scen} | {name} | " + " | ".join(cells) + " |")
-        r = ratios(by_disc["explicit"], by_disc["implicit"])
-        cells = [f"{r[k]:.3g}x" for k in COLUMNS if k != "mse_position"]
-        lines.append(f"| {scen} | explicit / implicit | " + " | ".join(cells)
-                     + f" | implicit / explicit {r['mse_position']:.3f} |")
+        if not any(CRASH_KEY in row for row in by_disc.values()):
+            r = ratios(by_disc["explicit"], by_disc["implicit"])
+            cells = [f"{r[k]:.3g}x" for k in COLUMNS if k != "mse_position"]
+            lines.append(f"| {scen} | explicit / implicit | " + " | ".join(cells)
+                         + f" | implicit / explicit {r['mse_position']:.3f} |")
     return "\n".join(lines)
 
 
@@ -74,30 +82,25 @@ def refusal(params: dict[str, float]) -> str | None:
 def fly_chattering(args: argparse.Namespace, out: Path, config: SimConfig,
                    params: dict[str, float]) -> int:
     """The four flights (``params`` passed ``refusal``), the table printed and written
-    (chattering.md, chattering.json); 1 if a flight crashed (no table then)."""
-    from gcs_scripts.flights.sim import fly_job, table_metrics
+    (chattering.md, chattering.json); 1 if a flight of the paper world crashed."""
+    from gcs_scripts.flights.sim import crash_text, fly_job
 
     jobs = [(s, CONTROLLER, out / f"{s}-{CONTROLLER}-{name}", config, {**params, "ST_DISC": d},
              not args.no_figures, not args.no_ulog)
             for s in SCENARIOS for d, name in DISCRETISATIONS.items()]
     out.mkdir(parents=True, exist_ok=True)
     print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
-    rows: dict[str, dict[str, dict[str, float]]] = {}
-    crashed = []
+    rows: dict[str, dict[str, dict]] = {}
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for job, (scen, _, result, metrics) in zip(jobs, pool.map(fly_job, jobs), strict=True):
             name = DISCRETISATIONS[int(job[4]["ST_DISC"])]
-            if result.crashed:
-                crashed.append(f"{scen}/{name}: {table_metrics(result, metrics)['crashed']}")
-                continue
-            rows.setdefault(scen, {})[name] = chattering_row(metrics)
-    if crashed:
-        print("morphquad sim: crashed, no table: " + "; ".join(crashed), file=sys.stderr)
-        return 1
+            rows.setdefault(scen, {})[name] = ({CRASH_KEY: crash_text(result)} if result.crashed
+                                               else chattering_row(metrics))
     text = format_table(rows, config.world)
     (out / "chattering.md").write_text(text + "\n")
     (out / "chattering.json").write_text(json.dumps(
-        {s: {**r, "ratios": ratios(r["explicit"], r["implicit"])} for s, r in rows.items()},
-        indent=1))
+        {s: {**r, "ratios": None if any(CRASH_KEY in v for v in r.values())
+             else ratios(r["explicit"], r["implicit"])} for s, r in rows.items()}, indent=1))
     print(text)
-    return 0
+    crashed = any(CRASH_KEY in row for r in rows.values() for row in r.values())
+    return 1 if crashed and config.world == PAPER else 0
