@@ -1,8 +1,8 @@
 """``morphquad sim chattering``: the super-twisting's chattering, its sign terms discretised
 explicitly (ST_DISC = 0, the paper's) against implicitly (ST_DISC = 1).
 
-Flies the square and the circle with the st controller both ways into DIR/<scenario>-st-
-<explicit|implicit> (run directories as ``sim`` writes them) and prints, per scenario, the total
+The square and the circle flown with the st controller both ways (``jobs``, flown by ``sim``
+into DIR/<scenario>-st-<explicit|implicit>), and their table (``tabulate``): per scenario, the total
 variation per second of U2, U3, U4 and of their sum, of the rotor speed commands, the largest
 rotor command step of one tick and MSE_position, each from the report's metrics, with the
 explicit one over the implicit one (MSE_position: implicit over explicit) below them. A flight
@@ -11,16 +11,12 @@ that crashes is a row saying when and why.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from gcs_scripts.report.tables import CRASH_KEY
 from sitl.config import SimConfig
 from sitl.scenarios import SCENARIOS
-from sitl.worlds import PAPER
 
 CONTROLLER = "st"
 #: ST_DISC value -> the name of its rows and run directories.
@@ -79,28 +75,25 @@ def refusal(params: dict[str, float]) -> str | None:
     return None
 
 
-def fly_chattering(args: argparse.Namespace, out: Path, config: SimConfig,
-                   params: dict[str, float]) -> int:
-    """The four flights (``params`` passed ``refusal``), the table printed and written
-    (chattering.md, chattering.json); 1 if a flight of the paper world crashed."""
-    from gcs_scripts.flights.sim import crash_text, fly_job
-
-    jobs = [(s, CONTROLLER, out / f"{s}-{CONTROLLER}-{name}", config, {**params, "ST_DISC": d},
-             not args.no_figures, not args.no_ulog)
+def jobs(out: Path, config: SimConfig, params: dict[str, float], figures: bool,
+         ulog: bool) -> list[tuple]:
+    """The four flights as ``sim``'s pool jobs (``params`` passed ``refusal``)."""
+    return [(s, CONTROLLER, out / f"{s}-{CONTROLLER}-{name}", config, {**params, "ST_DISC": d},
+             figures, ulog)
             for s in SCENARIOS for d, name in DISCRETISATIONS.items()]
-    out.mkdir(parents=True, exist_ok=True)
-    print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
+
+
+def tabulate(flown: list[tuple[tuple, str | None, dict]], out: Path, world: str) -> str:
+    """The table of the flights, written to chattering.md and chattering.json: ``flown`` is
+    (job, when and why it crashed or None, metrics) of each of ``jobs``."""
     rows: dict[str, dict[str, dict]] = {}
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for job, (scen, _, result, metrics) in zip(jobs, pool.map(fly_job, jobs), strict=True):
-            name = DISCRETISATIONS[int(job[4]["ST_DISC"])]
-            rows.setdefault(scen, {})[name] = ({CRASH_KEY: crash_text(result)} if result.crashed
-                                               else chattering_row(metrics))
-    text = format_table(rows, config.world)
+    for job, crash, metrics in flown:
+        name = DISCRETISATIONS[int(job[4]["ST_DISC"])]
+        rows.setdefault(job[0], {})[name] = ({CRASH_KEY: crash} if crash is not None
+                                             else chattering_row(metrics))
+    text = format_table(rows, world)
     (out / "chattering.md").write_text(text + "\n")
     (out / "chattering.json").write_text(json.dumps(
         {s: {**r, "ratios": None if any(CRASH_KEY in v for v in r.values())
              else ratios(r["explicit"], r["implicit"])} for s, r in rows.items()}, indent=1))
-    print(text)
-    crashed = any(CRASH_KEY in row for r in rows.values() for row in r.values())
-    return 1 if crashed and config.world == PAPER else 0
+    return text

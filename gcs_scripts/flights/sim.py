@@ -30,6 +30,7 @@ from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
 from gcs_scripts.analysis.flight_log import write_flight_log
+from gcs_scripts.flights import chattering
 from gcs_scripts.report import tables
 from gcs_scripts.report.report import write_report
 from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
@@ -39,7 +40,7 @@ from sitl.scenarios import SCENARIOS, Scenario, scenario
 from sitl.worlds import PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
-CHATTERING = "chattering"  #: the st's explicit and implicit sign terms (flights.chattering)
+CHATTERING = "chattering"  #: st's explicit and implicit sign terms (flights.chattering)
 BOTH = "both"  #: --world of compare: the paper world and the realistic one
 
 
@@ -204,6 +205,21 @@ def _compare(args: argparse.Namespace, out: Path, configs: list[SimConfig],
     return 1 if failed else 0
 
 
+def _chattering(args: argparse.Namespace, out: Path, config: SimConfig, params: dict) -> int:
+    """st's sign terms explicit and implicit on both scenarios (``flights.chattering``); 1 if
+    a flight of the paper world crashed."""
+    jobs = chattering.jobs(out, config, params, not args.no_figures, not args.no_ulog)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"flying {len(jobs)} offline runs into {out} ...", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        flown = [(job, crash_text(result) if result.crashed else None, metrics)
+                 for job, (_, _, result, metrics) in zip(jobs, pool.map(fly_job, jobs),
+                                                         strict=True)]
+    print(chattering.tabulate(flown, out, config.world))
+    crashed = any(crash is not None for _, crash, _ in flown)
+    return 1 if crashed and config.world == PAPER else 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.world == BOTH and args.scenario != COMPARE:
         print("morphquad sim: --world both flies compare only (one run flies one world)",
@@ -224,9 +240,7 @@ def run(args: argparse.Namespace) -> int:
         configs = [replace(config, gains=args.gains) for config in configs]
     params = dict(args.set)
     if args.scenario == CHATTERING:
-        from gcs_scripts.flights.chattering import refusal
-
-        if (reason := refusal(params)) is not None:
+        if (reason := chattering.refusal(params)) is not None:
             print(f"morphquad sim: {reason}", file=sys.stderr)
             return 2
     what = (args.scenario if args.scenario in (COMPARE, CHATTERING)
@@ -242,9 +256,7 @@ def run(args: argparse.Namespace) -> int:
         if args.scenario == COMPARE:
             status = _compare(args, out, configs, params)
         elif args.scenario == CHATTERING:
-            from gcs_scripts.flights.chattering import fly_chattering
-
-            status = fly_chattering(args, out, configs[0], params)
+            status = _chattering(args, out, configs[0], params)
         else:
             result, metrics = fly_to_directory(args.scenario, args.controller, out, configs[0],
                                                params, not args.no_figures, progress=True,
