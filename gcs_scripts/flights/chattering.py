@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from gcs_scripts.report.metrics import TORQUES
 from gcs_scripts.report.tables import CRASH_KEY
 from sitl.config import SimConfig
 from sitl.scenarios import SCENARIOS
@@ -21,7 +22,7 @@ from sitl.scenarios import SCENARIOS
 CONTROLLER = "st"
 #: ST_DISC value -> the name of its rows and run directories.
 DISCRETISATIONS = {0: "explicit", 1: "implicit"}
-TORQUES = ("tv_u2", "tv_u3", "tv_u4")
+TV_TORQUES = tuple(f"tv_{u}" for u in TORQUES)  #: the report's keys of U2..U4
 TV_SUM = "tv_u2_u4"  #: TV of U2 + TV of U3 + TV of U4: the torque vector's, in its 1-norm
 #: key -> heading, in the table's order; the first ones are reductions (explicit / implicit).
 COLUMNS = {"tv_u2": "TV_U2", "tv_u3": "TV_U3", "tv_u4": "TV_U4", TV_SUM: "TV_U2..U4",
@@ -33,7 +34,7 @@ UNITS = "TV: per second (N·m/s; rotors: rad/s², the mean of the four); rotor s
 def chattering_row(metrics: dict) -> dict[str, float]:
     """The table's numbers of one flight, from its metrics (``report.metrics``)."""
     row = {k: float(metrics[k]) for k in COLUMNS if k != TV_SUM}
-    row[TV_SUM] = sum(row[k] for k in TORQUES)
+    row[TV_SUM] = sum(row[k] for k in TV_TORQUES)
     return {k: row[k] for k in COLUMNS}
 
 
