@@ -115,6 +115,7 @@ def test_an_unknown_controller_has_no_raw_attitude_metric(tmp_path: Path) -> Non
     assert on_disk["mse_attitude_raw"] is None and on_disk["mse_position"] is not None
 
 
+# The kernel's two laws and the PID (dob runs on its compiled tick only, with the kernel's step).
 @pytest.mark.parametrize("name", ["st", "backstepping", "pid"])
 def test_the_recomputed_raw_tilt_is_the_controllers_own(name: str) -> None:
     """A step of each controller with a large position error: the angles it computed before
@@ -253,3 +254,36 @@ def test_st_tracks_its_filtered_angles_better_but_the_raw_eq60_ones_worse(
     # Chattering: st's yaw torque switches all flight, classical's hardly moves.
     assert st["tv_u4"] > 1000 * bs["tv_u4"]
     assert st["hf_share_u4"] > 0.5 > bs["hf_share_u4"]
+
+
+# --- the tables ---------------------------------------------------------------------------------
+
+
+def test_the_second_table_holds_the_measured_rows_metrics_beyond_eq84(tmp_path: Path) -> None:
+    m = flight_metrics(_run(tmp_path, lambda r: _raw_tilt_state(r, 0.1, -0.05, 0.003)))
+    m["saturation_share"] = 0.25
+    text = tables.format_text({"offline": {"square": {"st": m}}})
+    first, second = text.split("\n\n")[:2]
+    assert first.startswith("square (paper Table 5)") and "MSE_att_raw" not in first
+    assert second.startswith("square (paper Table 5), beyond eq. (84)")
+    header, _, row = second.splitlines()[1:4]
+    assert header.split()[:4] == ["source", "controller", "MSE_att_raw", "MSE_att_filt"]
+    assert not [ln for ln in second.splitlines() if ln.startswith("paper")]  # none of its own
+    assert row.split()[:3] == ["offline", "st", f"{m['mse_attitude_raw']:.3e}"]
+    assert "25.00 %" in row
+    md = tables.format_markdown({"offline": {"square": {"st": m}}})
+    assert "**square (paper Table 5), beyond eq. (84)**" in md
+    data = tables.comparison_data({"offline": {"square": {"st": m}}})
+    assert data["scenarios"][0]["rows"][2]["tv_u4"] == m["tv_u4"]
+
+
+def test_a_crashed_flights_second_row_has_no_numbers_of_its_partial_flight(
+        tmp_path: Path) -> None:
+    m = flight_metrics(_run(tmp_path, manifest={
+        "result": {"crashed": True, "sim_s": 26.3, "crash_reason": "hit the ground"}}))
+    text = tables.format_text({"offline": {"square": {"st": m, "backstepping": {
+        **m, "crashed": False}}}}, paper=False)
+    first, second = text.split("\n\n")[:2]
+    assert "CRASHED at 26.3 s: hit the ground" in first
+    st_row = next(line for line in second.splitlines() if line.split()[1:2] == ["st"])
+    assert set(st_row.split()[2:]) == {"—"}

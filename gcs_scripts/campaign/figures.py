@@ -8,6 +8,7 @@ parameter's influence is how far the success rate moves between its quantile bin
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -34,12 +35,14 @@ def metric_distributions(frame: pd.DataFrame, path: Path) -> Path:
     """One panel per main metric: a box per scenario and controller, successful flights."""
     ok = frame[frame["success"]]
     groups = list(frame.groupby(["scenario", "controller"], sort=False).groups)
-    fig = _figure((10.0, 7.0))
-    axes = fig.subplots(2, 2).ravel()
+    rows = math.ceil(len(SUMMARY_METRICS) / 2)
+    fig = _figure((10.0, 3.5 * rows))
+    axes = fig.subplots(rows, 2).ravel()[: len(SUMMARY_METRICS)]
     for ax, (key, label) in zip(axes, SUMMARY_METRICS, strict=True):
         data, labels = [], []
         for scen, ctl in groups:
-            x = ok[(ok["scenario"] == scen) & (ok["controller"] == ctl)][key].to_numpy(float)
+            x = (ok[(ok["scenario"] == scen) & (ok["controller"] == ctl)][key].to_numpy(float)
+                 if key in ok else np.empty(0))
             data.append(x[np.isfinite(x) & (x > 0)])
             labels.append(f"{scen}\n{ctl}")
         if any(d.size for d in data):

@@ -17,7 +17,8 @@ import pandas as pd
 from scipy import stats
 
 SUMMARY_METRICS = (("mse_position", "MSE_pos [m²]"), ("mse_attitude", "MSE_att [rad²]"),
-                   ("msi", "MSI"), ("max_position_error", "max pos error [m]"))
+                   ("msi", "MSI"), ("max_position_error", "max pos error [m]"),
+                   ("mse_attitude_raw", "MSE_att_raw [rad²]"), ("tv_u4", "TV_U4 [N·m/s]"))
 LEVEL = 0.95
 
 
@@ -74,7 +75,8 @@ def summarize(table: pd.DataFrame) -> list[dict[str, Any]]:
             "errors": int((group["error"] != "").sum()),
         }
         for key, _label in SUMMARY_METRICS:
-            x = ok[key].to_numpy(dtype=np.float64)
+            # NaN for a column a table written before the metric existed lacks
+            x = ok[key].to_numpy(dtype=np.float64) if key in ok else np.empty(0)
             x = x[np.isfinite(x)]
             entry[key] = {"mean": mean_ci(x), "median": quantile_ci(x, 0.5),
                           "p95": quantile_ci(x, 0.95)}

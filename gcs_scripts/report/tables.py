@@ -6,6 +6,11 @@ sources (later "SITL flight" beside "offline") and the paper's numbers, as sourc
 make the rows of one table per scenario: every controller measured is a row, the paper's two
 first, the others by name. Each row gets its MSE_position over that of the paper's proposed
 controller in the same source (the paper: classical 29x for the square, 10x for the circle).
+
+Under each scenario's table, a second one holds the measured rows' metrics beyond eq. (84)
+(``EXTRA_METRICS``: attitude error against the raw and the filtered desired angles, peak
+errors, chattering, saturation, the applied controls' MSI); it is left out when no row has
+them (e.g. numbers typed by hand).
 """
 
 from __future__ import annotations
@@ -19,6 +24,22 @@ METRICS: dict[str, str] = {
     "mse_attitude": "MSE_attitude",
     "msi": "MSI",
 }
+#: metrics beyond eq. (84) (gcs_scripts.report.metrics) -> column heading of the second table
+EXTRA_METRICS: dict[str, str] = {
+    "mse_attitude_raw": "MSE_att_raw",
+    "mse_attitude_filtered": "MSE_att_filt",
+    "max_position_error": "peak_pos_err",
+    "max_attitude_error_raw": "peak_att_err_raw",
+    "tv_u2": "TV_U2",
+    "tv_u3": "TV_U3",
+    "tv_u4": "TV_U4",
+    "tv_rotor": "TV_rotor",
+    "hf_share_u4": "U4>10Hz",
+    "saturation_share": "saturated",
+    "msi_applied": "MSI_applied",
+}
+#: shares, printed as percentages
+_PERCENT = {"hf_share_u4", "saturation_share"}
 #: The paper's proposed controller (super-twisting backstepping): the ratios' reference.
 REFERENCE = "st"
 PAPER_SOURCE = "paper"
@@ -107,37 +128,44 @@ def comparison_data(sources: Sources, paper: bool = True, world: str | None = No
                 row: dict = {"source": source, "controller": controller}
                 crash = crash_text(by_controller[controller])
                 row.update({k: None if crash else _number(by_controller[controller].get(k))
-                            for k in METRICS})
+                            for k in (*METRICS, *EXTRA_METRICS)})
                 row[RATIO_KEY] = None if crash else mse_ratio(flown, controller)
                 row[CRASH_KEY] = crash
                 rows.append(row)
         scenarios.append({"scenario": scenario, "paper_table": PAPER_TABLE.get(scenario),
                           "rows": rows})
-    return {"columns": ["source", "controller", *METRICS, RATIO_KEY, CRASH_KEY],
+    return {"columns": ["source", "controller", *METRICS, RATIO_KEY, CRASH_KEY, *EXTRA_METRICS],
             "world": world, "scenarios": scenarios}
 
 
-def _fmt(value: float | None) -> str:
+def _fmt(value: float | None, percent: bool = False) -> str:
     if value is None:
         return "—"
+    if percent:
+        return f"{100.0 * value:.2f} %"
     if value != 0.0 and abs(value) < 1e-3:
         return f"{value:.3e}"
     return f"{value:.4f}"
 
 
-_FLIGHT_COLUMN = 3 + len(METRICS)  #: after source, controller, the metrics and the ratio
+#: Columns of text (left-aligned); the others are numbers (right-aligned).
+_TEXT_COLUMNS = ("source", "controller", "flight")
+
+
+def _heading(data: dict, block: dict) -> str:
+    if data.get("world"):
+        return f"{block['scenario']}, {data['world']} world"
+    return block["scenario"] + (f" (paper {block['paper_table']})" if block["paper_table"]
+                                else "")
 
 
 def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
-    """(heading, header cells, body cells) per scenario; a column "flight" where a flight
-    crashed."""
+    """(heading, header cells, body cells) of each table: per scenario the eq. (84) one (a
+    column "flight" where a flight crashed), then the one beyond eq. (84) if any row has its
+    metrics."""
     blocks = []
     for block in data["scenarios"]:
-        if data.get("world"):
-            heading = f"{block['scenario']}, {data['world']} world"
-        else:
-            heading = block["scenario"] + (f" (paper {block['paper_table']})"
-                                           if block["paper_table"] else "")
+        heading = _heading(data, block)
         crashes = any(row[CRASH_KEY] for row in block["rows"])
         header = ["source", "controller", *METRICS.values(), f"MSE_pos / {REFERENCE}"]
         body = []
@@ -149,18 +177,25 @@ def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
                 crash = row[CRASH_KEY]
                 body[-1].append(f"CRASHED {crash}" if crash else "flown to the end")
         blocks.append((heading, header + ["flight"] * crashes, body))
+        measured = [row for row in block["rows"] if row["source"] != PAPER_SOURCE]
+        if any(row.get(k) is not None for row in measured for k in EXTRA_METRICS):
+            blocks.append((f"{heading}, beyond eq. (84)",
+                           ["source", "controller", *EXTRA_METRICS.values()],
+                           [[row["source"], row["controller"],
+                             *(_fmt(row.get(k), k in _PERCENT) for k in EXTRA_METRICS)]
+                            for row in measured]))
     return blocks
 
 
 def format_text(sources: Sources, paper: bool = True, world: str | None = None) -> str:
-    """Aligned plain-text tables, one per scenario, for a terminal."""
+    """Aligned plain-text tables, one or two per scenario, for a terminal."""
     out = []
     for heading, header, body in _cells(comparison_data(sources, paper, world)):
         widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
 
-        def line(cells: list[str], widths: list[int] = widths) -> str:
-            text = [c.ljust(w) if i < 2 or i == _FLIGHT_COLUMN else c.rjust(w)
-                    for i, (c, w) in enumerate(zip(cells, widths, strict=True))]
+        def line(cells: list[str], widths: list[int] = widths, header: list[str] = header) -> str:
+            text = [c.ljust(w) if h in _TEXT_COLUMNS else c.rjust(w)
+                    for c, w, h in zip(cells, widths, header, strict=True)]
             return "  ".join(text).rstrip()
 
         out += [heading, line(header), "  ".join("-" * w for w in widths)]
@@ -173,9 +208,7 @@ def format_markdown(sources: Sources, paper: bool = True, world: str | None = No
     """The same tables in Markdown, for the README."""
     out = []
     for heading, header, body in _cells(comparison_data(sources, paper, world)):
-        align = ["---", "---"] + ["---:"] * (len(header) - 2)
-        if len(header) > _FLIGHT_COLUMN:
-            align[_FLIGHT_COLUMN] = "---"  # the flight's fate: text
+        align = ["---" if h in _TEXT_COLUMNS else "---:" for h in header]
         out += [f"**{heading}**", "", "| " + " | ".join(header) + " |",
                 "|" + "|".join(align) + "|"]
         out += ["| " + " | ".join(r) + " |" for r in body]
