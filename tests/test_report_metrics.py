@@ -287,3 +287,17 @@ def test_a_crashed_flights_second_row_has_no_numbers_of_its_partial_flight(
     assert "CRASHED at 26.3 s: hit the ground" in first
     st_row = next(line for line in second.splitlines() if line.split()[1:2] == ["st"])
     assert set(st_row.split()[2:]) == {"—"}
+
+
+def test_the_reports_summary_shows_them_and_the_crash(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_scripts.cli import main
+
+    run = _run(tmp_path, lambda r: _raw_tilt_state(r, 0.1, -0.05, 0.003), {
+        "result": {"crashed": True, "sim_s": 1.5, "crash_reason": "hit the ground"}})
+    assert main(["report", str(run.path), "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert "MSE_att    raw 9e-06 rad² (against eq. (60)'s angles" in out
+    assert "chatter    TV U2/U3/U4 0/0/0 N·m/s" in out
+    assert "saturated  0.00 % of the ticks" in out
+    assert "CRASHED    at 1.5 s: hit the ground" in out

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import math
 import os
 import sys
 import warnings
@@ -22,7 +23,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from gcs_scripts.report import tables
-from gcs_scripts.report.metrics import METRICS_NAME, write_metrics
+from gcs_scripts.report.metrics import HF_CUTOFF_HZ, METRICS_NAME, write_metrics
 from gcs_scripts.runs.rundir import Run, RunDirError, open_run, strict_json
 
 FIGURES_DIR = "figures"
@@ -59,6 +60,10 @@ def _paper_value(run: Run, key: str) -> float | None:
     return tables.PAPER.get(str(scenario), {}).get(str(controller), {}).get(key)
 
 
+def _g(value: float) -> str:
+    return f"{value:.4g}" if value is not None and math.isfinite(value) else "—"
+
+
 def summary(run: Run, metrics: dict, figure_count: int) -> str:
     """A few lines for a terminal: what ran, eq. (84) beside the paper's value if it has one."""
     m = run.manifest
@@ -72,6 +77,17 @@ def summary(run: Run, metrics: dict, figure_count: int) -> str:
         lines.append(text + (f"   (paper {paper})" if paper is not None else ""))
     lines.append(f"pos error  max {metrics['max_position_error']:.4g} m, "
                  f"RMS {metrics['rms_position_error']:.4g} m")
+    lines.append(f"MSE_att    raw {_g(metrics['mse_attitude_raw'])} rad² (against eq. (60)'s "
+                 f"angles; MSE_att above: the command-filtered ones), max error "
+                 f"{_g(metrics['max_attitude_error_raw'])} rad")
+    lines.append(f"chatter    TV U2/U3/U4 {_g(metrics['tv_u2'])}/{_g(metrics['tv_u3'])}/"
+                 f"{_g(metrics['tv_u4'])} N·m/s, rotors {_g(metrics['tv_rotor'])} rad/s²; "
+                 f"U4 above {HF_CUTOFF_HZ:g} Hz: {100 * metrics['hf_share_u4']:.1f} % of its power")
+    lines.append(f"saturated  {100 * metrics['saturation_share']:.2f} % of the ticks; "
+                 f"MSI_applied {_g(metrics['msi_applied'])}")
+    crash = tables.crash_text(metrics)
+    if crash:
+        lines.append(f"CRASHED    {crash}")
     lost = {t: n for t in ("state", "reference", "control") if (n := run.lost_samples(t))}
     if lost:
         lines.append("lost       " + ", ".join(f"{t} {n}" for t, n in lost.items()))
