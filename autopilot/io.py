@@ -71,6 +71,17 @@ class Reading:
         self.t_us = t_us
 
 
+class GroundTruth:
+    """The simulator's truth, which a SITL hands to the vehicle's MAVLink component for
+    SIM_STATE only (a real vehicle has none; the autopilot never flies on it): the plant's
+    state array (state layout, kept current by the plant) and its gravity [m/s^2]."""
+
+    __slots__ = ("state", "gravity")
+
+    def __init__(self, state: np.ndarray, gravity: float) -> None:
+        self.state, self.gravity = state, float(gravity)
+
+
 class SensorInput:
     """What the world last measured, one reading per sensor."""
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 from autopilot.controllers import gain_preset
 from autopilot.frames import TangentPlane
+from autopilot.io import GroundTruth
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.modes import Commander
 from autopilot.modes.settings import nav_params
@@ -62,6 +63,11 @@ class SimVehicle:
         self.loop.attachments.append(bus)
 
 
+def ground_truth(plant: Plant) -> GroundTruth:
+    """The plant's truth for the vehicle's SIM_STATE."""
+    return GroundTruth(plant.state, plant.config.airframe.g)
+
+
 def world_params(plant: Plant) -> list[ParamTable]:
     """The simulated world's live parameters, served by the vehicle as ArduPilot SITL serves
     its SIM_*: the wind's (SIM_WIND_*)."""
@@ -89,7 +95,8 @@ def mavlink_vehicle(config: SimConfig | None = None, *, controller: str | None =
     commander = Commander(autopilot, nav if nav is not None else nav_params(),
                           TangentPlane(*home))
     autopilot.guidance = commander  # the flight modes produce the reference
-    mavlink = MavlinkVehicle(autopilot, commander, sysid, world_params=world_params(plant))
+    mavlink = MavlinkVehicle(autopilot, commander, sysid, world_params=world_params(plant),
+                             truth=ground_truth(plant))
 
     def crashed(t_us: int, p: Plant) -> None:
         commander.report_crash(t_us, p.crash_reason, numerical=bool(p.failure))

@@ -29,7 +29,7 @@ from autopilot.modes import Commander
 from autopilot.modes.settings import nav_params
 from autopilot.vehicle import Autopilot
 from autopilot.wire import DEFAULT_HOME
-from sitl.build import world_params
+from sitl.build import ground_truth, world_params
 from sitl.config import SimConfig
 from sitl.loop import SimLoop
 from sitl.plant import Plant
@@ -113,7 +113,8 @@ class Harness:
         self.autopilot.guidance = self.commander
         kwargs = {} if wall_clock is None else {"wall_clock": wall_clock}
         self.vehicle = MavlinkVehicle(self.autopilot, self.commander, sysid,
-                                      world_params=world_params(self.plant), **kwargs)
+                                      world_params=world_params(self.plant),
+                                      truth=ground_truth(self.plant), **kwargs)
         self.sysid = sysid
         self.port = _Port((LOOPBACK, 0), None)  #: the vehicle's socket
         self.inbox = _Inbox(self.port)  #: the ground station's

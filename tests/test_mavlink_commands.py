@@ -567,3 +567,41 @@ def test_every_command_of_the_dialect_gets_exactly_one_final_ack_in_flight() -> 
     h.take_off(2.5)
     wrong = [w for c in EVERY_COMMAND if (w := _wrong(h, c, lambda c=c: h.command(c, *[NAN] * 7)))]
     assert wrong == [], f"{len(wrong)} of {len(EVERY_COMMAND)} commands"
+
+
+def test_sim_state_is_the_truth_beside_the_estimate() -> None:
+    """SIM_STATE carries the plant's state (ArduPilot SITL's message): streamed on the API
+    link, asked for on the ground station's; in the realistic world it is not the EKF's."""
+    from sitl.config import load_config
+
+    api = Harness("api")
+    try:
+        api.run(1.0)
+        assert len(api.new("SIM_STATE")) == 11  # 10 Hz by default: at 0, 0.1, ... 1.0 s
+    finally:
+        api.close()
+    h = Harness(config=load_config(None, "realistic"), estimator="ekf")
+    try:
+        h.run(4.0)
+        assert h.new("SIM_STATE") == []  # not a ground station stream by default
+        assert h.ack(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SIM_STATE,
+                     50_000).result == M.MAV_RESULT_ACCEPTED
+        h.run(0.5)
+        msgs = h.new("SIM_STATE")
+        assert len(msgs) == 10
+        m, s = msgs[-1], h.plant.state
+        # the truth of the last tick sent, a vehicle standing still (FLU roll is FRD roll,
+        # pitch changes sign, ENU yaw 0 faces east: NED yaw 90 deg)
+        assert m.roll == pytest.approx(s[6], abs=1e-6) and m.pitch == pytest.approx(-s[7], abs=1e-6)
+        assert m.yaw == pytest.approx(math.pi / 2 - s[8], abs=1e-6)
+        assert math.hypot(m.q1, m.q2, m.q3, m.q4) == pytest.approx(1.0, abs=1e-6)
+        assert m.q1 == pytest.approx(math.cos(m.yaw / 2), abs=1e-4)
+        assert (m.vn, m.ve, m.vd) == pytest.approx((s[4], s[3], -s[5]), abs=1e-6)
+        assert (m.xacc, m.yacc, m.zacc) == pytest.approx((0.0, 0.0, -9.81), abs=1e-3)
+        lat, lon, alt = h.commander.origin.to_global(*s[0:3])
+        assert (m.lat_int, m.lon_int) == (round(lat * 1e7), round(lon * 1e7))
+        assert m.alt == pytest.approx(alt, abs=1e-3)
+        est = h.autopilot.state
+        assert abs(est[6] - s[6]) > 1e-4  # ATTITUDE's estimate is another thing
+    finally:
+        h.close()

@@ -22,6 +22,7 @@ from autopilot.mavlink.link import API_PROFILE, GCS_PROFILE, Link
 from autopilot.mavlink.telemetry_messages import MessageBuilders, View
 
 if TYPE_CHECKING:
+    from autopilot.io import GroundTruth
     from autopilot.modes.commander import Commander
     from autopilot.vehicle import Autopilot
 
@@ -56,6 +57,9 @@ PROFILES: dict[str, dict[int, float]] = {
 #: streamed by default when the vehicle flies on its EKF (SET_MESSAGE_INTERVAL asks for it
 #: otherwise).
 ESTIMATOR_RATES = {GCS_PROFILE: 0.5, API_PROFILE: 1.0}
+#: SIM_STATE's rate [Hz] per profile when the vehicle is simulated (the truth, for analysis
+#: tools on the API link; the ground station asks for it with SET_MESSAGE_INTERVAL).
+SIM_STATE_RATES = {API_PROFILE: 10.0}
 #: Highest rate a stream can have: one message per simulation tick.
 MIN_INTERVAL_US = 1000
 #: Grid of the profiles' default intervals (15 Hz is sent every 70 ms, 30 Hz every 30 ms).
@@ -76,7 +80,7 @@ class Telemetry(MessageBuilders):
 
     def __init__(self, commander: Commander, autopilot: Autopilot, links: list[Link],
                  load_permille: Callable[[], int], sysid: int, boot_epoch_us: int,
-                 battery_cells: Callable[[], int]) -> None:
+                 battery_cells: Callable[[], int], truth: GroundTruth | None = None) -> None:
         self.commander = commander  #: the flight modes' state
         self.autopilot = autopilot  #: the last step (reference, thrust), airframe, arms
         self.links = links  #: their receive counters go out in SYS_STATUS
@@ -84,6 +88,7 @@ class Telemetry(MessageBuilders):
         self.sysid = sysid
         self.boot_epoch_us = boot_epoch_us
         self.battery_cells = battery_cells  #: BAT1_N_CELLS
+        self.truth = truth  #: the simulator's (SIM_STATE), None on a real vehicle
         self.streams: dict[int, list[Stream]] = {}
         self.snapshot_buffer = np.zeros(frames.W_LEN)
         self.builders = self._builders()
@@ -98,9 +103,12 @@ class Telemetry(MessageBuilders):
 
     def _rates(self, profile: str) -> dict[int, float]:
         """The default rates of ``profile`` on this vehicle."""
-        if self.autopilot.ekf is None:
-            return PROFILES[profile]
-        return {**PROFILES[profile], M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: ESTIMATOR_RATES[profile]}
+        rates = dict(PROFILES[profile])
+        if self.autopilot.ekf is not None:
+            rates[M.MAVLINK_MSG_ID_ESTIMATOR_STATUS] = ESTIMATOR_RATES[profile]
+        if self.truth is not None and profile in SIM_STATE_RATES:
+            rates[M.MAVLINK_MSG_ID_SIM_STATE] = SIM_STATE_RATES[profile]
+        return rates
 
     def due(self, link: Link) -> int:
         return min((st.next_us for st in self.streams[id(link)]), default=2**62)

@@ -38,6 +38,7 @@ from autopilot.mavlink.link import Link
 from autopilot.wire import FOLD_STATUS_NAME, SIGMA_MAX
 
 if TYPE_CHECKING:
+    from autopilot.io import GroundTruth
     from autopilot.modes.commander import Commander
     from autopilot.vehicle import Autopilot
 
@@ -103,6 +104,7 @@ class MessageBuilders:
     sysid: int
     boot_epoch_us: int
     battery_cells: Callable[[], int]
+    truth: GroundTruth | None
 
     def _builders(self) -> dict[int, Callable[[View], mavlink.MAVLink_message]]:
         """The builder of each message id (and the readings and buffers they keep)."""
@@ -115,7 +117,9 @@ class MessageBuilders:
         self._ref_wire = np.zeros(frames.W_LEN)
         self._prearm_next_us = 0
         self._prearm_ok = False
-        return {
+        self._truth_wire = np.zeros(frames.W_LEN)
+        self._truth_last: tuple[int, np.ndarray] | None = None  #: (t_us, NED velocity) sent
+        builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
@@ -142,6 +146,9 @@ class MessageBuilders:
                 self.sysid),
             300: lambda _w: identity.protocol_version(),  # PROTOCOL_VERSION (dialect extra)
         }
+        if self.truth is not None:
+            builders[M.MAVLINK_MSG_ID_SIM_STATE] = self._sim_state
+        return builders
 
     def _heartbeat(self, w: View) -> mavlink.MAVLink_message:
         c = w.commander
@@ -346,6 +353,25 @@ class MessageBuilders:
         horiz, vert = ekf.accuracy()
         return _fields(M.MAVLink_estimator_status_message, w.t_us, ekf.flags,
                        r[0], r[1], r[2], r[3], 0.0, 0.0, horiz, vert)
+
+    def _sim_state(self, w: View) -> Fields:
+        """The simulator's truth, as ArduPilot's SITL sends it: attitude (quaternion and
+        Euler, NED/FRD), body rates and specific force (FRD; the mean acceleration since the
+        last SIM_STATE, gravity taken out as an accelerometer would), WGS84 position and the
+        NED velocity; the standard deviations are 0 (the truth)."""
+        truth = self.truth
+        x = frames.snapshot(truth.state, self._truth_wire)
+        t, v = w.t_us, x[frames.W_VEL].copy()
+        last, self._truth_last = self._truth_last, (t, v)
+        accel = (v - last[1]) / ((t - last[0]) * 1e-6) if last and t > last[0] else np.zeros(3)
+        accel[2] -= truth.gravity  # NED: down is +, an accelerometer at rest reads -g
+        f = (x[frames.W_ROT].reshape(3, 3).T @ accel).tolist()
+        s = truth.state
+        lat, lon, alt = self.commander.origin.to_global(float(s[0]), float(s[1]), float(s[2]))
+        q, e, r, vel = (x[frames.W_QUAT].tolist(), x[frames.W_EULER].tolist(),
+                        x[frames.W_RATES].tolist(), v.tolist())
+        return _fields(M.MAVLink_sim_state_message, *q, *e, *f, *r, lat, lon, alt, 0.0, 0.0,
+                       *vel, int(round(lat * 1e7)), int(round(lon * 1e7)))
 
     def _fold_cfg(self, w: View) -> Fields:
         return _fields(M.MAVLink_named_value_float_message, w.boot_ms, _FOLD_NAME,

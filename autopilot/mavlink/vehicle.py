@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from autopilot.events import DEBUG, Event
+from autopilot.io import GroundTruth
 from autopilot.mavlink import ftp, identity
 from autopilot.mavlink.commands import Ack, CommandService
 from autopilot.mavlink.dialect import mavlink
@@ -52,6 +53,8 @@ class MavlinkVehicle(ServiceHandlers):
         version: str = "0.1.0",
         #: the simulator's parameter tables (SIM_*: the SITL registers them), served last
         world_params: Sequence[ParamTable] = (),
+        #: the simulator's truth (a SITL's), sent as SIM_STATE; None: no SIM_STATE
+        truth: GroundTruth | None = None,
     ) -> None:
         if not 1 <= sysid <= 254:
             raise ValueError(f"system id {sysid} outside 1..254")
@@ -70,7 +73,7 @@ class MavlinkVehicle(ServiceHandlers):
                                        lambda: self.commander.link_time_scale)
         self.telemetry = Telemetry(commander, autopilot, self.links, lambda: self.load_permille,
                                    sysid, self.boot_epoch_us,
-                                   lambda: int(self.identity_params["BAT1_N_CELLS"]))
+                                   lambda: int(self.identity_params["BAT1_N_CELLS"]), truth)
         self.commands = CommandService(commander, autopilot.morphing, self.telemetry, self.text,
                                        sysid)
         self.load_permille = 0  #: the host's loop load, reported in SYS_STATUS
