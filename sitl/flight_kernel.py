@@ -215,8 +215,7 @@ class CompiledFlight:
         if clock[CK_T] > t0:
             loop.t_us = int(clock[CK_T])
             ap.sensors.state.t_us = loop.t_us
-        for j in range(clock[CK_SNAPS]):
-            sensors.sample_periodic(int(snap_t[j]), snaps[j])
+        sensors.sample_periodic_many(snap_t[:clock[CK_SNAPS]], snaps)
         n = int(clock[CK_ROWS])
         if record and n:
             self.builder.skip(_TOPICS, n)

@@ -87,3 +87,27 @@ def test_telemetry_reports_the_battery_and_magnetometer_readings() -> None:
     reading = h.autopilot.sensors.battery.values
     assert bat.current_battery == int(reading[BAT_CURRENT] * 100)
     assert bat.voltages[:4] == [int(reading[BAT_VOLTAGE] / 4 * 1000)] * 4
+
+
+def test_a_compiled_stretchs_periodic_samples_leave_the_inputs_the_per_tick_way() -> None:
+    """sample_periodic_many (a compiled stretch's states at the periodic grid, afterwards)
+    leaves the battery and magnetometer readings, their times and the pack's charge bit for
+    bit where sample_periodic called at each of those times leaves them."""
+    from autopilot.io import SensorInput
+    from sitl.sensors.paper import PERIODIC_GRID_US, PaperSensors
+
+    rng = np.random.default_rng(3)
+    times = np.arange(1, 400) * PERIODIC_GRID_US + 7_000  # off the grid's phase at the start
+    states = rng.normal(size=(times.size, 24))
+    states[:, 12:16] = rng.uniform(200.0, 400.0, size=(times.size, 4))
+    one, many = (PaperSensors(Plant(SimConfig()), SensorInput()) for _ in range(2))
+    for t, s in zip(times[:150], states[:150], strict=True):
+        one.sample_periodic(int(t), s)
+    many.sample_periodic_many(times[:150], states[:150])
+    for t, s in zip(times[150:], states[150:], strict=True):  # and on from there
+        one.sample_periodic(int(t), s)
+    many.sample_periodic_many(times[150:], states[150:])
+    for a, b in ((one.inputs.mag, many.inputs.mag), (one.inputs.battery, many.inputs.battery)):
+        assert a.t_us == b.t_us > 0
+        assert a.values.tobytes() == b.values.tobytes()
+    assert one.battery.consumed_mah == many.battery.consumed_mah > 0

@@ -71,6 +71,21 @@ class PaperSensors:
             self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
             self._battery(t_us, state)
 
+    def sample_periodic_many(self, times: np.ndarray, states: np.ndarray) -> None:
+        """``sample_periodic`` for each time and state in order (a compiled driver's stretch),
+        to the same inputs afterwards: every battery sample (each drains the pack), but only
+        the last magnetometer sample, since each overwrites the one before (3000 a minute)."""
+        last_mag = -1
+        for j, t_us in enumerate(times.tolist()):
+            if self.exact_mag and t_us >= self._next_mag_us:
+                self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
+                last_mag = j
+            if t_us >= self._next_battery_us:
+                self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
+                self._battery(t_us, states[j])
+        if last_mag >= 0:
+            self._magnetometer(int(times[last_mag]), states[last_mag])
+
     def _magnetometer(self, t_us: int, state: np.ndarray) -> None:
         """R^T m: the world field into the body frame (FLU)."""
         roll, pitch, yaw = state[6:9].tolist()
