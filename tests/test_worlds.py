@@ -192,3 +192,13 @@ def test_the_truth_reaches_the_autopilot_only_when_it_flies_on_it(tmp_path: Path
     assert ekf.autopilot.sensors.imu.t_us > 0  # the models it flies on do reach it
     assert exact.autopilot.sensors.state.t_us == 20_000
     assert (exact.autopilot.sensors.state.values == exact.plant.state).all()
+
+
+def test_the_bench_times_the_realistic_worlds_loop_beside_the_papers() -> None:
+    from autopilot.controllers import controller_names
+    from gcs_scripts.bench.offline import realistic_world_rows
+
+    figures = {"us_per_tick": 10.0}
+    (label, value, note), = realistic_world_rows(controller_names()[0], 50, 1, figures)
+    assert "realistic world" in label and "robust gains" in label and "crash" not in note
+    assert figures["us_per_tick_realistic_world"] > 0 and "paper world 10.00 us" in note

@@ -11,9 +11,11 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
+from autopilot.controllers.base import ROBUST_GAINS
 from gcs_scripts.bench import Figures, Row
 
 
@@ -61,6 +63,7 @@ def offline_benchmarks(quick: bool = False, figures: Figures | None = None) -> l
     for name in names:
         rows += _controller_rows(name, s0, calls, repeats, figures, default=name == names[0])
     rows += _estimator_rows(calls, repeats, figures)
+    rows += realistic_world_rows(names[0], calls, repeats, figures)
     runs = 1 if quick else 3
     for scen in (SQUARE,) if quick else SCENARIOS.values():
         for controller in names:
@@ -114,6 +117,27 @@ def sensor_rows(controller: str, calls: int, repeats: int, figures: Figures) -> 
     rows.append((f"loop tick, {controller}, all six sensor models on, no recording",
                  f"{med:.2f} us", f"{1e3 / med:.0f}x real time" + _crash_note(vehicle.plant)))
     return rows
+
+
+def realistic_world_rows(controller: str, calls: int, repeats: int,
+                         figures: Figures) -> list[Row]:
+    """The loop tick of the realistic world (its whole preset: sensor models, EKF, rotor
+    chain, wind, model error; the robust gains) flying the circle, beside the paper world's
+    (``us_per_tick``, measured before it in the same run)."""
+    from sitl.build import scenario_vehicle
+    from sitl.config import load_config
+    from sitl.scenarios import CIRCLE
+    from sitl.worlds import REALISTIC
+
+    config = replace(load_config(None, REALISTIC), gains=ROBUST_GAINS)
+    vehicle = scenario_vehicle(CIRCLE, controller, config=config)
+    med, low = _per_call_us(vehicle.loop.tick, calls, repeats)
+    figures["us_per_tick_realistic_world"] = med
+    paper = figures.get("us_per_tick")
+    beside = f"; paper world {paper:.2f} us ({med / paper:.1f}x)" if paper else ""
+    return [(f"loop tick, realistic world, {controller} ({ROBUST_GAINS} gains), no recording",
+             f"{med:.2f} us", f"min {low:.2f}, {1e3 / med:.0f}x real time{beside}"
+             + _crash_note(vehicle.plant))]
 
 
 def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:

@@ -115,15 +115,19 @@ class _Client:
         while self.vehicle is None and time.monotonic() < until and not self.stop.is_set():
             self._read()
         nan, sysid = math.nan, self.sysid
-        self._send(m.MAVLink_command_long_message(sysid, 1, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0,
-                                                  nan, nan, nan, 2.0))
-        self._send(m.MAVLink_command_long_message(sysid, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                  1, 0, 0, 0, 0, 0, 0))
         t0 = time.monotonic()
-        next_sp = next_hb = t0
+        next_sp = next_hb = next_arm = t0
         in_offboard = False
         while time.monotonic() < until and not self.stop.is_set():
             now = time.monotonic()
+            if not self.flying and now >= next_arm:
+                # again every second until it flies: on its EKF the vehicle refuses arming
+                # until the filter has converged
+                next_arm += 1.0
+                self._send(m.MAVLink_command_long_message(
+                    sysid, 1, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, nan, nan, nan, 2.0))
+                self._send(m.MAVLink_command_long_message(
+                    sysid, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
             if now >= next_hb:
                 next_hb += 1.0
                 self._send(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID,
@@ -268,7 +272,17 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
     rows.append(("sitl CPU share, all six sensor models on (no Zenoh)",
                  f"{100 * r.cpu_share:.0f} % of a core",
                  f"--speed 1, {r.sim_s:.0f} s, as the paper world's run above; target <= 30 %"))
+    r = run_sitl("1", paced_s, True, extra=REALISTIC_ARGS)
+    figures["sitl_cpu_share_realistic_zenoh"] = r.cpu_share
+    rows.append(("sitl CPU share, realistic world (Zenoh bus on)",
+                 f"{100 * r.cpu_share:.0f} % of a core",
+                 f"--speed 1, {r.sim_s:.0f} s, {' '.join(REALISTIC_ARGS)}, as above"
+                 f"{'' if r.flew else ', DID NOT TAKE OFF'}; target <= 30 %"))
     return rows
+
+
+#: The SITL's arguments of the realistic world as it flies: its preset and the robust gains.
+REALISTIC_ARGS = ("--world", "realistic", "--gains", "robust")
 
 
 def sensors_params_file() -> Path:
