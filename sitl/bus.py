@@ -31,10 +31,12 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
+import numpy as np
 import zenoh
 
 from autopilot import wire
 from autopilot.wire import ZENOH_PORT_BASE, instance_of_sysid
+from sitl.loop import TICK_US
 
 if TYPE_CHECKING:
     from autopilot.events import Event
@@ -213,6 +215,35 @@ class VehicleSamples:
         if self._timing is not None and self._ticks % self._timing_every == 0:
             b.skip(("timing",))
 
+    def stretch(self, t_us: int, ticks: int,
+                rows: Mapping[str, np.ndarray] | None) -> dict[str, bytes]:
+        """``records`` (or ``skip``) of ``ticks`` ticks up to ``t_us`` that a compiled driver
+        ran (``sitl.batched``): ``rows``, the records it built of the four 1 kHz topics,
+        numbered by the builder (None: nobody listened, they were only counted), then the
+        events and the timing records of those ticks."""
+        b = self.builder
+        out = {} if rows is None else {topic: r.tobytes() for topic, r in rows.items()}
+        events = self._events()
+        if events and rows is None:
+            b.skip(("event",), len(events))
+        elif events:
+            out["event"] = b"".join(
+                b.event(ev.t_us, ev.kind, ev.value, ev.text) for ev in events
+            )
+        first, self._ticks = self._ticks, self._ticks + ticks
+        if self._timing is not None:
+            every = self._timing_every
+            due = range(first + every - first % every, self._ticks + 1, every)
+            if rows is None:
+                if len(due):
+                    b.skip(("timing",), len(due))
+            elif len(due):
+                probe = self._timing()
+                out["timing"] = b"".join(
+                    b.timing(t_us - (self._ticks - k) * TICK_US, *probe) for k in due
+                )
+        return out
+
     def records(self, t_us: int) -> dict[str, bytes]:
         b = self.builder
         out = {
@@ -387,7 +418,36 @@ class StateBus:
         gap, never as a silent hole in time."""
         if self.source is None or self._session is None:
             return
-        self._ticks += 1
+        self._count_ticks(1)
+        if self._listened:
+            self.publish(self.source.records(t_us))
+        else:
+            skip = getattr(self.source, "skip", None)
+            if skip is not None:
+                skip(t_us)
+
+    @property
+    def wants_records(self) -> bool:
+        """Whether the records of the next ticks go out (someone subscribed at the last
+        check): a compiled driver builds them only then."""
+        return self.source is not None and self._session is not None and self._listened
+
+    def after_ticks(self, t_us: int, ticks: int,
+                    rows: Mapping[str, np.ndarray] | None) -> None:
+        """``after_tick`` of ``ticks`` ticks up to ``t_us`` that a compiled driver ran, with
+        the records it built of them (``VehicleSamples.stretch``; None while
+        ``wants_records`` was false)."""
+        if self.source is None or self._session is None:
+            return
+        records = self.source.stretch(t_us, ticks, rows)  # type: ignore[attr-defined]
+        if rows is not None:
+            self.publish(records)
+        self._count_ticks(ticks)
+
+    def _count_ticks(self, ticks: int) -> None:
+        """Ticks since the last check whether anyone subscribes; checked every
+        MATCH_CHECK_TICKS."""
+        self._ticks += ticks
         if self._ticks >= MATCH_CHECK_TICKS:
             self._ticks = 0
             listened = any(p.matching_status.matching for p in self._publishers.values())
@@ -396,12 +456,6 @@ class StateBus:
                 # head of the next subscriber's stream
                 self._flush_with(self._publishers)
             self._listened = listened
-        if self._listened:
-            self.publish(self.source.records(t_us))
-        else:
-            skip = getattr(self.source, "skip", None)
-            if skip is not None:
-                skip(t_us)
 
     def publish(self, records: Mapping[str, bytes]) -> None:
         """Queue one tick's payloads (topic -> whole records) and send them, together with any

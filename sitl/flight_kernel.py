@@ -1,7 +1,8 @@
 """The compiled whole-flight path: a second driver of the same kernels, many ticks per call.
 
 ``fly_ticks`` runs the offline loop's ticks (``sitl.loop``) in one compiled call: the
-scenario's reference (``scenarios.reference_at``), the running arm transition
+scenario's reference (``scenarios.reference_at``; for the SITL at --speed max, ``sitl.batched``,
+the flight mode's trajectory segment), the running arm transition
 (``morphing.ramp_setpoints``), the controller's compiled tick (servo PIDs, model, controller,
 mixer: ``Controller.tick``), the plant's RK4 step (``plant.rk4_step``), the exact-state sensor,
 and the four 1 kHz records (``samples.fill_*``) into preallocated arrays. No equation is
@@ -20,6 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 from numba import from_dtype, njit, types
+from numba.core.types.function_type import WrapperAddressProtocol
+from numba.experimental.function_type import _get_wrapper_address
 
 from autopilot.kernel_views import unowned
 from autopilot.morphing import (
@@ -51,6 +54,8 @@ _TICK = types.FunctionType(types.float64(types.float64, types.boolean, _A, _A, _
 _REC = {topic: from_dtype(RECORDS[topic])[::1]
         for topic in ("state", "reference", "control", "estimate")}
 _TOPICS = ("state", "reference", "control", "estimate")  #: recorded, in fly_ticks' order
+#: ``reference_at``'s description of a reference: kind, legs table, circle (or segment).
+Guide = tuple[int, np.ndarray, np.ndarray]
 _I = types.int64
 _SIGNATURE = types.int64(
     _TICK, _I, types.int64[::1], types.boolean, types.boolean,
@@ -125,6 +130,45 @@ def fly_ticks(
     return code
 
 
+class _TickAddress(WrapperAddressProtocol):
+    """A compiled tick handed to fly_ticks by its address: given the dispatcher itself,
+    numba looks the address up again at every call (measured: ~45 us, more than a stretch
+    of ten ticks costs), this way once."""
+
+    def __init__(self, tick: Callable) -> None:
+        self._address = _get_wrapper_address(tick, _TICK.signature)
+
+    def __wrapper_address__(self) -> int:
+        return self._address
+
+    def signature(self):  # noqa: ANN201 (numba's Signature)
+        return _TICK.signature
+
+
+_ADDRESSES: dict[Callable, _TickAddress] = {}
+
+
+def _address_of(tick: Callable) -> _TickAddress:
+    """The compiled ``tick`` (a controller's dispatcher) as fly_ticks' first argument."""
+    address = _ADDRESSES.get(tick)
+    if address is None:
+        address = _ADDRESSES[tick] = _TickAddress(tick)
+    return address
+
+
+def _fly_ticks() -> Callable[..., int]:
+    """fly_ticks' compiled entry point for its one signature: the dispatcher's own choice
+    of the overload types every argument at every call (~15 us for these 35); the SITL calls
+    it every few ticks."""
+    global _ENTRY
+    if _ENTRY is None:
+        _ENTRY = fly_ticks.overloads[fly_ticks.signatures[0]].entry_point
+    return _ENTRY
+
+
+_ENTRY: Callable[..., int] | None = None
+
+
 class CompiledFlight:
     """Flies a vehicle's loop on the compiled path, handing the ticks Python must handle to
     the per-tick path (``SimLoop.tick`` and its halves). ``rows(topic, records)`` receives
@@ -132,25 +176,38 @@ class CompiledFlight:
     numbered by ``builder``; without ``rows`` nothing is recorded."""
 
     def __init__(self, vehicle: SimVehicle, builder: SampleBuilder | None = None,
-                 rows: Callable[[str, np.ndarray], None] | None = None) -> None:
+                 rows: Callable[[str, np.ndarray], None] | None = None,
+                 guide: Callable[[], Guide] | None = None) -> None:
         self.vehicle = vehicle
         self.builder, self.rows = builder, rows
         if (rows is None) != (builder is None):
             raise ValueError("rows and builder go together")
+        #: Whether the next stretches record (with ``rows``); a stretch not recorded still
+        #: counts its samples in ``builder`` (``skip``).
+        self.record = rows is not None
+        #: The reference the stretches evaluate (``reference_at``'s kind, legs, circle), asked
+        #: before each one; default: the scenario's that the guidance flies.
+        self.guide = guide or (lambda: vehicle.autopilot.guidance.scenario.guide)
+        #: Told the number of ticks of each compiled stretch as it ends (before any tick
+        #: Python handles next): where a host does what its attachments do after ticks.
+        self.on_stretch: Callable[[int], None] | None = None
         self._clock = np.zeros(CK_LEN, dtype=np.int64)
         self._seq0 = np.zeros(len(_TOPICS), dtype=np.int64)
         self._tail = np.zeros(3, dtype=np.int64)
         self._no_rows = {t: np.zeros(1, RECORDS[t]) for t in _TOPICS}
+        self._capacity = 0
 
     @staticmethod
-    def why_not(vehicle: SimVehicle, known: tuple[type, ...] = ()) -> str | None:
+    def why_not(vehicle: SimVehicle, known: tuple[type, ...] = (),
+                guided: bool = False) -> str | None:
         """Why ``vehicle`` cannot fly on the compiled path (None: it can); ``known``: the
-        types of attachment the caller takes care of around the compiled stretches."""
+        types of attachment the caller takes care of around the compiled stretches;
+        ``guided``: the caller gives the reference (``guide``), not a scenario."""
         ap, loop = vehicle.autopilot, vehicle.loop
         args = ap.compiled_tick()
         if args is None:
             return f"controller {ap.controller_name!r} has no compiled tick"
-        if not isinstance(ap.guidance, ScenarioGuidance):
+        if not guided and not isinstance(ap.guidance, ScenarioGuidance):
             return "the guidance is not a scenario's trajectory"
         if type(loop.sensors) is not PaperSensors:
             return "the world's sensors are not the paper world's"
@@ -168,22 +225,32 @@ class CompiledFlight:
     def run_to(self, stop_us: int) -> None:
         """Advance the loop to ``stop_us`` (or until the plant crashes); the fold schedule
         and any other poll must be due no earlier than ``stop_us``."""
-        loop, plant, ap = self.vehicle.loop, self.vehicle.plant, self.vehicle.autopilot
+        loop, plant = self.vehicle.loop, self.vehicle.plant
         while loop.t_us < stop_us and not plant.crashed:
-            t = loop.t_us
-            if ap.armed and not plant.disturbance_restarted:
-                loop.tick()  # the tick that starts the disturbance clock
-                continue
-            code = self._stretch(stop_us)
-            if code == STOP_MORPH:
-                loop.tick()  # the transition's end or failure: its events are Python's
-            elif code == STOP_FAULT:
-                ap.numerical_fault(loop.t_us)
-                loop.end_tick(loop.t_us, plant.step(loop.t_us, TICK_US, ap.compiled_tick()[8]))
-            elif code == STOP_PLANT:
-                loop.end_tick(loop.t_us, plant.settle(loop.t_us, TICK_US,
-                                                      int(self._clock[CK_STATUS])))
-            assert loop.t_us > t or code != STOP_AT, "the compiled path made no progress"
+            self.advance(stop_us)
+
+    def advance(self, stop_us: int) -> int:
+        """One compiled stretch towards ``stop_us`` and, where it stopped short, the tick
+        Python handles; returns the ticks of the compiled stretch (0: only a per-tick tick)."""
+        loop, plant, ap = self.vehicle.loop, self.vehicle.plant, self.vehicle.autopilot
+        t = loop.t_us
+        if ap.armed and not plant.disturbance_restarted:
+            loop.tick()  # the tick that starts the disturbance clock
+            return 0
+        code = self._stretch(stop_us)
+        ticks = (loop.t_us - t) // TICK_US
+        if ticks and self.on_stretch is not None:
+            self.on_stretch(ticks)
+        if code == STOP_MORPH:
+            loop.tick()  # the transition's end or failure: its events are Python's
+        elif code == STOP_FAULT:
+            ap.numerical_fault(loop.t_us)
+            loop.end_tick(loop.t_us, plant.step(loop.t_us, TICK_US, ap.compiled_tick()[8]))
+        elif code == STOP_PLANT:
+            loop.end_tick(loop.t_us, plant.settle(loop.t_us, TICK_US,
+                                                  int(self._clock[CK_STATUS])))
+        assert loop.t_us > t or code != STOP_AT, "the compiled path made no progress"
+        return ticks
 
     def _stretch(self, stop_us: int) -> int:
         """One call of fly_ticks and its results handed back: STOP_*."""
@@ -192,22 +259,26 @@ class CompiledFlight:
         tick, *args, diag = ap.compiled_tick()
         t0 = loop.t_us
         count = max((stop_us - t0) // TICK_US, 1)
-        record = self.rows is not None
+        record = self.record and self.rows is not None
         recs = ({t: np.empty(count, RECORDS[t]) for t in _TOPICS} if record
                 else self._no_rows)
-        snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
-        snap_t = np.empty(snaps.shape[0], dtype=np.int64)
+        if count > self._capacity:  # the periodic states of the longest stretch so far, reused
+            self._capacity = count
+            self._snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
+            self._snap_t = np.empty(self._snaps.shape[0], dtype=np.int64)
+        snaps, snap_t = self._snaps, self._snap_t
         clock = self._clock
         last = ap.last_step_us
         clock[:] = (t0, -1 if last is None else last, 0, 0, plant.status)
         if record:
             self._seq0[:] = [self.builder.seq(t) for t in _TOPICS]
         self._tail[:] = (ap.morphing.target_config, *ap.mode)
-        kind, legs, circle = ap.guidance.scenario.guide
-        code = fly_ticks(tick, stop_us, clock, ap.armed, ap.morphing.state is FoldState.MOVING,
-                         kind, legs, circle, *args, ap.morphing.move, diag, *plant.kernel_arrays(),
-                         plant.disturbance_origin_us, record, self._seq0, self._tail,
-                         *(recs[t] for t in _TOPICS), snaps, snap_t)
+        kind, legs, circle = self.guide()
+        code = _fly_ticks()(_address_of(tick), stop_us, clock, ap.armed,
+                            ap.morphing.state is FoldState.MOVING, kind, legs, circle, *args,
+                            ap.morphing.move, diag, *plant.kernel_arrays(),
+                            plant.disturbance_origin_us, record, self._seq0, self._tail,
+                            *(recs[t] for t in _TOPICS), snaps, snap_t)
         if clock[CK_T_PREV] >= 0:
             ap.ran_steps(int(clock[CK_T_PREV]))
         if code != STOP_PLANT:
@@ -221,4 +292,6 @@ class CompiledFlight:
             self.builder.skip(_TOPICS, n)
             for t in _TOPICS:
                 self.rows(t, recs[t][:n])
+        elif not record and self.builder is not None and clock[CK_T] > t0:
+            self.builder.skip(_TOPICS, int(clock[CK_T] - t0) // TICK_US)
         return int(code)

@@ -55,6 +55,7 @@ from autopilot.wire import (
     sysid_of_instance,
 )
 from sitl import bus as state_bus
+from sitl.batched import BatchedSitl
 from sitl.build import mavlink_vehicle
 from sitl.config import Wind, load_config
 from sitl.exposure import exposure_refusal
@@ -70,6 +71,9 @@ from sitl.worlds import WORLDS
 MAX_SPEED_MARGIN = 2.0
 #: Until the speed has been measured, --speed max assumes this factor for the timeouts.
 MAX_SPEED_GUESS = 200.0
+#: At --speed max the sockets are read every this many ticks (10 ms simulated: at 100x, a
+#: tenth of a millisecond of wall time), the compiled stretches between (``sitl.batched``).
+MAX_SPEED_POLL_TICKS = 10
 #: Give up after this many loop errors in a row.
 MAX_ERRORS_IN_A_ROW = 100
 #: The signing timestamp is written to the key file this often [wall s] (spec: >= 1/min).
@@ -334,7 +338,8 @@ def run(args: argparse.Namespace) -> int:
                   f"{exc.strerror}", file=sys.stderr)
             return 2
     speed = opts.speed
-    endpoint = MavlinkEndpoint(vehicle, poll_every=1 if speed is not None and speed <= 4 else 4)
+    endpoint = MavlinkEndpoint(vehicle, poll_every=MAX_SPEED_POLL_TICKS if speed is None
+                               else 1 if speed <= 4 else 4)
     if speed is not None:  # the wall-clock heartbeat check at least every 64 ms of wall time
         endpoint.wall_check_every = max(1, min(64, int(64 * speed)))
     links: dict[str, UdpPort] = {}  #: link name -> its socket
@@ -359,6 +364,7 @@ def run(args: argparse.Namespace) -> int:
     old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     status: dict = {}
+    cpu_s = 0.0  #: CPU time of the process (all its threads) while the loop ran
     try:
         if bus is not None:
             try:
@@ -372,7 +378,15 @@ def run(args: argparse.Namespace) -> int:
                         float(speed or 0.0), vehicle.rx_over_budget)
 
             sim.publish_on(bus, timing)
+        batched: BatchedSitl | None = None
         speed_text = "max" if speed is None else f"{speed:g}x"
+        if speed is None:
+            why = BatchedSitl.why_not(sim)
+            if why is None:
+                batched = BatchedSitl(sim, endpoint, bus)
+                speed_text += " (compiled stretches between the MAVLink and Zenoh services)"
+            else:
+                speed_text += f" (per tick: {why})"
         banner = [f"morphquad sitl: instance {opts.instance}, system id {opts.sysid}, speed "
                   f"{speed_text}, controller {autopilot.controller_name}, world "
                   f"{opts.config.world}, home "
@@ -402,7 +416,10 @@ def run(args: argparse.Namespace) -> int:
         }
         if opts.status_file is not None:
             write_status(opts.status_file, status)
-        code = _fly(loop, plant, commander, vehicle, endpoint, pacer, stop, opts)
+        cpu0 = time.process_time()
+        code = _fly(loop, plant, commander, vehicle, endpoint, pacer, stop, opts, batched)
+        cpu_s = time.process_time() - cpu0
+        pacer.finish(loop.t_us)  # the loop's time, not the seconds closing the session takes
     finally:
         for s, h in old_handlers.items():
             signal.signal(s, h)
@@ -413,7 +430,7 @@ def run(args: argparse.Namespace) -> int:
             vehicle.signing.persist()
         except OSError as exc:
             print(f"morphquad sitl: cannot keep the signing timestamp: {exc}", file=sys.stderr)
-    st = pacer.finish(loop.t_us)
+    st = pacer.stats
     p50, p99, mx = pacer.lag_percentiles()
     rtf = st.sim_s / st.wall_s if st.wall_s > 0 else 0.0
     why = f"signal {stop.signal}" if stop.signal else "end of --duration" if code == 0 else \
@@ -436,18 +453,21 @@ def run(args: argparse.Namespace) -> int:
                    "real_time_factor": rtf, "lag_p50_us": p50, "lag_p99_us": p99,
                    "lag_max_us": mx, "overruns": st.overruns, "ticks_lost": st.ticks_lost,
                    "mavlink_rx_messages": rx, "mavlink_rx_dropped": dropped,
-                   "mavlink_rx_refused": refused, "mavlink_rx_over_budget": over}
+                   "mavlink_rx_refused": refused, "mavlink_rx_over_budget": over,
+                   "cpu_s": cpu_s}
         write_status(opts.status_file, {**status, "state": "stopped", "summary": summary})
     return code
 
 
 #: The loop runs in chunks of this much simulated time between its housekeeping (signals,
-#: crash check, speed measurement, load) [us].
-CHUNK_US = 16_000
+#: crash check, speed measurement, load) [us]; a multiple of the --speed max polls, so that
+#: a chunk's end does not cut a compiled stretch in two.
+CHUNK_US = 20_000
 
 
 def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehicle,
-         endpoint: MavlinkEndpoint, pacer: Pacer, stop: _Stop, opts: _Options) -> int:
+         endpoint: MavlinkEndpoint, pacer: Pacer, stop: _Stop, opts: _Options,
+         batched: BatchedSitl | None = None) -> int:
     speed = opts.speed
     vehicle.time_scale = speed if speed is not None else MAX_SPEED_GUESS
     end_us = opts.duration_us or None
@@ -470,6 +490,8 @@ def _fly(loop: SimLoop, plant: Plant, commander: Commander, vehicle: MavlinkVehi
         try:
             if speed is None:  # unpaced: nothing but ticks
                 chunk_start = loop.t_us
+                if batched is not None:
+                    batched.run_to(chunk_end)
                 while loop.t_us < chunk_end:
                     tick()
                 pacer.note(loop.t_us, (loop.t_us - chunk_start) // 1000)

@@ -14,6 +14,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from autopilot.modes.trajectory import evaluate as evaluate_segment
 from sitl.config import Initial
 
 Vec3 = tuple[float, float, float]
@@ -59,8 +60,9 @@ def circle_reference(t: float, radius: float, w: float, altitude: float,
     ref[6], ref[7] = -radius * w * w * c, -radius * w * w * s
 
 
-#: How a scenario's reference is made (``reference_at``): straight legs, or a circle.
-GUIDE_LEGS, GUIDE_CIRCLE = 0, 1
+#: How a reference is made (``reference_at``): a scenario's straight legs or circle, or a
+#: flight mode's trajectory segment (``autopilot.modes.trajectory``, in the place of the circle).
+GUIDE_LEGS, GUIDE_CIRCLE, GUIDE_SEGMENT = 0, 1, 2
 
 
 @njit(cache=True)
@@ -68,11 +70,14 @@ def reference_at(t: float, kind: int, legs: np.ndarray, circle: np.ndarray,
                  ref: np.ndarray) -> None:
     """Fill ``ref`` at time ``t`` [s] from a scenario's ``guide`` (kind, legs table, circle's
     radius, angular rate and altitude): what both the per-tick guidance and the compiled
-    whole-flight driver call."""
+    whole-flight driver call. GUIDE_SEGMENT: ``circle`` is a flight mode's segment, evaluated
+    as its navigator evaluates it."""
     if kind == GUIDE_LEGS:
         legs_reference(t, legs, ref)
-    else:
+    elif kind == GUIDE_CIRCLE:
         circle_reference(t, circle[0], circle[1], circle[2], ref)
+    else:
+        evaluate_segment(circle, t, ref)
 
 
 _NO_LEGS, _NO_CIRCLE = np.zeros((1, 8)), np.zeros(3)

@@ -5,7 +5,8 @@ an explicit option). It sends to its default remote (PX4 SITL's 14550 / 14540+N,
 MAVProxy and MAVSDK listen) and to every address that writes to it, so a client that sends
 first from any port gets the replies ("replies to whoever writes"). Datagrams are read with at
 most one readiness check per poll (an epoll with zero timeout: no exception per empty read),
-and only every few ticks when the loop runs faster than real time.
+and only every few ticks when the loop runs faster than real time (on the ticks whose number
+is a multiple of ``poll_every``: the same simulated times however the ticks are driven).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 from autopilot.mavlink.link import MAX_DATAGRAM, Link
 from autopilot.mavlink.vehicle import MavlinkVehicle
+from sitl.loop import TICK_US
 
 #: A client that wrote to us and then fell silent this long [wall s] stops getting telemetry.
 PEER_TIMEOUT_S = 30.0
@@ -128,7 +130,6 @@ class MavlinkEndpoint:
         self.poll_every = max(1, poll_every)
         self._poller = select.epoll()
         self._by_fd: dict[int, tuple[UdpPort, Link]] = {}
-        self._ticks = 0
         #: ticks between checks of the wall clock for the >= 1 Hz heartbeat
         self.wall_check_every = WALL_CHECK_TICKS
 
@@ -140,12 +141,19 @@ class MavlinkEndpoint:
         return link
 
     def poll(self, t_us: int) -> None:
-        self._ticks += 1
-        if self._ticks % self.wall_check_every == 0:
+        """The start of the tick from ``t_us``: on the ticks whose number is a multiple of
+        ``wall_check_every``, the wall-clock heartbeat; of ``poll_every``, the sockets."""
+        tick = t_us // TICK_US
+        if tick % self.wall_check_every == 0:
             self.vehicle.wall_heartbeat()
-        if self._ticks % self.poll_every:
-            return
-        self.receive(t_us)
+        if tick % self.poll_every == 0:
+            self.receive(t_us)
+
+    def next_poll_us(self, t_us: int) -> int:
+        """The start of the first tick at or after ``t_us`` at which ``poll`` does anything
+        (a driver that runs ticks without polls stops there)."""
+        tick = -(-t_us // TICK_US)
+        return TICK_US * min(-(-tick // n) * n for n in (self.poll_every, self.wall_check_every))
 
     def receive(self, t_us: int) -> None:
         """Hand what has arrived on the ports to the vehicle, as of simulation time ``t_us``."""

@@ -164,6 +164,11 @@ class MavlinkVehicle(ServiceHandlers):
         if t_us >= self._next_due:
             self._service(t_us)
 
+    @property
+    def next_due_us(self) -> int:
+        """The first simulation time at which ``tick`` has something to send."""
+        return self._next_due
+
     def wall_heartbeat(self) -> None:
         """Send a heartbeat on every link that has not had one for a wall second (and the
         news of frames signing refused and the flood report, at most as often)."""

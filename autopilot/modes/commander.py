@@ -130,6 +130,19 @@ class Commander(FlightRequests):
             ref[REF_ATTITUDE] = 0.0
             self._attitude_in_ref = False
 
+    @property
+    def next_decision_us(self) -> int:
+        """When the next decision step runs (the first ``update`` at or after it)."""
+        return self._next_decide_us
+
+    def plain_segment(self) -> np.ndarray | None:
+        """The navigator's segment when it alone makes the reference until the next decision
+        (a driver may then evaluate it in compiled code, ``trajectory.evaluate``); None while
+        attitude setpoints write into the reference."""
+        if self.attitude_target is not None or self._attitude_in_ref:
+            return None
+        return self.nav.segment
+
     def attitude_envelope(self) -> tuple[float, float]:
         """(hover thrust as a share of the largest, tilt limit [rad]) of attitude setpoints."""
         af = self.ap.airframe

@@ -4,8 +4,9 @@ MAVLink by a client like the ones people use.
 - ``--speed 1``: how far simulated time lags wall time (p50, p99, max), overruns per minute
   and the share of a core the process uses, with both telemetry profiles on and a client
   streaming offboard setpoints at 20 Hz (target: at most 30 % of a core);
-- ``--speed max``: the real-time factor with MAVLink on, hovering after a takeoff
-  (target: at least 50x);
+- ``--speed max``: the real-time factor with MAVLink on, hovering after a takeoff, by wall
+  time and by the process's CPU time (target: at least 100x), with a Zenoh subscriber on every
+  topic too;
 - in process: the cost per tick of the MAVLink component with both profiles.
 
 Each run is made without and with the Zenoh state bus (the product's default). The lag and the
@@ -44,6 +45,14 @@ class RunResult:
     cpu_share: float  #: of one core, over the steady part (NaN if not measured)
     flew: bool  #: the vehicle took off during the run
     telemetry_msgs: int  #: datagrams of telemetry the client received
+    cpu_s: float  #: CPU time of the SITL process while its loop ran (all its threads)
+    samples: int  #: bytes of Zenoh samples a subscriber received (0: none subscribed)
+
+    @property
+    def cpu_rtf(self) -> float:
+        """Simulated time per CPU second of the SITL: the real-time factor it would reach on a
+        core of its own (this machine is shared, so wall time also counts the others)."""
+        return self.sim_s / self.cpu_s if self.cpu_s > 0 else math.nan
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -159,25 +168,50 @@ def run_summary(sitl: Sitl) -> dict:
     return summary
 
 
+class _Subscriber:
+    """A Zenoh session in this process subscribed to every topic of the vehicle, counting
+    the bytes of the samples it gets (as a capture would receive them)."""
+
+    def __init__(self, endpoint: str, sysid: int) -> None:
+        from gcs_scripts.link.zenoh_config import ClientOptions, open_session
+
+        self.bytes = 0
+        self.session = open_session(ClientOptions(connect=(endpoint,)))
+        self.sub = self.session.declare_subscriber(f"morphquad/{sysid}/**", self._count)
+
+    def _count(self, sample) -> None:  # noqa: ANN001 (a zenoh Sample)
+        self.bytes += len(sample.payload.to_bytes())
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
 def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
-             instance: int = 90, extra: Sequence[str] = ()) -> RunResult:
+             instance: int = 90, extra: Sequence[str] = (), subscribe: bool = False) -> RunResult:
     """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client
-    (``extra``: more arguments of the SITL); the figures are the ones its status file gives
-    when it stops."""
+    (``extra``: more arguments of the SITL; ``subscribe``: a subscriber on every Zenoh topic,
+    so that every sample is built and published); the figures are the ones its status file
+    gives when it stops."""
     gcs, api = free_port(), free_port()
+    zenoh_at = f"tcp/127.0.0.1:{free_port(tcp=True)}"
     args = ["--instance", str(instance), "--speed", speed, "--duration", str(duration_s),
             "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local", "0",
             "--api-local", "0", *extra]
     if zenoh:
-        args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_port(tcp=True)}"]
+        args += ["--zenoh-listen", zenoh_at]
     else:
         args.append("--no-zenoh")
     client = _Client(gcs, api, parse=speed != "max")
     sitl = Sitl(args, keep_lines=200)
     cpu = math.nan
     flyer: threading.Thread | None = None
+    subscriber: _Subscriber | None = None
     try:
         sitl.wait_ready(120)
+        status = sitl.status or {}
+        if zenoh and subscribe:
+            subscriber = _Subscriber(zenoh_at, int(status.get("sysid", 1)))
         speed_f = None if speed == "max" else float(speed)
         wall_expected = duration_s / speed_f if speed_f else duration_s / 20.0
         flyer = threading.Thread(target=client.fly, args=(offboard, time.monotonic() +
@@ -196,10 +230,13 @@ def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
             flyer.join(timeout=5)
         client.close()
         sitl.stop(signal.SIGTERM, 20.0)
+        if subscriber is not None:
+            subscriber.close()
     summary = run_summary(sitl)
     return RunResult(summary["sim_s"], summary["wall_s"], summary["real_time_factor"],
                      summary["lag_p50_us"], summary["lag_p99_us"], summary["lag_max_us"],
-                     summary["overruns"], cpu, client.flying, client.datagrams)
+                     summary["overruns"], cpu, client.flying, client.datagrams,
+                     summary.get("cpu_s", 0.0), subscriber.bytes if subscriber else 0)
 
 
 def mavlink_us_per_tick(ticks: int = 20000) -> float:
@@ -232,7 +269,8 @@ def mavlink_us_per_tick(ticks: int = 20000) -> float:
 def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Row]:
     """Rows (figure, value, note) of the SITL section; fills ``figures`` (numbers for --json):
     sitl_lag_p50_us / _p99_us / _max_us, sitl_overruns_per_min, sitl_cpu_share,
-    sitl_realtime_factor_max (each also with a _zenoh suffix), sitl_mavlink_us_per_tick."""
+    sitl_realtime_factor_max (each also with a _zenoh suffix; the --speed max ones also with
+    _cpu, by CPU time, and _zenoh_subscribed), sitl_mavlink_us_per_tick."""
     figures = {} if figures is None else figures
     rows: list[Row] = []
     us = mavlink_us_per_tick(5000 if quick else 20000)
@@ -240,7 +278,7 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
     rows.append(("MAVLink component per tick, both profiles (in process)", f"{us:.2f} us",
                  "telemetry building, packing, batching; no sockets"))
     paced_s = 15.0 if quick else 45.0
-    max_s = 30.0 if quick else 120.0
+    max_s = 60.0 if quick else 120.0
     for zenoh in (False, True):
         tag = "_zenoh" if zenoh else ""
         bus = "Zenoh bus on" if zenoh else "no Zenoh"
@@ -259,14 +297,20 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
                      f"{r.overruns} in {r.wall_s:.0f} s (catch-up bound 20 ms)"))
         rows.append((f"sitl CPU share ({bus})", f"{100 * r.cpu_share:.0f} % of a core",
                      "target <= 30 %; sleep-then-spin pacing"))
-        r = run_sitl("max", max_s, zenoh, offboard=False)
-        if not r.flew:
-            raise RuntimeError("the --speed max run did not take off: its figure would not be "
-                               "a flight's")
-        figures[f"sitl_realtime_factor_max{tag}"] = r.rtf
-        rows.append((f"sitl --speed max real-time factor ({bus})", f"{r.rtf:.0f}x",
-                     f"target >= 50x; {r.sim_s:.0f} s simulated in {r.wall_s:.1f} s, takeoff "
-                     f"and hover, both profiles to a client ({r.telemetry_msgs} datagrams)"))
+        for subscribe in (False, True) if zenoh else (False,):
+            r = run_sitl("max", max_s, zenoh, offboard=False, subscribe=subscribe)
+            if not r.flew:
+                raise RuntimeError("the --speed max run did not take off: its figure would "
+                                   "not be a flight's")
+            which = f"{bus}, a subscriber on every topic" if subscribe else bus
+            key = f"sitl_realtime_factor_max{tag}{'_subscribed' if subscribe else ''}"
+            figures[key], figures[f"{key}_cpu"] = r.rtf, r.cpu_rtf
+            got = f", {r.samples / 1e6:.0f} MB of samples received" if subscribe else ""
+            rows.append((f"sitl --speed max real-time factor ({which})",
+                         f"{r.rtf:.0f}x wall / {r.cpu_rtf:.0f}x CPU",
+                         f"target >= 100x; {r.sim_s:.0f} s simulated in {r.wall_s:.1f} s wall, "
+                         f"{r.cpu_s:.1f} s CPU, takeoff and hover, both profiles to a client "
+                         f"({r.telemetry_msgs} datagrams{got})"))
     r = run_sitl("1", paced_s, False, extra=["--params", str(sensors_params_file())])
     figures["sitl_cpu_share_sensors"] = r.cpu_share
     rows.append(("sitl CPU share, all six sensor models on (no Zenoh)",
