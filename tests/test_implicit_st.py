@@ -91,20 +91,22 @@ def test_st_disc_is_a_parameter_of_the_st_with_the_paper_s_default() -> None:
 # --- the square flown both ways: what `morphquad sim chattering` prints -------------------------
 
 
-def _fly_square(params: dict[str, float]) -> tuple[dict[str, float], np.ndarray]:
-    """The square flown by st (compiled, about 1 s): its table row from the report's own
-    metrics of the in-memory run, and the TV per second of each channel's upsilon2."""
+def _fly_square(params: dict[str, float],
+                gains: str = "paper") -> tuple[dict[str, float], np.ndarray]:
+    """The square flown by st (compiled, about 1 s) with a gain preset: its table row from the
+    report's own metrics of the in-memory run, and the TV per second of each upsilon2."""
     from collections import defaultdict
 
     from autopilot.wire import RECORDS
     from gcs_scripts.flights.chattering import chattering_row
     from gcs_scripts.report.metrics import compute_metrics, total_variation_rate
     from gcs_scripts.runs.rundir import Run
+    from sitl.config import SimConfig
     from sitl.offline import run_offline
     from sitl.scenarios import scenario
 
     streams: dict[str, bytearray] = defaultdict(bytearray)
-    result = run_offline(scenario("square"), "st", params=params,
+    result = run_offline(scenario("square"), "st", SimConfig(gains=gains), params=params,
                          sink=lambda topic, data: streams[topic].extend(data))
     assert not result.crashed and result.path == "compiled"
     run = Run.from_streams({t: np.frombuffer(b, RECORDS[t]) for t, b in streams.items()})
@@ -215,3 +217,15 @@ def test_a_crashed_flight_is_a_row_with_its_time_and_cause_and_no_ratios(square_
     assert sum(line.startswith("| square | explicit / implicit |") for line in lines) == 1
     assert not any(line.startswith("| circle | explicit / implicit |") for line in lines)
     assert "| circle | implicit | CRASHED at 19.0 s: \\|v\\| = 100 > 100 m/s |" in "\n".join(lines)
+
+
+def test_with_the_robust_gains_there_is_little_left_for_the_implicit_sign(square_rows) -> None:
+    """--gains robust: the explicit st's TV_U4 is already below 1 N m/s (28.6 with Table 4's
+    gains) and the implicit sign lowers TV(U2..U4) about 1.8x, not 10x (measured 1.82x)."""
+    from gcs_scripts.flights.chattering import TV_SUM, ratios
+
+    explicit, _ = _fly_square({"ST_DISC": 0}, gains="robust")
+    implicit, _ = _fly_square({"ST_DISC": 1}, gains="robust")
+    assert explicit["tv_u4"] < 1.0 < square_rows["explicit"]["tv_u4"]
+    r = ratios(explicit, implicit)
+    assert 1.3 < r[TV_SUM] < 3.0 and r["mse_position"] < 1.2
