@@ -207,10 +207,15 @@ def test_msi_applied_is_from_the_rotor_commands_through_the_believed_airframe(
     def edit(r: dict[str, np.ndarray]) -> None:
         r["control"]["omega_cmd"] = 400.0
         r["control"]["u"] = (99.0, 1.0, 1.0, 1.0)  # demanded: not what the rotors make
+        r["control"]["saturation"][: (N + 1) // 2] = SAT_CLIPPED  # the first half of the flight
 
     m = compute_metrics(_run(tmp_path, edit, {"sim_config": {"airframe": vars(af)}}))
-    assert m["msi_applied"] == pytest.approx((4 * 3.0e-5 * 400.0**2) ** 2, rel=1e-9)
-    assert m["msi"] == pytest.approx(99.0**2 + 3.0, rel=1e-12)
+    applied, demanded = (4 * 3.0e-5 * 400.0**2) ** 2, 99.0**2 + 3.0
+    # Where nothing was cut, the mixer inverted M exactly: the applied U is the demanded one.
+    cut = (N + 1) // 2 - 1  # the flagged ticks beside a state (tick 0 has none)
+    assert m["msi_applied"] == pytest.approx((cut * applied + (N - cut) * demanded) / N,
+                                             rel=1e-9)
+    assert m["msi"] == pytest.approx(demanded, rel=1e-12)
 
 
 # --- outcome -----------------------------------------------------------------------------------

@@ -158,10 +158,17 @@ def believed_airframe(run: Run) -> Airframe:
 
 def applied_controls(run: Run, tr: Tracking) -> np.ndarray:
     """(N, 4) the U1..U4 the rotor speed commands make after the allocation's saturation, with
-    the autopilot's allocation matrix at the recorded arm angles."""
-    return controls_of_speeds(np.ascontiguousarray(tr.state["sigma"], dtype=np.float64),
-                              np.ascontiguousarray(tr.control["omega_cmd"], dtype=np.float64),
-                              believed_airframe(run).packed())
+    the autopilot's allocation matrix at the recorded arm angles. On a tick without any
+    allocation flag the mixer inverted M exactly, so they are the demanded U (to rounding):
+    only the flagged ticks are recomputed (a flight's geometry at every tick costs ~40 ms)."""
+    applied = np.array(tr.control["u"], dtype=np.float64)
+    flagged = np.flatnonzero(tr.control["saturation"] != 0)
+    if flagged.size:
+        applied[flagged] = controls_of_speeds(
+            np.ascontiguousarray(tr.state["sigma"][flagged], dtype=np.float64),
+            np.ascontiguousarray(tr.control["omega_cmd"][flagged], dtype=np.float64),
+            believed_airframe(run).packed())
+    return applied
 
 
 def compute_metrics(run: Run) -> dict[str, float | int]:
