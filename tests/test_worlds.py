@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.controllers import gain_preset
 from gcs_scripts.flights import sim
 from gcs_scripts.report import tables
 from sitl.config import SimConfig, load_config
@@ -87,7 +88,8 @@ def test_sim_refuses_both_worlds_for_one_run(capsys, tmp_path: Path) -> None:  #
 
 
 def test_a_crashed_realistic_flight_is_a_row_with_its_time_and_cause(tmp_path: Path) -> None:
-    """st on the square in the realistic world crashes (it does not stand the rotor lag): its
+    """st with the paper's gains on the square in the realistic world crashes (its roll and
+    pitch loops do not stand the rotor lag, docs/gains.md): its
     row says when and why, with no metrics of the partial flight, and the other rows keep
     theirs."""
     result, metrics = sim.fly_to_directory("square", "st", tmp_path / "st",
@@ -135,23 +137,31 @@ def test_sitl_takes_the_world_from_its_command_line_over_the_file(tmp_path: Path
 
 
 @pytest.mark.slow
-def test_compare_both_worlds_prints_the_realistic_tables_after_the_papers(
+def test_compare_prints_the_realistic_tables_with_robust_gains_after_the_papers(
         tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """The default of compare: both worlds, the paper's with the paper's gains, the realistic
+    one with the robust preset, which every controller flies to the end."""
     parser = argparse.ArgumentParser()
     sim.add_arguments(parser)
     out = tmp_path / "cmp"
-    status = sim.run(parser.parse_args(["compare", "--world", "both", "--out", str(out),
-                                        "--no-figures", "--no-ulog"]))
+    status = sim.run(parser.parse_args(["compare", "--out", str(out), "--no-figures",
+                                        "--no-ulog"]))
     text = capsys.readouterr().out
-    assert status == 0  # a crash in the realistic world is a result
-    paper_at, real_at = text.index("square (paper Table 5)"), text.index("square, realistic world")
+    assert status == 0
+    paper_at = text.index("square (paper Table 5)")
+    real_at = text.index("square, realistic world, robust gains")
     assert paper_at < text.index("circle (paper Table 6)") < real_at
-    assert "CRASHED at" in text[real_at:] and "CRASHED" not in text[:real_at]
-    assert (out / "square-st" / "manifest.json").exists()
+    assert real_at < text.index("circle, realistic world, robust gains")
+    assert "CRASHED" not in text
+    paper_run = json.loads((out / "square-st" / "manifest.json").read_text())
+    assert paper_run["sim_config"]["gains"] == "paper"
     manifest = json.loads((out / "realistic" / "square-st" / "manifest.json").read_text())
-    assert manifest["sim_config"]["world"] == REALISTIC and manifest["result"]["crashed"]
+    assert manifest["sim_config"]["world"] == REALISTIC and not manifest["result"]["crashed"]
+    assert manifest["sim_config"]["gains"] == "robust"
+    assert manifest["parameters"]["ST_LAM1_RLL"] == gain_preset("robust")["ST_LAM1_RLL"]
     assert json.loads((out / "comparison.json").read_text())["world"] is None
-    assert json.loads((out / "comparison-realistic.json").read_text())["world"] == REALISTIC
+    realistic = json.loads((out / "comparison-realistic.json").read_text())
+    assert (realistic["world"], realistic["gains"]) == (REALISTIC, "robust")
     assert (out / "comparison.txt").read_text().strip() == text.strip()
 
 

@@ -1,15 +1,19 @@
 """``morphquad sim``: the paper's scenarios flown offline, written as run directories.
 
     morphquad sim square --controller st --out DIR      one run: streams, metrics, figures
-    morphquad sim compare --out DIR                     every controller on both, Tables 5, 6
-    morphquad sim compare --world both --out DIR        and the same in the realistic world
+    morphquad sim compare --out DIR                     every controller on both scenarios in
+                                                        both worlds: Tables 5, 6 and the
+                                                        realistic world's tables
+    morphquad sim compare --world paper --out DIR       only the paper world's Tables 5, 6
     morphquad sim chattering --out DIR                  st's sign terms explicit vs implicit
 
 The flight itself is the ``sitl`` package's (``sitl.offline``): no sockets, no pacing, the same
 1 ms loop as the SITL. This module writes the run directory and hands it to the report.
 
-``--world both`` flies the realistic world's runs into DIR/realistic and prints its tables
-after the paper's; a flight that crashes there is a row saying when and why (a result, so the
+``compare`` flies the paper world with the paper's gains (Tables 5 and 6, bit for bit) into
+DIR, and the realistic world with the robust gains (docs/gains.md) into DIR/realistic, and
+prints the realistic tables after the paper's (``--world`` flies one of them, ``--gains`` one
+preset in both); a flight that crashes there is a row saying when and why (a result, so the
 exit status is 1 only for a crash in the paper world or of a single run).
 """
 
@@ -26,6 +30,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from autopilot.controllers import GAIN_PRESETS, controller_names, describe, gain_preset
+from autopilot.controllers.base import PAPER_GAINS, ROBUST_GAINS
 from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
@@ -80,12 +85,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "5 and 6 bit for bit), realistic (rotor chain, wind, sensors, the "
                              "fidelity terms, a model mismatch), or both (compare only: the "
                              "realistic tables after the paper's); default: the --params "
-                             "file's world, else paper")
+                             "file's world, else paper; compare: both")
     parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
                         help="the controllers' gain preset: paper (Table 4, Tables 5 and 6 bit "
                              "for bit) or robust (derived for the realistic world: "
                              "docs/gains.md); --set changes single gains over it; default: the "
-                             "--params file's gains, else paper")
+                             "--params file's gains, else paper; compare: paper in the paper "
+                             "world, robust in the realistic one")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -186,10 +192,11 @@ def _compare(args: argparse.Namespace, out: Path, configs: list[SimConfig],
         sources = {"offline": results[home]}
         world = None if config.world == PAPER else config.world  # the paper's: unnamed
         paper = config.world == PAPER
-        texts.append(tables.format_text(sources, paper, world))
-        markdown.append(tables.format_markdown(sources, paper, world))
+        gains = None if config.gains == PAPER_GAINS else config.gains
+        texts.append(tables.format_text(sources, paper, world, gains))
+        markdown.append(tables.format_markdown(sources, paper, world, gains))
         name = "comparison.json" if home == out else f"comparison-{config.world}.json"
-        (out / name).write_text(json.dumps(tables.comparison_data(sources, paper, world),
+        (out / name).write_text(json.dumps(tables.comparison_data(sources, paper, world, gains),
                                            indent=1))
     text = "\n".join(texts)
     (out / "comparison.txt").write_text(text + "\n")
@@ -221,13 +228,14 @@ def _chattering(args: argparse.Namespace, out: Path, config: SimConfig, params: 
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.world == BOTH and args.scenario != COMPARE:
+    world = BOTH if args.world is None and args.scenario == COMPARE else args.world
+    if world == BOTH and args.scenario != COMPARE:
         print("morphquad sim: --world both flies compare only (one run flies one world)",
               file=sys.stderr)
         return 2
     try:
-        configs = [load_config(args.params, world) for world in
-                   ((PAPER, REALISTIC) if args.world == BOTH else (args.world,))]
+        configs = [load_config(args.params, w) for w in
+                   ((PAPER, REALISTIC) if world == BOTH else (world,))]
     except ValueError as exc:
         print(f"morphquad sim: {exc}", file=sys.stderr)
         return 2
@@ -238,6 +246,9 @@ def run(args: argparse.Namespace) -> int:
         configs = [replace(config, seed=args.seed) for config in configs]
     if args.gains is not None:
         configs = [replace(config, gains=args.gains) for config in configs]
+    elif args.scenario == COMPARE:  # the honest comparison: gains derived for that world
+        configs = [replace(config, gains=ROBUST_GAINS) if config.world == REALISTIC else config
+                   for config in configs]
     params = dict(args.set)
     if args.scenario == CHATTERING:
         if (reason := chattering.refusal(params)) is not None:

@@ -103,12 +103,14 @@ def _ordered(keys: list[str], first: tuple[str, ...]) -> list[str]:
     return [k for k in first if k in keys] + sorted(k for k in keys if k not in first)
 
 
-def comparison_data(sources: Sources, paper: bool = True, world: str | None = None) -> dict:
+def comparison_data(sources: Sources, paper: bool = True, world: str | None = None,
+                    gains: str | None = None) -> dict:
     """The comparison as JSON-able data: one block per scenario, one row per (source,
     controller), the paper first. Each row has the three metrics and its MSE_position over the
     paper's proposed controller's (None on that one's row), or (``crashed``) when and why the
     flight crashed, its metrics None. Missing values are None. ``world``: the simulated world
-    the measured flights flew in (None: the paper's, unnamed)."""
+    the measured flights flew in (None: the paper's, unnamed); ``gains``: the controllers' gain
+    preset (None: the paper's, unnamed)."""
     all_sources: dict[str, Results] = {}
     if paper:
         all_sources[PAPER_SOURCE] = PAPER
@@ -135,7 +137,7 @@ def comparison_data(sources: Sources, paper: bool = True, world: str | None = No
         scenarios.append({"scenario": scenario, "paper_table": PAPER_TABLE.get(scenario),
                           "rows": rows})
     return {"columns": ["source", "controller", *METRICS, RATIO_KEY, CRASH_KEY, *EXTRA_METRICS],
-            "world": world, "scenarios": scenarios}
+            "world": world, "gains": gains, "scenarios": scenarios}
 
 
 def _fmt(value: float | None, percent: bool = False) -> str:
@@ -153,10 +155,11 @@ _TEXT_COLUMNS = ("source", "controller", "flight")
 
 
 def _heading(data: dict, block: dict) -> str:
+    gains = f", {data['gains']} gains" if data.get("gains") else ""
     if data.get("world"):
-        return f"{block['scenario']}, {data['world']} world"
+        return f"{block['scenario']}, {data['world']} world{gains}"
     return block["scenario"] + (f" (paper {block['paper_table']})" if block["paper_table"]
-                                else "")
+                                else "") + gains
 
 
 def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
@@ -187,10 +190,11 @@ def _cells(data: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     return blocks
 
 
-def format_text(sources: Sources, paper: bool = True, world: str | None = None) -> str:
+def format_text(sources: Sources, paper: bool = True, world: str | None = None,
+                gains: str | None = None) -> str:
     """Aligned plain-text tables, one or two per scenario, for a terminal."""
     out = []
-    for heading, header, body in _cells(comparison_data(sources, paper, world)):
+    for heading, header, body in _cells(comparison_data(sources, paper, world, gains)):
         widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
 
         def line(cells: list[str], widths: list[int] = widths, header: list[str] = header) -> str:
@@ -204,10 +208,11 @@ def format_text(sources: Sources, paper: bool = True, world: str | None = None) 
     return "\n".join(out)
 
 
-def format_markdown(sources: Sources, paper: bool = True, world: str | None = None) -> str:
+def format_markdown(sources: Sources, paper: bool = True, world: str | None = None,
+                    gains: str | None = None) -> str:
     """The same tables in Markdown, for the README."""
     out = []
-    for heading, header, body in _cells(comparison_data(sources, paper, world)):
+    for heading, header, body in _cells(comparison_data(sources, paper, world, gains)):
         align = ["---" if h in _TEXT_COLUMNS else "---:" for h in header]
         out += [f"**{heading}**", "", "| " + " | ".join(header) + " |",
                 "|" + "|".join(align) + "|"]
