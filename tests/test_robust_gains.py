@@ -36,6 +36,7 @@ MSE_POSITION_BOUND = 2.2
 
 
 def _fly(job: tuple[str, str, str]) -> tuple[str, str, str, bool, str, float, float]:
+    from autopilot.wire import RECORDS
     from gcs_scripts.report.metrics import compute_metrics
     from gcs_scripts.runs.rundir import Run
     from sitl.config import config_from_dict
@@ -44,7 +45,6 @@ def _fly(job: tuple[str, str, str]) -> tuple[str, str, str, bool, str, float, fl
 
     scen, ctl, corner = job
     config = config_from_dict({**CORNERS[corner], "gains": ROBUST_GAINS}, world="realistic")
-    from autopilot.wire import RECORDS
 
     streams: dict[str, list[bytes]] = {}
     result = run_offline(scenario(scen), ctl, config,
@@ -55,9 +55,23 @@ def _fly(job: tuple[str, str, str]) -> tuple[str, str, str, bool, str, float, fl
     return scen, ctl, corner, result.crashed, result.crash_reason, result.sim_s, mse
 
 
+def _compile_here() -> None:
+    """Compile the realistic world's kernels in this process before it forks the workers,
+    which then share them instead of compiling each its own (minutes on a cold cache)."""
+    from gcs_scripts.campaign.flight import flown_scenario
+    from sitl.config import config_from_dict
+    from sitl.offline import compile_kernels, run_offline
+
+    compile_kernels()
+    config = config_from_dict({"gains": ROBUST_GAINS}, world="realistic")
+    for ctl in CONTROLLERS:
+        run_offline(flown_scenario("square", 0.3), ctl, config, sink=lambda t, d: None)
+
+
 @pytest.fixture(scope="module")
 def flights() -> list[tuple]:
     jobs = [(s, c, k) for s in ("square", "circle") for c in CONTROLLERS for k in CORNERS]
+    _compile_here()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_fly, jobs))
@@ -70,6 +84,7 @@ def flights() -> list[tuple]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # 36 s of CPU, but up to 8x that in wall time at a load of 16
 def test_st_backstepping_and_the_observer_fly_the_model_errors_of_the_issue(flights) -> None:
     assert {"st", "backstepping"} <= set(CONTROLLERS)
     assert len(flights) == 2 * len(CONTROLLERS) * len(CORNERS)
