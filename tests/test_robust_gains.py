@@ -92,3 +92,19 @@ def test_st_backstepping_and_the_observer_fly_the_model_errors_of_the_issue(flig
         assert not crashed, f"{scen}/{ctl}/{corner} crashed at {sim_s:.1f} s: {reason}"
         assert sim_s == {"square": 60.0, "circle": 40.0}[scen]
         assert mse < MSE_POSITION_BOUND, f"{scen}/{ctl}/{corner}: MSE_position {mse:.3f}"
+
+
+@pytest.mark.slow
+def test_the_rotor_lag_alone_crashes_the_papers_gains_and_not_the_robust_ones() -> None:
+    """The cause of the realistic world's crash (docs/gains.md): in the paper world, the
+    realistic world's rotor lag by itself (12.5 ms up, 25 ms down) crashes st with the paper's
+    gains after the X->Y fold at 10 s; the robust gains fly the same world to the end."""
+    from sitl.config import config_from_dict
+    from sitl.offline import run_offline
+    from sitl.scenarios import SQUARE
+
+    lag = {"actuators": {"motor_tau": 0.0125, "motor_tau_down": 0.025}}
+    paper = run_offline(SQUARE, "st", config_from_dict(lag))
+    assert paper.crashed and 10.0 < paper.sim_s < 20.0, (paper.sim_s, paper.crash_reason)
+    robust = run_offline(SQUARE, "st", config_from_dict({**lag, "gains": ROBUST_GAINS}))
+    assert not robust.crashed and robust.sim_s == SQUARE.duration_s
