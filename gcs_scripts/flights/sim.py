@@ -46,6 +46,7 @@ from sitl.worlds import PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
 CHATTERING = "chattering"  #: st's explicit and implicit sign terms (flights.chattering)
+SWEEP = "baseline-sweep"  #: the st/classical ratio against the baseline's tuning (flights.sweep)
 BOTH = "both"  #: --world of compare: the paper world and the realistic one
 
 
@@ -64,11 +65,15 @@ def _param_assignment(text: str) -> tuple[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE, CHATTERING],
+    parser.add_argument("scenario", choices=[*SCENARIOS, COMPARE, CHATTERING, SWEEP],
                         help="the paper's scenario 1 (square), 2 (circle), both with every "
                              "controller (compare), or both with st's sign terms discretised "
                              "explicitly and implicitly, ST_DISC=0 and 1 (chattering: total "
-                             "variation of U2..U4 and of the rotor commands, MSE_position)")
+                             "variation of U2..U4 and of the rotor commands, MSE_position), or "
+                             "baseline-sweep: st's lambda1 and the classical c swept together "
+                             "on x, y, z (1 to 40), printing the classical/st MSE_position "
+                             "ratio at the paper's tuning beside the ratio at the baseline's "
+                             "best (docs/gains.md)")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],
                         help=f"{describe()} (default: %(default)s; compare flies them all, "
@@ -264,7 +269,11 @@ def run(args: argparse.Namespace) -> int:
     if compile_s > 2.0:
         print(f"  compiled in {compile_s:.0f} s", file=sys.stderr)
     try:
-        if args.scenario == COMPARE:
+        if args.scenario == SWEEP:
+            from gcs_scripts.flights import sweep
+
+            status = sweep.run(configs[0], params, list(SCENARIOS), args.jobs)
+        elif args.scenario == COMPARE:
             status = _compare(args, out, configs, params)
         elif args.scenario == CHATTERING:
             status = _chattering(args, out, configs[0], params)
