@@ -2,10 +2,29 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+# --- the order of the modules (the whole suite) -------------------------------------------------
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The modules with the most slow tests first, each module's tests in their own order.
+    The two workers take whole modules in this order (--dist loadscope --no-loadscope-reorder),
+    so the long ones start early and the run ends on short ones, not on one worker finishing a
+    long module while the other has nothing left."""
+    def module(item: pytest.Item) -> str:
+        return item.nodeid.split("::")[0]
+
+    slow = Counter(module(item) for item in items if item.get_closest_marker("slow"))
+    items.sort(key=lambda item: -slow[module(item)])  # stable: modules stay whole
+
 
 # --- offline flights of the paper's scenarios (test_offline.py, test_controllers.py) --------------
 
@@ -77,27 +96,59 @@ def scratch_registry(monkeypatch: pytest.MonkeyPatch):
 def _own_state_home(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Vehicles started by the tests keep their state (signing keys) in a directory of the
     session, never in the user's ~/.local/state."""
-    import os
-
     os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("state-home"))
 
 
-# --- the Python processes the tests start (every test that starts one) --------------------------
+# --- the Python processes the tests start, and the kernels they load (the whole suite) ----------
+
+ROOT = Path(__file__).resolve().parents[1]
+#: What a SITL compiles as it starts (``sitl.process``), and a realistic world's vehicle for
+#: 0.3 s (its sensors and the EKF).
+_WARM_UP = """
+from sitl.build import scenario_vehicle
+from sitl.config import load_config
+from sitl.offline import compile_kernels
+from sitl.process import warm_up_kernels
+from sitl.scenarios import SQUARE
+
+compile_kernels()
+warm_up_kernels()
+vehicle = scenario_vehicle(SQUARE, config=load_config(world="realistic"))
+for _ in range(300):
+    vehicle.loop.tick()
+"""
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _subprocesses_import_this_tree() -> None:
+def pytest_configure(config: pytest.Config) -> None:
     """Every Python the tests start imports the packages of this tree, whatever its working
     directory (a guide's snippet runs in a temporary one, the console scripts from the venv's
     bin): never a copy installed before an edit, and one on-disk cache of the compiled
     kernels, since numba keys its cache by the source file's path: an installed copy beside
     the tree would compile them all again (about 45 s of CPU on a fresh clone)."""
-    import os
-
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(ROOT)
     paths = [root, *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
                      if p and p != root)]
     os.environ["PYTHONPATH"] = os.pathsep.join(paths)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """The kernels compiled once, in one process, before any test or worker starts: on a
+    fresh clone every vehicle, worker and test started before numba's cache held them would
+    compile them all again (a SITL's start alone is 53 s of CPU then), several at a time.
+    With the cache full this is a few seconds of loading it."""
+    if os.environ.get("PYTEST_XDIST_WORKER") or session.config.option.collectonly:
+        return  # a worker: the process that started it did this
+    try:
+        done = subprocess.run([sys.executable, "-c", _WARM_UP], cwd=ROOT, capture_output=True,
+                              text=True, timeout=900)
+    except subprocess.TimeoutExpired:
+        print("conftest: compiling the kernels took over 900 s; the tests compile them",
+              file=sys.stderr)
+        return
+    if done.returncode != 0:  # the tests that use the kernels will say what is wrong
+        lines = done.stderr.strip().splitlines()
+        print(f"conftest: compiling the kernels failed: {lines[-1] if lines else ''}",
+              file=sys.stderr)
 
 
 # --- one run directory written by `morphquad sim` (test_ulog.py, test_analysis.py) -----------

@@ -141,6 +141,6 @@ def test_the_suite_has_a_per_test_timeout_and_a_fast_subset() -> None:
     assert any(m.startswith("slow:") for m in options["markers"])
     assert any(d.startswith("pytest-timeout") for d in project["project"]
                ["optional-dependencies"]["test"])
-    assert "-n 2 --dist loadscope" in options["addopts"]
+    assert "-n 2 --dist loadscope --no-loadscope-reorder" in options["addopts"]
     assert any(d.startswith("pytest-xdist") for d in project["project"]
                ["optional-dependencies"]["test"])
