@@ -138,6 +138,9 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     With the cache full this is a few seconds of loading it."""
     if os.environ.get("PYTEST_XDIST_WORKER") or session.config.option.collectonly:
         return  # a worker: the process that started it did this
+    terminal = session.config.pluginmanager.get_plugin("terminalreporter")
+    if terminal is not None:
+        terminal.write_line("compiling the kernels once (minutes on a fresh clone, then seconds)")
     try:
         done = subprocess.run([sys.executable, "-c", _WARM_UP], cwd=ROOT, capture_output=True,
                               text=True, timeout=900)
