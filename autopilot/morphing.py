@@ -33,6 +33,10 @@ from autopilot.wire import (
 
 #: The arms count as in place within this angle and below this rate.
 SETTLE_ANGLE, SETTLE_RATE = 0.02, 0.1
+#: ... or within that angle for this long: rates differentiated from noisy potentiometers
+#: (0.0035 rad through a 30 Hz filter: ~0.8 rad/s) never fall below SETTLE_RATE, while the
+#: angle noise is a fifth of SETTLE_ANGLE; exact rates settle before this hold runs out.
+SETTLE_HOLD_S = 0.5
 #: A transition that has not settled this long after its ramp ended has failed.
 SETTLE_TIMEOUT_S = 3.0
 #: Points along the path at which hover feasibility is checked.
@@ -77,8 +81,10 @@ def servo_pid(dt: float, sensors: np.ndarray, servo: np.ndarray) -> None:
 
 
 # The running transition's block: where it started, its goal, its start time [us] and
-# duration [s], and how far the arms have come (0..1, 1 when settled).
-MV_START, MV_GOAL, MV_T0_US, MV_DURATION, MV_PROGRESS, MV_LEN = 0, 4, 8, 9, 10, 11
+# duration [s], how far the arms have come (0..1, 1 when settled), and since when [us] every arm
+# has been within SETTLE_ANGLE of its goal (-1: not now).
+MV_START, MV_GOAL, MV_T0_US, MV_DURATION, MV_PROGRESS, MV_IN_BAND_US, MV_LEN = (
+    0, 4, 8, 9, 10, 11, 12)
 #: What ramp_setpoints found: still moving, the arms settled at the goal, or timed out.
 MOVE_ON, MOVE_SETTLED, MOVE_TIMED_OUT = 0, 1, 2
 
@@ -91,17 +97,23 @@ def ramp_setpoints(t_us: int, sensors: np.ndarray, move: np.ndarray, servo: np.n
     elapsed = (t_us - move[MV_T0_US]) * 1e-6
     duration = move[MV_DURATION]
     ramp = 1.0 if duration <= 0.0 else min(elapsed / duration, 1.0)
-    settled = ramp >= 1.0
+    in_band = ramp >= 1.0
+    slow = True
     travel = moved = 0.0
     for i in range(4):
         start, goal = move[MV_START + i], move[MV_GOAL + i]
         servo[SV_SETPOINT + i] = start + (goal - start) * ramp
         sigma = sensors[SIGMA_AT + i]
-        settled = (settled and abs(sigma - goal) < SETTLE_ANGLE
-                   and abs(sensors[SIGMA_RATE_AT + i]) < SETTLE_RATE)
+        in_band = in_band and abs(sigma - goal) < SETTLE_ANGLE
+        slow = slow and abs(sensors[SIGMA_RATE_AT + i]) < SETTLE_RATE
         travel = max(travel, abs(goal - start))
         moved = max(moved, abs(sigma - start))
-    if settled:
+    if not in_band:
+        move[MV_IN_BAND_US] = -1.0
+    elif move[MV_IN_BAND_US] < 0.0:
+        move[MV_IN_BAND_US] = t_us
+    held = in_band and (t_us - move[MV_IN_BAND_US]) * 1e-6 >= SETTLE_HOLD_S
+    if in_band and (slow or held):
         move[MV_PROGRESS] = 1.0
         return MOVE_SETTLED
     move[MV_PROGRESS] = min(moved / travel, 0.99) if travel > 0 else 0.99
@@ -206,6 +218,7 @@ class MorphingManager:
         self.current_config = CONFIG_NONE
         self.state = FoldState.MOVING
         self.move[MV_PROGRESS] = 0.0
+        self.move[MV_IN_BAND_US] = -1.0
         self.reason = ""
         self._what = what
         self.events.emit(Event(t_us, EVENT_FOLD_START, config_id, f"{what} started", INFO))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from autopilot.airframe import Airframe
-from autopilot.morphing import FoldState, MorphingManager, config_of
+from autopilot.morphing import SETTLE_RATE, FoldState, MorphingManager, config_of
 from autopilot.params import MORPHING_SPECS, ParamTable
 from autopilot.vehicle import Autopilot, onboard_specs
 from autopilot.wire import (
@@ -21,9 +21,10 @@ from autopilot.wire import (
     EVENT_FOLD_FAILED,
     EVENT_FOLD_START,
 )
-from sitl.config import Actuators, SimConfig
+from sitl.config import Actuators, SimConfig, load_config
 from sitl.plant import Plant
-from sitl.sensors import PaperSensors
+from sitl.sensors import world_sensors
+from sitl.worlds import REALISTIC
 
 X = np.array(CONFIG_BY_NAME["X"].sigma)
 
@@ -31,11 +32,14 @@ X = np.array(CONFIG_BY_NAME["X"].sigma)
 class Bench:
     """A plant on the ground and a disarmed autopilot whose morphing manager drives its arms."""
 
-    def __init__(self, config: SimConfig | None = None, params: ParamTable | None = None):
+    def __init__(self, config: SimConfig | None = None, params: ParamTable | None = None,
+                 estimator: str = "exact"):
         self.plant = Plant(config)
-        self.autopilot = Autopilot(params=params, sigma0=self.plant.state[16:20].copy())
+        self.autopilot = Autopilot(params=params, sigma0=self.plant.state[16:20].copy(),
+                                   estimator=estimator)
         self.manager = self.autopilot.morphing
-        self.sensors = PaperSensors(self.plant, self.autopilot.sensors)
+        self.sensors = world_sensors(self.plant, self.autopilot.sensors,
+                                     exact_state=estimator == "exact")
         self.t_us = 0
 
     def run(self, seconds: float, each=None) -> None:
@@ -154,6 +158,21 @@ def test_transition_progresses_to_done_in_the_target_configuration(target: str) 
     assert all(c == CONFIG_NONE for _, _, c in trace[:done_at])
     assert m.current_config == m.target_config == CONFIG_BY_NAME[target].id
     assert bench.sigma == pytest.approx(CONFIG_BY_NAME[target].sigma, abs=0.02)
+
+
+@pytest.mark.parametrize("target", ["H", "O"])
+def test_a_fold_on_the_noisy_potentiometers_of_the_realistic_world_completes(target: str) -> None:
+    """Arm rates differentiated from the potentiometers stay above SETTLE_RATE from noise
+    alone; the fold still finishes once the angles have held within SETTLE_ANGLE."""
+    bench = Bench(load_config(None, REALISTIC), estimator="ekf")
+    m = bench.manager
+    assert m.request(0, CONFIG_BY_NAME[target].id, 0.0) is None
+    rates: list[float] = []
+    bench.run(2.5, lambda b: rates.append(np.abs(b.autopilot.state[20:24]).max()))
+    assert m.state is FoldState.DONE, m.reason
+    assert m.current_config == CONFIG_BY_NAME[target].id
+    assert bench.sigma == pytest.approx(CONFIG_BY_NAME[target].sigma, abs=0.02)
+    assert np.median(rates[-500:]) > SETTLE_RATE  # the rates alone would never settle
 
 
 def test_ramped_transition_moves_the_set_points_linearly() -> None:
