@@ -123,7 +123,7 @@ def instance_of_sysid(sysid: int) -> int:
 # --- Zenoh key space and records -------------------------------------------------------------
 
 KEY_PREFIX = "morphquad"
-TOPICS = ("state", "reference", "control", "estimate", "timing", "event")
+TOPICS = ("state", "reference", "control", "estimate", "ekf", "timing", "event")
 SCHEMA_TOPIC = "schema"
 RECORD_VERSION = 1
 
@@ -176,6 +176,15 @@ RECORDS: dict[str, np.dtype] = {
         ("correction", "<f8", 6),  # robust correction term v2 per channel x,y,z,phi,theta,psi
         ("integral", "<f8", 6),  # super-twisting integral state; dob's disturbance estimate
                                  # (m/s^2, rad/s^2); 0 for controllers with neither
+    ),
+    "ekf": _record(  # the on-board EKF's estimate, published only when the autopilot flies on it
+        ("pos", "<f8", 3),  # CoG position, world ENU [m]
+        ("vel", "<f8", 3),  # CoG velocity, world ENU [m/s]
+        ("euler", "<f8", 3),  # roll, pitch, yaw, ZYX, paper frames [rad]
+        ("gyro_bias", "<f8", 3),  # body FLU [rad/s]
+        ("accel_bias", "<f8", 3),  # body FLU [m/s^2]
+        ("var", "<f8", 15),  # covariance diagonal: position, velocity, attitude error, gyro
+                             # bias, accelerometer bias (3 each; m^2, (m/s)^2, rad^2, ...)
     ),
     "timing": _record(
         ("lag_us", "<i8"),  # wall clock minus simulation clock, paced runs [us]

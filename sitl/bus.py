@@ -208,6 +208,8 @@ class VehicleSamples:
         that comes later sees the hole as a gap."""
         b = self.builder
         b.skip()
+        if b.autopilot.ekf is not None:
+            b.skip(("ekf",))
         events = self._events()
         if events:
             b.skip(("event",), len(events))
@@ -252,6 +254,8 @@ class VehicleSamples:
             "control": b.control(),
             "estimate": b.estimate(),
         }
+        if b.autopilot.ekf is not None:
+            out["ekf"] = b.ekf()
         events = self._events()
         if events:
             out["event"] = b"".join(

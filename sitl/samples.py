@@ -17,6 +17,8 @@ import numpy as np
 from numba import njit
 
 from autopilot.controllers.base import D_ATT, D_CORR, D_INT, D_UX, D_UY
+from autopilot.estimation.kernel import X_BA, X_BG, X_LEN
+from autopilot.io import EULER, POS, VEL
 from autopilot.onboard import OUT_OMEGA, OUT_SAT, OUT_U
 from autopilot.vehicle import Autopilot
 from autopilot.wire import RECORDS, SEQ_MODULUS
@@ -125,6 +127,7 @@ class SampleBuilder:
         self._ref = _Record("reference")
         self._ctl = _Record("control")
         self._est = _Record("estimate")
+        self._ekf = _Record("ekf")
         self._timing = _Record("timing")
         self._timing_tail = packer("timing", "lag_us", "overruns", "step_us", "speed",
                                    "mav_over_budget")
@@ -134,7 +137,7 @@ class SampleBuilder:
         self._event_at = self._event.offset("kind")
         self._text_len = RECORDS["event"].fields["text"][0].itemsize
         self._records = {r.topic: r for r in (self._state, self._ref, self._ctl, self._est,
-                                               self._timing, self._event)}
+                                               self._ekf, self._timing, self._event)}
 
     def state(self, t_us: int) -> bytes:
         """The plant's state, stamped ``t_us`` (the time it holds)."""
@@ -162,6 +165,18 @@ class SampleBuilder:
     def estimate(self) -> bytes:
         ap, rec = self.autopilot, self._est
         fill_estimate(rec.row, 0, ap.last.t_us, rec.seq, ap.controller.diag)
+        rec.advance()
+        return rec.bytes()
+
+    def ekf(self) -> bytes:
+        """The on-board EKF's estimate and covariance diagonal after the autopilot's last step
+        (only when it flies on its EKF)."""
+        ap, rec = self.autopilot, self._ekf
+        ekf, r = ap.ekf, rec.row[0]
+        r["t_us"], r["seq"] = ap.last.t_us, rec.seq
+        r["pos"], r["vel"], r["euler"] = ekf.out[POS], ekf.out[VEL], ekf.out[EULER]
+        r["gyro_bias"], r["accel_bias"] = ekf.x[X_BG:X_BA], ekf.x[X_BA:X_LEN]
+        r["var"] = np.diag(ekf.P)
         rec.advance()
         return rec.bytes()
 

@@ -302,3 +302,41 @@ def test_seq_counts_every_tick_so_a_late_subscriber_sees_the_hole_as_a_gap() -> 
     np.testing.assert_array_equal(state["seq"], state["t_us"] // 1000)
     np.testing.assert_array_equal(control["seq"], control["t_us"] // 1000)
     np.testing.assert_array_equal(timing["seq"], timing["t_us"] // 10_000 - 1)
+
+
+@pytest.mark.parametrize("world", ["paper", "realistic"])
+def test_the_ekf_topic_carries_the_estimate_only_when_the_ekf_flies(world: str) -> None:
+    """morphquad/<id>/ekf: the on-board EKF's estimate and covariance diagonal, one record a
+    tick, decoded by its schema; the paper world (exact state) publishes none."""
+    from sitl.build import mavlink_vehicle
+    from sitl.config import load_config
+
+    port = free_port(tcp=True)
+    sim = mavlink_vehicle(load_config(None, world))
+    with vehicle_bus(port) as bus, open_session(client_of(port)) as tool:
+        got: dict[str, list[bytes]] = {"ekf": [], "state": []}
+        subs = [tool.declare_subscriber(wire.zenoh_key(1, t),
+                                        lambda s, t=t: got[t].append(s.payload.to_bytes()))
+                for t in got]
+        sim.publish_on(bus, lambda: (0, 0, 0.0, 1.0, 0))
+        wait_for(lambda: bus.subscribed, what="the subscriber matched")
+        sim.loop.run_until(sim.loop.t_us + 3_000_000)
+        bus.flush()
+        wait_for(lambda: len(got["state"]) > 0, what="state samples")
+        time.sleep(0.3)
+        for s in subs:
+            s.undeclare()
+    ekf = np.frombuffer(b"".join(got["ekf"]), dtype=wire.dtype_from_schema(
+        wire.schema()["topics"]["ekf"]))
+    if world == "paper":
+        assert ekf.size == 0
+        return
+    assert ekf.size >= 1000
+    np.testing.assert_array_equal(np.diff(ekf["seq"].astype(np.int64)), 1)
+    last = ekf[-1]
+    assert np.all(last["var"] > 0.0) and np.all(np.isfinite(last["var"]))
+    sim_ekf = sim.autopilot.ekf
+    np.testing.assert_array_equal(last["var"], np.diag(sim_ekf.P))
+    np.testing.assert_array_equal(last["pos"], sim_ekf.out[0:3])
+    truth = sim.plant.state[0:3]
+    assert np.linalg.norm(last["pos"] - truth) < 3.0 * np.sqrt(last["var"][0:3].sum()) + 0.5

@@ -45,7 +45,7 @@ def test_writer_layout_and_round_trip(tmp_path: Path) -> None:
     assert manifest["kind"] == "sim" and manifest["complete"] is True
     assert manifest["record_version"] == wire.RECORD_VERSION
     assert manifest["samples"] == {"state": 500, "reference": 500, "control": 500,
-                                   "estimate": 0, "timing": 0, "event": 0}
+                                   "estimate": 0, "ekf": 0, "timing": 0, "event": 0}
     assert manifest["created"].endswith("Z")
     assert not [p for p in root.iterdir() if p.name.endswith(".tmp")]
 

@@ -36,7 +36,8 @@ from gcs_scripts.link.ports import free_port
 
 
 class SyntheticSamples:
-    """A stand-in vehicle for tests and benchmarks: the four per-tick topics every tick, timing
+    """A stand-in vehicle for tests and benchmarks (one flying on its EKF, as ``morphquad
+    sitl`` by default): the five per-tick topics every tick, timing
     every 10 ticks, an event every 1000, each with its own sequence number from 0; the values
     are functions of ``t_us`` (``expected_pos``), so a reader can check what it decoded."""
 
@@ -66,7 +67,7 @@ class SyntheticSamples:
         return {"state": self._one("state", t_us)}
 
     def records(self, t_us: int) -> dict[str, bytes]:
-        out = {t: self._one(t, t_us) for t in ("state", "reference", "control", "estimate")}
+        out = {t: self._one(t, t_us) for t in ("state", "reference", "control", "estimate", "ekf")}
         self.ticks += 1
         if self.ticks % 10 == 0:
             out["timing"] = self._one("timing", t_us)
