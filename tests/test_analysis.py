@@ -50,7 +50,8 @@ def _expected_columns(frames: RunFrames, topic: str) -> dict[str, np.ndarray]:
 
 @pytest.mark.slow
 def test_every_field_of_every_topic_is_a_named_si_column(frames: RunFrames) -> None:
-    assert set(frames.topics) == {"state", "reference", "control", "estimate", "timing", "event"}
+    assert set(frames.topics) == {"state", "reference", "control", "estimate", "ekf", "timing",
+                                  "event"}
     for topic in frames.topics:
         frame = frames[topic]
         expected = _expected_columns(frames, topic)
@@ -64,6 +65,9 @@ def test_every_field_of_every_topic_is_a_named_si_column(frames: RunFrames) -> N
     np.testing.assert_array_equal(state.y_m.to_numpy(), frames.run.stream("state")["pos"][:, 1])
     assert {"u1_N", "u4_Nm", "servo2_V", "roll_d_rad"} <= set(frames.control)
     assert {"v2_z_m_s2", "v2_yaw_rad_s2", "integral_x_s"} <= set(frames.estimate)
+    # a paper-world run flies on the exact state: its EKF topic is there, named, and empty
+    assert {"x_m", "var_vz_m2_s2", "var_accel_bias_z_m2_s4"} <= set(frames.ekf)
+    assert len(frames.ekf) == 0
     assert list(frames.event.text[:2]) == ["armed", "fold to Y started"]
     assert frames.manifest["scenario"] == "square"
 
@@ -81,7 +85,7 @@ def test_export_round_trips_every_topic(frames: RunFrames, fmt: str, tmp_path: P
                                         capsys) -> None:
     out = tmp_path / "tables"
     assert main(["export", str(frames.path), "--format", fmt, "--out", str(out)]) == 0
-    assert "wrote 6 tables" in capsys.readouterr().out
+    assert "wrote 7 tables" in capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{t}.{fmt}" for t in frames.topics)
     for topic in frames.topics:
         frame = frames[topic]

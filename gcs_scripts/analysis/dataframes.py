@@ -74,6 +74,16 @@ COLUMNS: dict[str, dict[str, tuple[tuple[str, ...], float]]] = {
             (*_each(_XYZ, "v2_{}_m_s2"), *_each(_AXES, "v2_{}_rad_s2")), 1.0),
         "integral": (_each(_CHANNELS, "integral_{}_s"), 1.0),
     },
+    "ekf": {
+        "pos": (_each(_XYZ, "{}_m"), 1.0),
+        "vel": (_each(_XYZ, "v{}_m_s"), 1.0),
+        "euler": (_each(_AXES, "{}_rad"), 1.0),
+        "gyro_bias": (_each(_XYZ, "gyro_bias_{}_rad_s"), 1.0),
+        "accel_bias": (_each(_XYZ, "accel_bias_{}_m_s2"), 1.0),
+        "var": ((*_each(_XYZ, "var_{}_m2"), *_each(_XYZ, "var_v{}_m2_s2"),
+                 *_each(_AXES, "var_{}_rad2"), *_each(_XYZ, "var_gyro_bias_{}_rad2_s2"),
+                 *_each(_XYZ, "var_accel_bias_{}_m2_s4")), 1.0),
+    },
     "timing": {
         "lag_us": (("lag_s",), 1e-6),
         "overruns": (("overruns",), 1.0),
