@@ -83,7 +83,8 @@ C_LEN = C_ACC + 6
 
 
 @njit(cache=True, inline="always")
-def _sign(x: float) -> float:
+def sign(x: float) -> float:
+    """sign(x) with sign(0) = 0, as the sliding-mode laws use it."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
@@ -115,7 +116,7 @@ def implicit_sign(s: float, v: float, h: float, k1: float, k2: float) -> tuple[f
     c = abs(z) - a
     b = h * k1
     # r = (-b + sqrt(b^2 + 4c)) / 2, written without the cancellation when 4c << b^2.
-    return _sign(z), 2.0 * c / (b + math.sqrt(b * b + 4.0 * c))
+    return sign(z), 2.0 * c / (b + math.sqrt(b * b + 4.0 * c))
 
 
 @njit(cache=True, inline="always")
@@ -169,7 +170,7 @@ def _channel(
         integral[k] += xi * dt
         ups2 = -lam1 * root * xi - lam2 * integral[k]
     elif law == LAW_SUPER_TWISTING:
-        s = _sign(rho2)
+        s = sign(rho2)
         ups2 = -gains[G_LAM1, k] * math.sqrt(abs(rho2)) * s - gains[G_LAM2, k] * integral[k]
         integral[k] += s * dt
     else:

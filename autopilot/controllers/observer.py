@@ -46,6 +46,7 @@ from autopilot.controllers.kernel import (
     channel,
     euler_rates,
     per_channel,
+    sign,
 )
 from autopilot.controllers.registry import register
 from autopilot.onboard import (
@@ -67,11 +68,6 @@ O_K0, O_K1, O_STARTED = C_LEN + 12, C_LEN + 13, C_LEN + 14
 O_LEN = C_LEN + 15
 
 
-@njit(cache=True, inline="always")
-def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
 @njit(cache=True)
 def observer_correct(dt: float, x: np.ndarray, blk: np.ndarray, restart: bool) -> None:
     """The observer's correction by the measured velocities of ``x``; ``restart``: start
@@ -87,9 +83,19 @@ def observer_correct(dt: float, x: np.ndarray, blk: np.ndarray, restart: bool) -
     k0, k1 = blk[O_K0], blk[O_K1]
     for k in range(6):
         e = blk[O_Z0 + k] - v[k]
-        lip, s = blk[O_L + k], _sign(e)
+        lip, s = blk[O_L + k], sign(e)
         blk[O_Z0 + k] += dt * (z1[k] - k1 * math.sqrt(lip * abs(e)) * s)
         z1[k] -= dt * k0 * lip * s
+
+
+@njit(cache=True, inline="always")
+def _applied(M: np.ndarray, out: np.ndarray, i: int) -> float:
+    """Row i of M omega^2 for the commanded rotor speeds (a tuple of these, not a list: nothing
+    allocated per tick)."""
+    total = 0.0
+    for j in range(4):
+        total += M[i, j] * out[OUT_OMEGA + j] ** 2
+    return total
 
 
 @njit(cache=True)
@@ -98,10 +104,8 @@ def observer_predict(dt: float, x: np.ndarray, af: np.ndarray, model: np.ndarray
     """z0 += dt a_nom: the nominal model's accelerations under the controls applied."""
     M = model[MD_M:MD_MINV].reshape((4, 4))
     J = model[MD_J:MD_J + 9].reshape((3, 3))
-    applied = [0.0, 0.0, 0.0, 0.0]
-    for i in range(4):
-        for j in range(4):
-            applied[i] += M[i, j] * out[OUT_OMEGA + j] ** 2
+    applied = (_applied(M, out, 0), _applied(M, out, 1), _applied(M, out, 2),
+               _applied(M, out, 3))
     m = total_mass(af)
     phi, theta, psi = x[6], x[7], x[8]
     sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
