@@ -21,10 +21,9 @@ from gcs_scripts.campaign.spec import (
     parse_spec,
     world_field,
 )
+from gcs_scripts.flights.memory import fly_in_memory
 from gcs_scripts.report.metrics import METRIC_KEYS, compute_metrics
-from gcs_scripts.runs.rundir import REPORT_TOPICS, run_in_memory
 from sitl.config import SimConfig
-from sitl.offline import run_offline
 from sitl.scenarios import Scenario, WaypointScenario, scenario
 
 #: The columns of every row besides the parameters and the metrics, in table order.
@@ -119,22 +118,11 @@ def fly(spec: CampaignSpec, row: int) -> dict[str, Any]:
     inputs = flight_inputs(spec, row)
     try:
         config, params = flight_setup(spec, inputs)
-        streams: dict[str, list[bytes]] = {t: [] for t in REPORT_TOPICS}
-
-        def keep(topic: str, data: bytes) -> None:
-            if topic in streams:
-                streams[topic].append(data)
-
-        flown = run_offline(flown_scenario(inputs.scenario, spec.duration_s),
-                            inputs.controller, config, params, keep)
+        flown, run = fly_in_memory(flown_scenario(inputs.scenario, spec.duration_s),
+                                   inputs.scenario, inputs.controller, config, params)
         result = {"crashed": flown.crashed, "crash_reason": flown.crash_reason,
                   "crash_time_s": flown.sim_s if flown.crashed else None,
                   "refused_folds": "; ".join(flown.refused_folds), "sim_s": flown.sim_s}
-        # The parameters and the world as a run directory's manifest has them: the report
-        # recomputes eq. (60)'s angles and the applied controls with them.
-        run = run_in_memory({"scenario": inputs.scenario, "controller": inputs.controller,
-                             "parameters": params, "sim_config": config.to_dict()},
-                            {t: b"".join(chunks) for t, chunks in streams.items()})
         try:
             metrics = compute_metrics(run)
         except Exception:  # noqa: BLE001 - a flight crashed before its first joined sample

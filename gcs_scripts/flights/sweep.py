@@ -14,8 +14,6 @@ from __future__ import annotations
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
-
 from sitl.config import SimConfig
 
 #: Values of lambda1 = c swept on x, y, z; None is Table 4's (3, 3, 2).
@@ -27,23 +25,18 @@ _GAIN = {PROPOSED: "ST_LAM1", BASELINE: "BS_C"}
 
 def _mse(job: tuple[str, str, float | None, SimConfig, dict[str, float]]) -> float | None:
     """MSE_position of one offline flight in memory (None if it crashed)."""
-    from autopilot.wire import RECORDS
+    from gcs_scripts.flights.memory import fly_in_memory
     from gcs_scripts.report.metrics import compute_metrics
-    from gcs_scripts.runs.rundir import Run
-    from sitl.offline import compile_kernels, run_offline
+    from sitl.offline import compile_kernels
     from sitl.scenarios import scenario
 
     scen, ctl, value, config, params = job
     compile_kernels()
     if value is not None:
         params = {**params, **{f"{_GAIN[ctl]}_{ch}": value for ch in ("X", "Y", "Z")}}
-    streams: dict[str, list[bytes]] = {}
-    result = run_offline(scenario(scen), ctl, config, params,
-                         sink=lambda t, d: streams.setdefault(t, []).append(bytes(d)))
+    result, run = fly_in_memory(scenario(scen), scen, ctl, config, params)
     if result.crashed:
         return None
-    run = Run.from_streams({t: np.frombuffer(b"".join(p), RECORDS[t])
-                            for t, p in streams.items()})
     return float(compute_metrics(run)["mse_position"])
 
 
