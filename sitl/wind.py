@@ -29,6 +29,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from autopilot.params import ParamSpec, ParamTable
+from sitl.clock import next_on_grid
 from sitl.config import WIND_RANGES, Wind
 
 RATE_HZ = 100  #: the wind model's sample rate [Hz]
@@ -128,7 +129,7 @@ class WindModel:
         """out[0:3] = the wind over the tick from ``t_us`` (sampled when due, else held)."""
         if self._next_us is not None and t_us < self._next_us:
             return
-        self._next_us = t_us - t_us % PERIOD_US + PERIOD_US
+        self._next_us = next_on_grid(t_us, PERIOD_US)
         east, north, up = self._mean
         if self.wind.turbulence > 0.0:
             u, v, w = self._turbulence()

@@ -25,6 +25,7 @@ from autopilot.io import (
     SensorInput,
 )
 from sitl.battery import Battery
+from sitl.clock import next_on_grid
 from sitl.sensors.kernels import body_from_world
 
 #: Earth's magnetic field at the default home, NED [gauss] (WMM, Zurich, rounded).
@@ -64,11 +65,10 @@ class PaperSensors:
     def sample_periodic(self, t_us: int, state: np.ndarray) -> None:
         """The battery and magnetometer samples due at ``t_us``, of the plant's ``state`` of
         that time (a compiled driver hands over the states of PERIODIC_GRID_US afterwards)."""
-        if self.exact_mag and t_us >= self._next_mag_us:
-            self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
+        mag, battery = self._due(t_us)
+        if mag:
             self._magnetometer(t_us, state)
-        if t_us >= self._next_battery_us:
-            self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
+        if battery:
             self._battery(t_us, state)
 
     def sample_periodic_many(self, times: np.ndarray, states: np.ndarray) -> None:
@@ -77,14 +77,24 @@ class PaperSensors:
         the last magnetometer sample, since each overwrites the one before (3000 a minute)."""
         last_mag = -1
         for j, t_us in enumerate(times.tolist()):
-            if self.exact_mag and t_us >= self._next_mag_us:
-                self._next_mag_us = t_us - t_us % MAG_PERIOD_US + MAG_PERIOD_US
+            mag, battery = self._due(t_us)
+            if mag:
                 last_mag = j
-            if t_us >= self._next_battery_us:
-                self._next_battery_us = t_us - t_us % BATTERY_PERIOD_US + BATTERY_PERIOD_US
+            if battery:
                 self._battery(t_us, states[j])
         if last_mag >= 0:
             self._magnetometer(int(times[last_mag]), states[last_mag])
+
+    def _due(self, t_us: int) -> tuple[bool, bool]:
+        """Whether a magnetometer and a battery sample are due at ``t_us`` (each then
+        scheduled for its next grid point)."""
+        mag = self.exact_mag and t_us >= self._next_mag_us
+        if mag:
+            self._next_mag_us = next_on_grid(t_us, MAG_PERIOD_US)
+        battery = t_us >= self._next_battery_us
+        if battery:
+            self._next_battery_us = next_on_grid(t_us, BATTERY_PERIOD_US)
+        return mag, battery
 
     def _magnetometer(self, t_us: int, state: np.ndarray) -> None:
         """R^T m: the world field into the body frame (FLU)."""

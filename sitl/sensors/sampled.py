@@ -8,6 +8,7 @@ from collections import deque
 import numpy as np
 
 from autopilot.io import Reading
+from sitl.clock import next_on_grid
 
 
 class SampledSensor:
@@ -31,7 +32,7 @@ class SampledSensor:
     def sample(self, t_us: int) -> None:
         """A sample if one is due at ``t_us``, and the delivery of those whose latency is up."""
         if t_us >= self._next_us:
-            self._next_us = t_us - t_us % self.period_us + self.period_us
+            self._next_us = next_on_grid(t_us, self.period_us)
             self.measure(t_us)
             if self.latency_us == 0:
                 self.reading.t_us = t_us
