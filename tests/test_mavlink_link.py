@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import development as mavlink
 
 from autopilot.mavlink import dialect
-from autopilot.mavlink.link import MAX_BATCH, Link, addressed_to_us
+from autopilot.mavlink.link import MAX_BATCH, Link, _packer_of, addressed_to_us
 
 
 def _link(out: list[bytes] | None = None) -> Link:
@@ -166,6 +166,7 @@ def test_telemetry_fast_path_writes_pymavlinks_frames() -> None:
         fields = tel.build(msg_id, h.loop.t_us)
         assert isinstance(fields, tuple), build
         cls, args = fields
+        assert _packer_of(cls) is not None, f"{cls.__name__} would not take the fast path"
         out.clear()
         link.seq = 7
         link.send(fields)
