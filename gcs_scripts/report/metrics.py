@@ -72,10 +72,16 @@ def wrap_pi(angle: np.ndarray) -> np.ndarray:
 def total_variation_rate(x: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     """Σ|x[k+1] − x[k]| over the samples, per second of ``t_s`` (per column of an (N, m)
     ``x``); NaN for fewer than two samples."""
+    return _variation_rate(np.diff(x, axis=0), t_s)
+
+
+def _variation_rate(steps: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """``total_variation_rate`` from the steps ``np.diff(x, axis=0)`` (computed once for the
+    total variation and the largest step)."""
     span = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
     if span <= 0.0:
-        return np.full(np.shape(x)[1:], math.nan)
-    return np.sum(np.abs(np.diff(x, axis=0)), axis=0) / span
+        return np.full(np.shape(steps)[1:], math.nan)
+    return np.sum(np.abs(steps), axis=0) / span
 
 
 def high_frequency_part(x: np.ndarray, dt_s: float,
@@ -84,12 +90,19 @@ def high_frequency_part(x: np.ndarray, dt_s: float,
     (N, m) ``x`` sampled every ``dt_s``: the periodogram of x minus its mean (Parseval: the
     powers above and below add up to the variance). A constant signal has share 0."""
     x = np.asarray(x, dtype=np.float64)
-    power = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    n = x.shape[0]
+    # Each column's transform over contiguous memory (along axis 0 of (N, m) it strides: ~2x
+    # the time); the same transform of the same numbers, so the same bits.
+    spectrum = np.fft.rfft(np.ascontiguousarray((x - x.mean(axis=0)).T), axis=1)
+    # The power back in (bins, m) rows: its sums over the bins add in the same order as ever.
+    power = np.empty(spectrum.shape[::-1])
+    np.abs(spectrum.T, out=power)
+    power **= 2
     # One-sided: every bin but DC (and Nyquist for even N) stands for two.
-    power[1 : (x.shape[0] + 1) // 2] *= 2.0
-    above = np.fft.rfftfreq(x.shape[0], dt_s) > cutoff_hz
+    power[1 : (n + 1) // 2] *= 2.0
+    above = np.fft.rfftfreq(n, dt_s) > cutoff_hz
     hf, total = power[above].sum(axis=0), power.sum(axis=0)
-    rms = np.sqrt(hf) / x.shape[0]
+    rms = np.sqrt(hf) / n
     share = np.divide(hf, total, out=np.zeros_like(hf), where=total > 0.0)
     return rms, share
 
@@ -125,10 +138,16 @@ def tracking(run: Run) -> Tracking:
                " (expected state stamped k+1 ms beside reference/control stamped k ms)")
         )
     state, reference, control = joined["state"], joined["reference"], joined["control"]
-    e_pos = state["pos"] - reference["pos"]
-    e_att = state["euler"] - control["att_d"]
+    e_pos = _column(state, "pos") - _column(reference, "pos")
+    e_att = _column(state, "euler") - _column(control, "att_d")
     e_att[:, 2] = wrap_pi(e_att[:, 2])
     return Tracking(joined["t_us"] / 1e6, state, reference, control, e_pos, e_att)
+
+
+def _column(records: np.ndarray, name: str) -> np.ndarray:
+    """A field of records as a contiguous array: one strided pass over the records (numpy's
+    arithmetic on a field of records ~150 bytes apart costs several times more)."""
+    return np.ascontiguousarray(records[name])
 
 
 def _controller(run: Run) -> type[Controller] | None:
@@ -144,7 +163,7 @@ def raw_attitude_error(run: Run, tr: Tracking) -> np.ndarray:
         return np.full_like(tr.e_att, math.nan)
     tilt = cls.unfiltered_tilt(tr.control, run.manifest.get("parameters") or {})
     e = tr.e_att.copy()
-    e[:, :2] = tr.state["euler"][:, :2] - tilt
+    e[:, :2] = _column(tr.state, "euler")[:, :2] - tilt
     return e
 
 
@@ -156,12 +175,13 @@ def believed_airframe(run: Run) -> Airframe:
     return Airframe(**fields) if fields else Airframe()
 
 
-def applied_controls(run: Run, tr: Tracking) -> np.ndarray:
+def applied_controls(run: Run, tr: Tracking, u: np.ndarray | None = None) -> np.ndarray:
     """(N, 4) the U1..U4 the rotor speed commands make after the allocation's saturation, with
     the autopilot's allocation matrix at the recorded arm angles. On a tick without any
-    allocation flag the mixer inverted M exactly, so they are the demanded U (to rounding):
-    only the flagged ticks are recomputed (a flight's geometry at every tick costs ~40 ms)."""
-    applied = np.array(tr.control["u"], dtype=np.float64)
+    allocation flag the mixer inverted M exactly, so they are the demanded U (``u``: the
+    control records' U, if already taken out) to rounding: only the flagged ticks are
+    recomputed (a flight's geometry at every tick costs ~40 ms)."""
+    applied = np.array(tr.control["u"] if u is None else u, dtype=np.float64)
     flagged = np.flatnonzero(tr.control["saturation"] != 0)
     if flagged.size:
         applied[flagged] = controls_of_speeds(
@@ -175,11 +195,12 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     """Every metric of ``METRIC_KEYS`` as a plain dict of numbers (their meaning: the module
     docstring and docs/run-directory.md)."""
     tr = tracking(run)
-    u = tr.control["u"]
-    mse_pos_axes = np.mean(tr.e_pos**2, axis=0)
-    mse_att_axes = np.mean(tr.e_att**2, axis=0)
+    u, omega = _column(tr.control, "u"), _column(tr.control, "omega_cmd")
+    e_pos2, e_att2 = tr.e_pos**2, tr.e_att**2
+    mse_pos_axes = np.mean(e_pos2, axis=0)
+    mse_att_axes = np.mean(e_att2, axis=0)
     msi_axes = np.mean(u**2, axis=0)
-    pos_err_norm2 = np.sum(tr.e_pos**2, axis=1)
+    pos_err_norm2 = np.sum(e_pos2, axis=1)
     out: dict[str, float | int] = {
         "mse_position": float(mse_pos_axes.sum()),
         "mse_attitude": float(mse_att_axes.sum()),
@@ -195,25 +216,27 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     out["max_position_error"] = float(np.sqrt(pos_err_norm2.max()))
     out["rms_position_error"] = float(np.sqrt(pos_err_norm2.mean()))
 
-    e_raw = raw_attitude_error(run, tr)
+    e_raw2 = raw_attitude_error(run, tr) ** 2
     out["mse_attitude_filtered"] = out["mse_attitude"]
-    out["mse_attitude_raw"] = float(np.mean(e_raw**2, axis=0).sum())
-    out["max_attitude_error"] = float(np.sqrt(np.sum(tr.e_att**2, axis=1).max()))
-    out["max_attitude_error_raw"] = float(np.sqrt(np.sum(e_raw**2, axis=1).max()))
+    out["mse_attitude_raw"] = float(np.mean(e_raw2, axis=0).sum())
+    out["max_attitude_error"] = float(np.sqrt(np.sum(e_att2, axis=1).max()))
+    out["max_attitude_error_raw"] = float(np.sqrt(np.sum(e_raw2, axis=1).max()))
 
-    omega = tr.control["omega_cmd"]
+    omega_steps = np.diff(omega, axis=0)
     tv = total_variation_rate(u[:, 1:], tr.t_s)
     out.update({f"tv_{name}": float(v) for name, v in zip(TORQUES, tv, strict=True)})
-    out["tv_rotor"] = float(total_variation_rate(omega, tr.t_s).mean())
-    out["max_rotor_step"] = (float(np.abs(np.diff(omega, axis=0)).max()) if tr.t_s.size > 1
+    out["tv_rotor"] = float(_variation_rate(omega_steps, tr.t_s).mean())
+    out["max_rotor_step"] = (float(np.abs(omega_steps).max()) if tr.t_s.size > 1
                              else math.nan)
     dt_s = float(np.median(np.diff(tr.t_s))) if tr.t_s.size > 1 else 1e-3
-    rms, share = high_frequency_part(u[:, 1:], dt_s)
-    out.update({f"hf_rms_{name}": float(v) for name, v in zip(TORQUES, rms, strict=True)})
-    out["hf_rms_rotor"] = float(high_frequency_part(omega, dt_s)[0].mean())
-    out.update({f"hf_share_{name}": float(v) for name, v in zip(TORQUES, share, strict=True)})
+    # The torques' and the rotor commands' spectra in one transform of the seven columns.
+    rms, share = high_frequency_part(np.concatenate([u[:, 1:], omega], axis=1), dt_s)
+    out.update({f"hf_rms_{name}": float(v) for name, v in zip(TORQUES, rms[:3], strict=True)})
+    out["hf_rms_rotor"] = float(rms[3:].mean())
+    out.update({f"hf_share_{name}": float(v)
+                for name, v in zip(TORQUES, share[:3], strict=True)})
     out["saturation_share"] = float(np.mean((tr.control["saturation"] & SATURATED) != 0))
-    out["msi_applied"] = float(np.mean(applied_controls(run, tr) ** 2, axis=0).sum())
+    out["msi_applied"] = float(np.mean(applied_controls(run, tr, u) ** 2, axis=0).sum())
     return out
 
 

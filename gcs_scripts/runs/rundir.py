@@ -218,27 +218,39 @@ class Run:
         t_common: np.ndarray | None = None
         firsts: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}
         for topic in key:
-            t_us = self.field(topic, "t_us")
+            # One pass over the records; the checks below read it contiguously.
+            t_us = np.ascontiguousarray(self.field(topic, "t_us"))
             if np.all(t_us[1:] > t_us[:-1]):  # in order, no repeats (every offline run):
                 t, first = t_us, None  # what np.unique gives, without its sort
             else:
                 t, first = np.unique(t_us, return_index=True)
             firsts[topic] = (t, first)
-            t_common = t if t_common is None else np.intersect1d(t_common, t, assume_unique=True)
+            t_common = t if t_common is None else _intersect(t_common, t)
         assert t_common is not None
         joined: dict[str, np.ndarray] = {"t_us": t_common}
         for topic, (t, first) in firsts.items():
-            rows = np.searchsorted(t, t_common)
-            if first is not None:
-                rows = first[rows]
-            if first is None and rows.size and rows[-1] - rows[0] == rows.size - 1:
+            start = int(np.searchsorted(t, t_common[0])) if t_common.size else 0
+            if first is None and np.array_equal(t[start:start + t_common.size], t_common):
                 # Consecutive records: a view of them, not a copy (a 60 s flight's three
                 # topics are ~30 MB).
-                joined[topic] = self.stream(topic)[rows[0]:rows[-1] + 1]
-            else:
-                joined[topic] = self.stream(topic)[rows]
+                joined[topic] = self.stream(topic)[start:start + t_common.size]
+                continue
+            rows = np.searchsorted(t, t_common)
+            joined[topic] = self.stream(topic)[rows if first is None else first[rows]]
         self._joins[key] = joined
         return joined
+
+
+def _intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The values common to the sorted, repeat-free ``a`` and ``b``: over the span both
+    cover, two streams of the same ticks hold the same times (compared, no sort), else
+    ``np.intersect1d``."""
+    if a.size and b.size:
+        lo, hi = max(a[0], b[0]), min(a[-1], b[-1])
+        a_in = a[np.searchsorted(a, lo):np.searchsorted(a, hi, "right")]
+        if np.array_equal(a_in, b[np.searchsorted(b, lo):np.searchsorted(b, hi, "right")]):
+            return a_in
+    return np.intersect1d(a, b, assume_unique=True)
 
 
 def open_run(path: str | os.PathLike, require: Iterable[str] = REPORT_TOPICS) -> Run:
