@@ -44,6 +44,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 WORLDS = tuple(PRESETS)
+#: The compare commands' --world for every world, the paper's first
+BOTH = "both"
 #: Sections that are alternatives: a file giving one replaces the preset's other.
 _ALTERNATIVES = {"believed": "mismatch", "mismatch": "believed"}
 

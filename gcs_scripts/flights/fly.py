@@ -3,13 +3,21 @@
     morphquad fly square --spawn --speed 20 --out DIR     start a SITL, fly, stop it
     morphquad fly circle --out DIR                        a vehicle already running (QGC's port)
     morphquad fly square --spawn --offboard --out DIR     stream setpoints instead of a mission
-    morphquad fly compare --spawn --out DIR               every controller on both, Tables 5, 6
-    morphquad fly compare --spawn --world realistic ...   the same in the realistic world
+    morphquad fly compare --spawn --out DIR               every controller on both, Tables 5, 6,
+                                                          then the realistic world's tables
+    morphquad fly compare --spawn --world paper ...       the paper world's only
 
 The ground-station way: wait until the vehicle is ready, upload the scenario as a mission
 (with the fold command at the square's corners), switch to Mission, arm, follow the progress,
 wait for the landing and the disarm. While it flies, the capture records the tlog and the Zenoh
 streams into DIR; then the report writes the metrics and figures, as ``morphquad sim`` does.
+A flight that crashes ends there: its report covers it up to the crash and says when (after
+arming) and why.
+
+``compare`` flies as ``sim compare`` does: the paper world with the paper's gains into DIR, the
+realistic world with the robust gains into DIR/realistic, each flight beside its offline run,
+and prints the realistic tables after the paper's (``--world`` flies one world, ``--gains`` one
+preset in both); a crash is a row saying when and why.
 """
 
 from __future__ import annotations
@@ -19,6 +27,8 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +51,12 @@ from gcs_scripts.flights.missions import Mission, mission_for
 from gcs_scripts.link.vehicle_link import FlightError, M, VehicleLink
 from gcs_scripts.link.zenoh_config import ClientOptions
 from gcs_scripts.report import tables
+from gcs_scripts.report.metrics import flight_outcome
 from gcs_scripts.report.report import write_report
 from gcs_scripts.runs.capture import Capture, CaptureError
 from gcs_scripts.runs.rundir import RunDirError, open_run, write_json_atomic
 from sitl.scenarios import SCENARIOS, Scenario, Segment, WaypointScenario, scenario
-from sitl.worlds import PAPER, WORLDS
+from sitl.worlds import BOTH, PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
 #: Offboard setpoints go out every this much simulation time (MAVSDK streams at 20 Hz).
@@ -64,13 +75,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start a SITL of our own for the flight and stop it afterwards")
     parser.add_argument("--speed", default="1",
                         help="with --spawn: its --speed, 1 (real time, default), N or max")
-    parser.add_argument("--world", choices=WORLDS, default=PAPER,
+    parser.add_argument("--world", choices=[*WORLDS, BOTH], default=None,
                         help="with --spawn: its --world (sitl/worlds.py), paper (default) or "
-                             "realistic; compare's offline runs fly the same world")
+                             "realistic, or both (compare only, its default: the realistic "
+                             "tables after the paper's); compare's offline runs fly the same "
+                             "world")
     parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
                         help="the controllers' gain preset, set on the vehicle as parameters "
                              "before the flight: paper (Table 4) or robust (docs/gains.md); "
-                             "default: the vehicle's own (a spawned one: paper)")
+                             "default: the vehicle's own (a spawned one: paper); compare: "
+                             "paper in the paper world, robust in the realistic one")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],
                         help=f"the vehicle's controller for the flight, set as CTL_TYPE: "
@@ -190,13 +204,18 @@ class Flight:
 
 
 def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: float) -> list:
-    """The scenario's part of the capture, from its event stream (exact simulation times)."""
-    events = open_run(out, require=()).stream("event")
+    """The scenario's part of the capture, from its event stream (exact simulation times);
+    a flight that crashed: from the arming to the crash."""
+    run = open_run(out, require=())
+    events = run.stream("event")
     arming = events[events["kind"] == EVENT_ARMING]
     armed = arming[arming["value"] == 1.0]
     if armed.size == 0:
         raise FlightError("the capture holds no arming event")
     t_arm = int(armed["t_us"][0])
+    crash = flight_outcome(run)
+    if crash["crashed"]:
+        return [t_arm, max(t_arm + 1, round(crash["crash_time_s"] * 1e6))]
     if mission is None:  # offboard: the scenario's reference ran from t_arm + lead
         start = t_arm + round(lead_s * 1e6)
         return [start, start + round(duration_s * 1e6)]
@@ -214,10 +233,20 @@ def _window_us(out: Path, mission: Mission | None, lead_s: float, duration_s: fl
     return [t_arm if first is None else times[first], times[last]]
 
 
-def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: Path) -> dict:
-    """Fly one scenario; returns its metrics. Raises FlightError/CaptureError naming the step."""
+def crash_after_arming(metrics: Mapping, window_us: Sequence[int]) -> str:
+    """When and why a flight crashed, its time from the arming (the window's start: the
+    scenario's time, as an offline run's is from its start)."""
+    after_s = metrics["crash_time_s"] - window_us[0] / 1e6
+    return f"at {after_s:.1f} s: {metrics['crash_reason']}"
+
+
+def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: Path,
+            world: str = PAPER, gains: str | None = None) -> dict:
+    """Fly one scenario (``world``: a spawned vehicle's; ``gains``: the preset to set, None
+    for the vehicle's own); returns its metrics, ``tables.CRASH_KEY`` saying when after
+    arming and why if it crashed. Raises FlightError/CaptureError naming the step."""
     scen = scenario(scenario_name)
-    sitl: Sitl | None = (spawn_sitl(args.speed, extra=["--world", args.world]) if args.spawn
+    sitl: Sitl | None = (spawn_sitl(args.speed, extra=["--world", world]) if args.spawn
                          else None)
     # where the vehicle sends its ground-station telemetry: we listen there
     address = f"udpin:127.0.0.1:{sitl.remote('gcs')[1]}" if sitl else args.connect
@@ -228,7 +257,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         link.connect(args.timeout)
         home = link.wait_ready(args.timeout)
         link.set_param("CTL_TYPE", controller_names().index(controller), integer=True)
-        for name, value in (gain_preset(args.gains) if args.gains else {}).items():
+        for name, value in (gain_preset(gains) if gains else {}).items():
             link.set_param(name, value)
         mission = None if args.offboard else mission_for(scen)
         for name, value in (mission.params if mission else {}).items():
@@ -240,7 +269,7 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
                           mavlink_connection=link.conn, schema_timeout_s=args.timeout,
                           manifest={"kind": "sitl-flight", "scenario": scen.name,
                                     "controller": controller, "speed": args.speed,
-                                    "world": args.world if sitl else None,
+                                    "world": world if sitl else None, "gains": gains,
                                     "way": "offboard" if args.offboard else "mission"})
         capture.start()
         flight = Flight(link, scen, args.timeout)
@@ -257,7 +286,10 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
         lead_s = 10.0 if args.offboard and scen.initial.position[2] > 0 else 0.0
         manifest["window_us"] = _window_us(out, mission, lead_s, scen.duration_s)
         write_json_atomic(out / "manifest.json", manifest)
-        return write_report(out, figures=not args.no_figures)
+        metrics = write_report(out, figures=not args.no_figures)
+        if metrics["crashed"]:
+            metrics[tables.CRASH_KEY] = crash_after_arming(metrics, manifest["window_us"])
+        return metrics
     finally:
         if capture is not None:
             capture.stop("aborted")
@@ -267,40 +299,53 @@ def fly_one(args: argparse.Namespace, scenario_name: str, controller: str, out: 
 
 
 def _line(scen: str, controller: str, metrics: dict, out: Path) -> str:
+    crash = tables.crash_text(metrics)
     return (f"{scen}/{controller}: MSE_position {metrics['mse_position']:.3g}, MSE_attitude "
-            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f} -> {out}")
+            f"{metrics['mse_attitude']:.3g}, MSI {metrics['msi']:.2f}"
+            f"{f' [CRASHED {crash}]' if crash else ''} -> {out}")
 
 
-def _compare(args: argparse.Namespace) -> int:
-    from gcs_scripts.flights.sim import fly_to_directory, table_metrics
+def _compare(args: argparse.Namespace, worlds: tuple[str, ...]) -> int:
+    """Every controller on both scenarios in each of ``worlds``, each flight beside its
+    offline run: the first world's in ``args.out``, the others' in ``args.out/<world>``; the
+    tables of each world, one after the other. 1 if a flight of the paper world crashed."""
+    from gcs_scripts.flights.sim import COMPARE_GAINS, fly_to_directory, table_metrics
     from sitl.config import load_config
 
     if not args.spawn:
         print("morphquad fly compare: needs --spawn (one fresh vehicle per flight)",
               file=sys.stderr)
         return 2
-    flights: dict[str, dict[str, dict]] = {}
-    offline: dict[str, dict[str, dict]] = {}
-    for scen in SCENARIOS:
-        for ctl in controller_names():
-            out = args.out / f"{scen}-{ctl}"
-            flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out)
-            print(_line(scen, ctl, metrics, out), file=sys.stderr)
-            result, metrics = fly_to_directory(
-                scen, ctl, args.out / "offline" / f"{scen}-{ctl}", load_config(None, args.world),
-                gain_preset(args.gains) if args.gains else {}, figures=False)
-            offline.setdefault(scen, {})[ctl] = table_metrics(result, metrics)
-    sources = {"SITL flight": flights, "offline": offline}
-    paper, world = args.world == PAPER, None if args.world == PAPER else args.world
-    text = tables.format_text(sources, paper, world)
-    (args.out / "comparison.txt").write_text(text + "\n")
-    (args.out / "comparison.md").write_text(tables.format_markdown(sources, paper, world) + "\n")
-    print(text)
-    return 0
+    done, failed = [], False
+    for i, world in enumerate(worlds):
+        home = args.out if i == 0 else args.out / world
+        gains = args.gains or COMPARE_GAINS.get(world)
+        config = load_config(None, world)
+        if gains is not None:
+            config = replace(config, gains=gains)
+        flights: dict[str, dict[str, dict]] = {}
+        offline: dict[str, dict[str, dict]] = {}
+        for scen in SCENARIOS:
+            for ctl in controller_names():
+                out = home / f"{scen}-{ctl}"
+                flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out,
+                                                                      world, gains)
+                print(_line(scen, ctl, metrics, out), file=sys.stderr)
+                result, offline_metrics = fly_to_directory(
+                    scen, ctl, home / "offline" / f"{scen}-{ctl}", config, {}, figures=False)
+                offline.setdefault(scen, {})[ctl] = table_metrics(result, offline_metrics)
+                failed |= world == PAPER and (bool(metrics["crashed"]) or result.crashed)
+        done.append((world, config.gains, {"SITL flight": flights, "offline": offline}))
+    print(tables.write_comparisons(args.out, done))
+    return 1 if failed else 0
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.world != PAPER and not args.spawn:
+    if args.world == BOTH and args.scenario != COMPARE:
+        print("morphquad fly: --world both flies compare only (one flight flies one world)",
+              file=sys.stderr)
+        return 2
+    if args.world not in (None, PAPER) and not args.spawn:
         print("morphquad fly: --world needs --spawn (a running vehicle flies its own world)",
               file=sys.stderr)
         return 2
@@ -310,10 +355,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         if args.scenario == COMPARE:
-            return _compare(args)
-        metrics = fly_one(args, args.scenario, args.controller, args.out)
+            world = args.world or BOTH
+            return _compare(args, (PAPER, REALISTIC) if world == BOTH else (world,))
+        metrics = fly_one(args, args.scenario, args.controller, args.out,
+                          args.world or PAPER, args.gains)
     except (FlightError, CaptureError, RunDirError, SitlStartError) as exc:
         print(f"\nmorphquad fly: {exc}", file=sys.stderr)
         return 1
     print(_line(args.scenario, args.controller, metrics, args.out))
-    return 0
+    return 1 if metrics["crashed"] else 0

@@ -20,7 +20,6 @@ exit status is 1 only for a crash in the paper world or of a single run).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -30,7 +29,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from autopilot.controllers import GAIN_PRESETS, controller_names, describe, gain_preset
-from autopilot.controllers.base import PAPER_GAINS, ROBUST_GAINS
+from autopilot.controllers.base import ROBUST_GAINS
 from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
@@ -42,12 +41,14 @@ from gcs_scripts.runs.rundir import RunDirError, RunWriter, open_run
 from sitl.config import SimConfig, load_config
 from sitl.offline import OfflineResult, compile_kernels, run_offline
 from sitl.scenarios import SCENARIOS, Scenario, scenario
-from sitl.worlds import PAPER, REALISTIC, WORLDS
+from sitl.worlds import BOTH, PAPER, REALISTIC, WORLDS
 
 COMPARE = "compare"
 CHATTERING = "chattering"  #: st's explicit and implicit sign terms (flights.chattering)
 SWEEP = "baseline-sweep"  #: the st/classical ratio against the baseline's tuning (flights.sweep)
-BOTH = "both"  #: --world of compare: the paper world and the realistic one
+#: compare's gains in a world without --gains: the preset derived for it (docs/gains.md); in
+#: any other world, the --params file's (the paper's by default)
+COMPARE_GAINS = {REALISTIC: ROBUST_GAINS}
 
 
 def package_version() -> str:
@@ -192,20 +193,8 @@ def _compare(args: argparse.Namespace, out: Path, configs: list[SimConfig],
             print(_line(result, metrics, job[2]), file=sys.stderr)
             failed |= result.crashed and job[3].world == PAPER
             results[job[2].parent].setdefault(scen, {})[ctl] = table_metrics(result, metrics)
-    texts, markdown = [], []
-    for home, config in zip(homes, configs, strict=True):
-        sources = {"offline": results[home]}
-        world = None if config.world == PAPER else config.world  # the paper's: unnamed
-        paper = config.world == PAPER
-        gains = None if config.gains == PAPER_GAINS else config.gains
-        texts.append(tables.format_text(sources, paper, world, gains))
-        markdown.append(tables.format_markdown(sources, paper, world, gains))
-        name = "comparison.json" if home == out else f"comparison-{config.world}.json"
-        (out / name).write_text(json.dumps(tables.comparison_data(sources, paper, world, gains),
-                                           indent=1))
-    text = "\n".join(texts)
-    (out / "comparison.txt").write_text(text + "\n")
-    (out / "comparison.md").write_text("\n".join(markdown) + "\n")
+    text = tables.write_comparisons(out, [(config.world, config.gains, {"offline": results[home]})
+                                          for home, config in zip(homes, configs, strict=True)])
     if not args.no_figures:
         from gcs_scripts.report.figures import write_comparison_figures
 
@@ -252,8 +241,8 @@ def run(args: argparse.Namespace) -> int:
     if args.gains is not None:
         configs = [replace(config, gains=args.gains) for config in configs]
     elif args.scenario == COMPARE:  # the honest comparison: gains derived for that world
-        configs = [replace(config, gains=ROBUST_GAINS) if config.world == REALISTIC else config
-                   for config in configs]
+        configs = [replace(config, gains=COMPARE_GAINS[config.world])
+                   if config.world in COMPARE_GAINS else config for config in configs]
     params = dict(args.set)
     if args.scenario == CHATTERING:
         if (reason := chattering.refusal(params)) is not None:

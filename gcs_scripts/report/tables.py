@@ -15,8 +15,13 @@ them (e.g. numbers typed by hand).
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from autopilot.controllers.base import PAPER_GAINS
+from sitl.worlds import PAPER as PAPER_WORLD
 
 #: metric key -> column heading
 METRICS: dict[str, str] = {
@@ -219,3 +224,24 @@ def format_markdown(sources: Sources, paper: bool = True, world: str | None = No
         out += ["| " + " | ".join(r) + " |" for r in body]
         out.append("")
     return "\n".join(out)
+
+
+def write_comparisons(out: Path, worlds: Sequence[tuple[str, str, Sources]]) -> str:
+    """The tables of each ``(world, gains, sources)``, one world after the other, into
+    ``out/comparison.txt`` and ``.md``, each world's data into ``comparison.json`` (the first)
+    or ``comparison-<world>.json``; returns the text. The paper world's tables carry the
+    paper's numbers and go unnamed, as do the paper's gains."""
+    texts, markdown = [], []
+    for i, (world, gains, sources) in enumerate(worlds):
+        paper = world == PAPER_WORLD
+        named_world = None if paper else world
+        named_gains = None if gains == PAPER_GAINS else gains
+        texts.append(format_text(sources, paper, named_world, named_gains))
+        markdown.append(format_markdown(sources, paper, named_world, named_gains))
+        name = "comparison.json" if i == 0 else f"comparison-{world}.json"
+        (out / name).write_text(json.dumps(
+            comparison_data(sources, paper, named_world, named_gains), indent=1))
+    text = "\n".join(texts)
+    (out / "comparison.txt").write_text(text + "\n")
+    (out / "comparison.md").write_text("\n".join(markdown) + "\n")
+    return text
