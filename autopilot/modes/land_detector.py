@@ -1,5 +1,14 @@
-"""The land detector: the vehicle rests on the ground when it is low over the ground it last
-stood on, slow, and (armed) not asked to climb, for LAND_TIME_S."""
+"""The land detector: the vehicle rests on the ground when it is slow and low over the ground
+it last stood on, or (armed) slow while asked to be well below where it is (the ground holds
+it up), and (armed) not asked to be well above, for LAND_TIME_S.
+
+The second way is PX4's (its land detector needs no height: a descent commanded and none
+made): flown on an estimate, the height over the remembered ground is the estimate's, and the
+EKF's vertical error (the GNSS's 2 m, the barometer's drift) is many times LAND_HEIGHT; a
+vehicle on the ground then went on "landing" for half a minute, its reference sinking below
+the ground and the controllers' integrals and observers winding up until it lifted off again;
+or, the estimate sinking on the ground below the landing's reference, was "asked to climb"
+and took off again."""
 
 from __future__ import annotations
 
@@ -13,6 +22,12 @@ from autopilot.modes.navigator import FlightState
 LAND_HEIGHT, LAND_SPEED = 0.12, 0.25
 #: ... for this long [s].
 LAND_TIME_S = 0.5
+#: Armed and slow, asked to be this much lower than it is: held up by the ground; this much
+#: higher: asked to climb [m]. Twice LAND_HEIGHT: in flight a slow vehicle follows its
+#: reference far closer (a descent at MPC_LAND_SPEED is faster than LAND_SPEED), and on the
+#: ground an estimate sinks below its landing reference by more than the 5 cm of the paper
+#: world's exact state.
+LAND_STALL = 2 * LAND_HEIGHT
 
 
 class LandDetector:
@@ -25,9 +40,11 @@ class LandDetector:
         f = self.flight
         height = float(s[2]) - f.ground_z
         speed = math.sqrt(float(s[3]) ** 2 + float(s[4]) ** 2 + float(s[5]) ** 2)
-        resting = height < LAND_HEIGHT and speed < LAND_SPEED and not f.taking_off
+        gap = ref_z - float(s[2])
+        held_up = armed and gap < -LAND_STALL
+        resting = (height < LAND_HEIGHT or held_up) and speed < LAND_SPEED and not f.taking_off
         if armed and resting:
-            resting = ref_z <= s[2] + 0.05  # armed: landed only if not asked to climb
+            resting = gap <= LAND_STALL  # armed: landed only if not asked to climb
         if not resting:
             f.land_since_us = None
             if f.landed and (height > 2 * LAND_HEIGHT or f.taking_off):
