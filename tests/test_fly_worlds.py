@@ -1,6 +1,7 @@
 """``morphquad fly`` in both worlds: compare's choice of worlds and gains, the tables of each
-world one after the other (the code ``sim compare`` writes them with), and a SITL flight that
-crashes as a row saying when after arming and why."""
+world one after the other (the code ``sim compare`` writes them with), a SITL flight that
+crashes as a row saying when after arming and why, and the square's mission with every fold
+in the realistic world."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.wire import CONFIG_BY_NAME, EVENT_FOLD_DONE
 from gcs_scripts.flights import fly
 from gcs_scripts.report import tables
+from gcs_scripts.runs.rundir import open_run
 
 FLOWN = {"mse_position": 0.002, "mse_attitude": 0.004, "msi": 116.0}
 
@@ -80,3 +83,22 @@ def test_a_sitl_flight_that_crashes_is_a_row_with_the_time_after_arming_and_the_
             "st": {**written, tables.CRASH_KEY: crash}, "backstepping": FLOWN}}})])
     st_line = next(line for line in text.splitlines() if line.startswith("SITL flight  st"))
     assert st_line.endswith(f"CRASHED {crash}") and "—" in st_line  # no partial numbers
+
+
+@pytest.mark.slow
+def test_the_square_mission_flies_every_fold_in_the_realistic_world(tmp_path: Path) -> None:
+    """``fly square --spawn --world realistic --gains robust``: the mission through X..O on the
+    EKF, landed. Its MSE_position is the GNSS error's (1 m per horizontal axis, which the EKF
+    cannot remove: the same square on the exact state, offline, 1e-4 m^2); measured 0.99 and
+    1.04 m^2, bound 2.0 (a 1.4 m RMS error)."""
+    out = tmp_path / "square"
+    assert fly.run(_args("square", "--spawn", "--speed", "max", "--world", "realistic",
+                         "--gains", "robust", "--no-figures", "--timeout", "120",
+                         "--out", str(out))) == 0
+    run = open_run(out)
+    assert run.manifest["world"] == "realistic" and run.manifest["gains"] == "robust"
+    events = run.stream("event")
+    done = [int(v) for v in events[events["kind"] == EVENT_FOLD_DONE]["value"]]
+    assert done == [CONFIG_BY_NAME[c].id for c in ("Y", "YI", "H", "T", "O")]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["crashed"] is False and metrics["mse_position"] < 2.0, metrics
