@@ -11,7 +11,7 @@ of twenty floats in about three (measured), and these run every tick.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 from numba import njit
@@ -109,8 +109,10 @@ class Airframe:
         return self.m_body + 4.0 * (self.m_servo + self.m_arm + self.m_motor)
 
     def packed(self) -> np.ndarray:
-        """The parameters as the float64 vector the kernels index with A, D, ..."""
-        return np.array(list(asdict(self).values()), dtype=np.float64)
+        """The parameters as the float64 vector the kernels index with A, D, ...: the fields
+        in their order (not ``asdict``, which deep-copies: ~0.5 ms, and a fold's hover checks
+        ask for it dozens of times)."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
 
     def replace(self, **changes: float) -> Airframe:
         """A copy with some fields changed (validated again)."""

@@ -324,3 +324,24 @@ def test_an_external_cluster_with_a_worker_killed_mid_way(reference: Path,
     finally:
         for proc in ([campaign] if campaign else []) + workers + [scheduler]:
             _stop(proc)
+
+
+def test_a_worker_keeps_freed_memory_for_its_next_flight() -> None:
+    """After ``reuse_freed_memory`` the blocks a flight frees come back to the next without
+    fresh pages (by default glibc returns them: ~2000 page faults for these 40 MB each time,
+    ~8700 for a 60 s flight's records)."""
+    import resource
+
+    from gcs_scripts.campaign.flight import reuse_freed_memory
+
+    if not reuse_freed_memory():
+        pytest.skip("not glibc's malloc")
+
+    def faults_of_a_flights_blocks() -> int:
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        blocks = [np.ones(10 << 17) for _ in range(4)]  # four streams of 10 MB, written
+        del blocks
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+    faults_of_a_flights_blocks()
+    assert faults_of_a_flights_blocks() < 100

@@ -7,6 +7,7 @@ that crashes is a row that says when and why; one that raises is a row with the 
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 from dataclasses import dataclass, replace
@@ -143,14 +144,32 @@ def succeeded(spec: CampaignSpec, result: dict[str, Any], metrics: dict[str, Any
                for k, bound in spec.success.items())
 
 
+#: glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def reuse_freed_memory() -> bool:
+    """Have glibc's malloc keep freed memory for the next flight rather than give it back to
+    the kernel: else a 60 s flight's ~35 MB of records are fresh pages every time (~8700 page
+    faults, ~18 ms of system time a flight). Blocks up to 32 MB (glibc's limit for this) come
+    from the heap, which is trimmed only past 1 GB free. False (nothing done) without glibc."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, 32 << 20) and mallopt(_M_TRIM_THRESHOLD, 1 << 30))
+
+
 _parsed: dict[str, CampaignSpec] = {}
 
 
 def fly_batch(source: dict, rows: list[int]) -> list[dict[str, Any]]:
     """The rows of a batch (a Dask task); the spec travels as its plain dict, parsed once per
-    worker process."""
+    worker process (which then keeps its freed memory: ``reuse_freed_memory``)."""
     text = json.dumps(source, sort_keys=True)
     if text not in _parsed:
+        if not _parsed:
+            reuse_freed_memory()
         _parsed.clear()
         _parsed[text] = parse_spec(source)
     return [fly(_parsed[text], row) for row in rows]
