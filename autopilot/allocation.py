@@ -8,11 +8,13 @@ mixer desaturation, so that a yaw demand the T configuration cannot meet never c
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
+from llvmlite import binding as llvm
 from numba import njit, types
-from numba.np.linalg import _LAPACK, F_INT_nptype
+from numba.np.linalg import F_INT_nbtype, F_INT_nptype
 
 from autopilot.airframe import (
     B_THRUST,
@@ -69,28 +71,57 @@ def cond_bound(A: np.ndarray) -> float:
     return math.sqrt(a2) * math.sqrt(adj2) / abs(det)
 
 
-# LAPACK as numba's np.linalg.inv calls it: LU factors (getrf), then the inverse (getri).
-_GETRF = _LAPACK().numba_xxgetrf(types.float64)
-_GETRI = _LAPACK().numba_ez_xxgetri(types.float64)
-_DOUBLE = ord("d")
-#: Floats of scratch ``inverse_into`` keeps LAPACK's four pivot indices in.
-PIVOT_WORK = 4
+def _lapack_address(name: str) -> int:
+    """The address of SciPy's LAPACK routine ``name``, the one numba's np.linalg.inv calls."""
+    from scipy.linalg import cython_lapack
+
+    capsule = cython_lapack.__pyx_capi__[name]
+    api = ctypes.pythonapi
+    get_name = ctypes.PYFUNCTYPE(ctypes.c_char_p, ctypes.py_object)(("PyCapsule_GetName", api))
+    get_pointer = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object, ctypes.c_char_p)(
+        ("PyCapsule_GetPointer", api))
+    return get_pointer(capsule, get_name(capsule))
+
+
+# LAPACK as numba's np.linalg.inv calls it: LU factors (getrf), then the inverse (getri), but
+# called directly, by symbols named here (so the compiled code still caches), with a
+# workspace of our own: numba's getri asks LAPACK for the workspace size and allocates it on
+# every call, which cost a quarter of the inverse. For n = 4, below getri's block size, the
+# unblocked code runs whatever the workspace beyond n, so the bits are np.linalg.inv's (test).
+_F_INT_P = types.CPointer(F_INT_nbtype)
+_F64_P = types.CPointer(types.float64)
+for _name in ("dgetrf", "dgetri"):
+    llvm.add_symbol(f"morphquad_{_name}", _lapack_address(_name))
+_DGETRF = types.ExternalFunction(
+    "morphquad_dgetrf", types.void(_F_INT_P, _F_INT_P, _F64_P, _F_INT_P, _F_INT_P, _F_INT_P))
+_DGETRI = types.ExternalFunction(
+    "morphquad_dgetri",
+    types.void(_F_INT_P, _F64_P, _F_INT_P, _F_INT_P, _F64_P, _F_INT_P, _F_INT_P))
+# The scratch of inverse_into, in floats: LAPACK's integers (the pivots, then n = lda, lwork,
+# info; int32, two to a float) and getri's workspace (n floats, the least it accepts).
+_IW_PIV, _IW_N, _IW_LWORK, _IW_INFO, _IW_LEN = 0, 4, 5, 6, 8
+LAPACK_WORK = _IW_LEN * np.dtype(F_INT_nptype).itemsize // 8 + 4
 
 
 @njit(cache=True)
-def inverse_into(M: np.ndarray, Minv: np.ndarray, pivots: np.ndarray) -> None:
+def inverse_into(M: np.ndarray, Minv: np.ndarray, work: np.ndarray) -> None:
     """Minv = np.linalg.inv(M) for a 4x4 M, bit for bit: the same LAPACK calls on the same
-    column-major copy of M, made in Minv itself, and the pivots in ``pivots`` (PIVOT_WORK
-    floats), so that nothing is allocated (the arms move on most ticks of a flight and
-    np.linalg.inv's three allocations cost more than its arithmetic)."""
+    column-major copy of M, made in Minv itself, with ``work`` (LAPACK_WORK floats) as their
+    scratch, so that nothing is allocated (the arms move on most ticks of a flight and
+    np.linalg.inv's allocations cost more than its arithmetic)."""
     for i in range(4):
         for j in range(4):
             if not math.isfinite(M[i, j]):
                 raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
             Minv[j, i] = M[i, j]
-    ipiv = pivots.view(F_INT_nptype)
-    if _GETRF(_DOUBLE, 4, 4, Minv.ctypes, 4, ipiv.ctypes) != 0 \
-            or _GETRI(_DOUBLE, 4, Minv.ctypes, 4, ipiv.ctypes) != 0:
+    ints = work[:LAPACK_WORK - 4].view(F_INT_nptype)
+    ints[_IW_N], ints[_IW_LWORK] = 4, 4
+    a, n, info = Minv.ctypes, ints[_IW_N:].ctypes, ints[_IW_INFO:].ctypes
+    ipiv = ints.ctypes
+    _DGETRF(n, n, a, n, ipiv, info)
+    if ints[_IW_INFO] == 0:
+        _DGETRI(n, a, n, ipiv, work[LAPACK_WORK - 4:].ctypes, ints[_IW_LWORK:].ctypes, info)
+    if ints[_IW_INFO] != 0:
         raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
     for i in range(4):  # back from column-major
         for j in range(i + 1, 4):
@@ -98,9 +129,9 @@ def inverse_into(M: np.ndarray, Minv: np.ndarray, pivots: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, pivots: np.ndarray) -> bool:
+def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, work: np.ndarray) -> bool:
     """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
-    conditioned; returns True when the damped inverse was used. ``pivots``: PIVOT_WORK
+    conditioned; returns True when the damped inverse was used. ``work``: LAPACK_WORK
     floats of scratch."""
     b, kd = af[B_THRUST], af[K_DRAG]
     # The row-normalised matrix goes into Minv, overwritten below: no allocation per call
@@ -113,7 +144,7 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, pivots: np.nd
     # The bound (with a margin far above its rounding) settles nearly every case without
     # the SVD; np.linalg.cond decides the rest, so the branch taken is the same.
     if cond_bound(Mn) <= COND_LIMIT * (1.0 - 1e-9) or np.linalg.cond(Mn) <= COND_LIMIT:
-        inverse_into(M, Minv, pivots)
+        inverse_into(M, Minv, work)
         return False
     W = np.diag(np.array([b * b, (0.2 * b) ** 2, (0.2 * b) ** 2, kd * kd]))
     Minv[:, :] = M.T @ np.linalg.inv(M @ M.T + DLS_LAMBDA**2 * W)
@@ -123,10 +154,10 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, pivots: np.nd
 @njit(cache=True)
 def refresh_model(
     sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, cog: np.ndarray, J: np.ndarray,
-    r: np.ndarray, M: np.ndarray, Minv: np.ndarray, pivots: np.ndarray,
+    r: np.ndarray, M: np.ndarray, Minv: np.ndarray, work: np.ndarray,
 ) -> bool:
     """Re-evaluate CoG, inertia, allocation matrix and its inverse when the arm angles moved
-    since ``sigma_model`` (NaN forces it); True when they were re-evaluated. ``pivots``:
+    since ``sigma_model`` (NaN forces it); True when they were re-evaluated. ``work``:
     mixer_inverse's scratch."""
     moved = False
     for i in range(4):
@@ -135,7 +166,7 @@ def refresh_model(
     if moved:
         mass_properties(sigma, af, cog, J, r)
         allocation_matrix(r, af, M)
-        mixer_inverse(M, af, Minv, pivots)
+        mixer_inverse(M, af, Minv, work)
         sigma_model[:] = sigma
     return moved
 

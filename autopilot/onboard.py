@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.allocation import PIVOT_WORK, allocate, refresh_model
+from autopilot.allocation import LAPACK_WORK, allocate, refresh_model
 from autopilot.morphing import servo_pid
 
 #: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
@@ -30,9 +30,9 @@ from autopilot.morphing import servo_pid
 GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1, the
-# scratch of M^-1's pivots.
-MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_PIV = 0, 4, 7, 16, 28, 44, 60
-MD_LEN = MD_PIV + PIVOT_WORK
+# scratch of M^-1's LAPACK calls.
+MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_WORK = 0, 4, 7, 16, 28, 44, 60
+MD_LEN = MD_WORK + LAPACK_WORK
 # The output block: U, rotor speed commands, saturation flags, grounded, and the numerical
 # fault of this tick (0: none, else 1 + the index of the first non-finite output).
 OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_FAULT, OUT_LEN = 0, 4, 8, 9, 10, 11
@@ -47,10 +47,10 @@ def begin(
     whether the vehicle stands on the ground and is not asked to leave it."""
     servo_pid(dt, x, servo)
     J = model[MD_J:MD_R].reshape((3, 3))
-    Minv = model[MD_MINV:MD_PIV].reshape((4, 4))
+    Minv = model[MD_MINV:MD_WORK].reshape((4, 4))
     refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
                   model[MD_R:MD_M].reshape((4, 3)), model[MD_M:MD_MINV].reshape((4, 4)), Minv,
-                  model[MD_PIV:MD_LEN])
+                  model[MD_WORK:MD_LEN])
     grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
                 and abs(x[5]) < GROUND_VZ)
     out[OUT_GROUNDED] = 1.0 if grounded else 0.0
@@ -81,7 +81,7 @@ def finish(
     rotor speed never reaches the motors: the outputs are zeroed and OUT_FAULT says which;
     returns OUT_FAULT (a compiled tick returns it, so that Python tests one number)."""
     if armed:
-        out[OUT_SAT] = allocate(model[MD_MINV:MD_PIV].reshape((4, 4)), out[OUT_U:OUT_OMEGA],
+        out[OUT_SAT] = allocate(model[MD_MINV:MD_WORK].reshape((4, 4)), out[OUT_U:OUT_OMEGA],
                                 af, out[OUT_OMEGA:OUT_SAT])
         for i in range(OUT_SAT):
             if not math.isfinite(out[i]):

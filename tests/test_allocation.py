@@ -15,7 +15,7 @@ from autopilot.airframe import Airframe, allocation_matrix, mass_properties
 from autopilot.allocation import (
     COND_LIMIT,
     DLS_LAMBDA,
-    PIVOT_WORK,
+    LAPACK_WORK,
     SAT_CLIPPED,
     SAT_ILL_CONDITIONED,
     SAT_ROLL_PITCH,
@@ -42,7 +42,7 @@ def model(sigma, packed: np.ndarray = PACKED) -> tuple[np.ndarray, np.ndarray, b
     mass_properties(np.asarray(sigma, dtype=np.float64), packed, cog, J, r)
     allocation_matrix(r, packed, M)
     Minv = np.zeros((4, 4))
-    damped = mixer_inverse(M, packed, Minv, np.zeros(PIVOT_WORK))
+    damped = mixer_inverse(M, packed, Minv, np.zeros(LAPACK_WORK))
     return M, Minv, damped
 
 
@@ -156,10 +156,10 @@ def test_damped_inverse_is_used_for_an_ill_conditioned_sigma() -> None:
     # and the autopilot's model refresh uses it too
     cog, J, r, M2, Minv2 = (np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4)),
                             np.zeros((4, 4)))
-    sigma_model, pivots = np.full(4, np.nan), np.zeros(PIVOT_WORK)
-    assert refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, pivots)
+    sigma_model, work = np.full(4, np.nan), np.zeros(LAPACK_WORK)
+    assert refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)
     assert np.array_equal(Minv2, Minv)
-    assert not refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, pivots)  # unchanged
+    assert not refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)  # unchanged
     ok, why = hover_feasible(sigma, AF, margin=1.0)
     assert not ok and "ill-conditioned" in why
     assert SAT_ILL_CONDITIONED  # the flag exists for telemetry
@@ -227,10 +227,10 @@ def test_inverse_into_is_the_compiled_inverse_bit_for_bit() -> None:
     rng = np.random.default_rng(12)
     matrices = [model(c.sigma)[0] for c in CONFIGURATIONS]
     matrices += [rng.normal(size=(4, 4)) * rng.choice([1e-6, 1.0, 1e6]) for _ in range(200)]
-    out, pivots = np.empty((4, 4)), np.zeros(PIVOT_WORK)
+    out, work = np.empty((4, 4)), np.zeros(LAPACK_WORK)
     for M in matrices:
-        inverse_into(M, out, pivots)
+        inverse_into(M, out, work)
         assert out.tobytes() == _compiled_inv(M).tobytes()
     for bad, why in ((np.ones((4, 4)), "singular"), (np.full((4, 4), np.nan), "infs or NaNs")):
         with pytest.raises(np.linalg.LinAlgError, match=why):
-            inverse_into(bad, out, pivots)
+            inverse_into(bad, out, work)
