@@ -126,10 +126,16 @@ def _data_messages(msg_id: int, records: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _scatter(out: np.ndarray, offsets: np.ndarray, rows: np.ndarray) -> None:
-    size = rows.shape[1]
-    for k in range(rows.shape[0]):
-        out[offsets[k] : offsets[k] + size] = rows[k]
+def _gather(out: np.ndarray, src: np.ndarray, src_offsets: np.ndarray, sizes: np.ndarray,
+            order: np.ndarray) -> None:
+    """The messages of ``src`` (at ``src_offsets``, ``sizes`` bytes) into ``out`` one after
+    the other in ``order``: ``out`` is written once front to back (scattering each topic's
+    messages over it instead crossed the whole file once per topic: 1.5-2x the time)."""
+    pos = 0
+    for j in order:
+        start, size = src_offsets[j], sizes[j]
+        out[pos : pos + size] = src[start : start + size]
+        pos += size
 
 
 def _merge(chunks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -140,13 +146,9 @@ def _merge(chunks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     times = np.concatenate([t for t, _ in chunks])
     sizes = np.concatenate([np.full(len(t), rows.shape[1], np.int64) for t, rows in chunks])
     order = np.argsort(times, kind="stable")
-    offsets = np.empty_like(sizes)
-    offsets[order] = np.cumsum(sizes[order]) - sizes[order]
-    out = np.empty(int(sizes.sum()), np.uint8)
-    start = 0
-    for t, rows in chunks:
-        _scatter(out, offsets[start : start + len(t)], rows)
-        start += len(t)
+    src = np.concatenate([rows.reshape(-1) for _, rows in chunks])
+    out = np.empty(src.size, np.uint8)
+    _gather(out, src, np.cumsum(sizes) - sizes, sizes, order)
     return out
 
 
