@@ -213,28 +213,100 @@ def test_arm_angles_and_their_filtered_rates_come_from_the_potentiometers() -> N
     assert np.array_equal(ekf.out[12:16], np.arange(4.0))  # the last commanded rotor speeds
 
 
-def test_the_declination_is_looked_up_at_the_gnss_position() -> None:
+def _tilt_share_of_heading(est: np.ndarray, truth: np.ndarray, field_enu: np.ndarray) -> float:
+    """The heading error [rad] that a tilt error makes: the magnetic heading is taken with the
+    estimated tilt, so a tilt error dw (world frame, estimate to truth) about the horizontal
+    field's axis turns the measured heading by B_z (B_h . dw_h) / |B_h|^2 (tan(inclination)
+    times that tilt), and the filter's yaw follows it."""
+    from autopilot.frames import rot_zyx
+
+    d = rot_zyx(*truth) @ rot_zyx(*est).T
+    dw = 0.5 * np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+    b = field_enu
+    return float(-b[2] * (b[0] * dw[0] + b[1] * dw[1]) / (b[0] ** 2 + b[1] ** 2))
+
+
+@pytest.mark.parametrize("seed", [0, 9])  # 9: the largest heading error of seeds 0-9
+def test_the_declination_is_looked_up_at_the_gnss_position(seed: int) -> None:
     """Far from the default home (Anchorage, WMM2025 declination 14.2 deg east) the heading
-    is right with PX4's geo look-up (EKF2_DECL_TYPE bit 0) and off by the error of
-    EKF2_MAG_DECL without it."""
-    from autopilot.frames import wrap_pi
-    from autopilot.geomag import declination
+    is right with PX4's geo look-up (EKF2_DECL_TYPE bit 0), but for the tilt error's share,
+    and off by the error of EKF2_MAG_DECL without it."""
+    from dataclasses import replace
+
+    from autopilot.frames import NED_TO_ENU, wrap_pi
+    from autopilot.geomag import ONBOARD_YEAR, declination, wmm_field_ned
     from sitl.build import mavlink_vehicle
     from sitl.config import load_config
 
     home = (61.2181, -149.9003, 40.0)
-    errors = {}
+    field = NED_TO_ENU @ wmm_field_ned(*home, ONBOARD_YEAR)
+    errors, left = {}, {}
     for bits in (1, 0):
-        v = mavlink_vehicle(load_config(None, "realistic"), home=home)
+        v = mavlink_vehicle(replace(load_config(None, "realistic"), seed=seed), home=home)
         assert v.autopilot.params.set("EKF2_DECL_TYPE", bits) is None
         v.loop.run_until(4_000_000)
         assert v.autopilot.ekf.initialised
-        errors[bits] = math.degrees(wrap_pi(v.autopilot.state[8] - v.plant.state[8]))
+        est, truth = v.autopilot.state[6:9], v.plant.state[6:9]
+        errors[bits] = math.degrees(wrap_pi(est[2] - truth[2]))
+        left[bits] = errors[bits] - math.degrees(_tilt_share_of_heading(est, truth, field))
     want = math.degrees(declination(*home))
     print("yaw error with the look-up", round(errors[1], 2), "without", round(errors[0], 2),
-          "declination", round(want, 2))
+          "declination", round(want, 2), "less the tilt's share", round(left[1], 2))
     assert want > 10.0
-    # what is left is the tilt error's share (inclination 77 deg: x tan 77 = 4.3)
-    assert abs(errors[1]) < 3.0
+    # the tilt error (the accelerometer's turn-on bias / g, sigma 1.2 deg) times tan 77 deg =
+    # 4.3 is most of the heading error (seeds 0-9: -3.3 to 8.6 deg); what is left is the
+    # heading fusion's own (seeds 0-9: within 1.5 deg, SD 0.9): 3 deg
+    assert abs(left[1]) < 3.0
     # the same world and draws: the two differ by the error of the default EKF2_MAG_DECL, 3.5
     assert errors[0] - errors[1] == pytest.approx(want - 3.5, abs=0.5)
+
+
+@pytest.mark.slow  # a vehicle process at real time: about 5 s of simulated time
+def test_over_mavlink_the_realistic_sitl_refuses_arming_until_converged() -> None:
+    """``morphquad sitl --world realistic --gains robust`` (the process, UDP): an arm sent at
+    the first heartbeat, before the EKF has converged (about 3 s after the start), is refused
+    with PX4's reason in a STATUSTEXT; once ESTIMATOR_STATUS says the solution is good it is
+    accepted. Real time, so that the first command lands well before convergence."""
+    import time
+
+    from _sitl_process import sitl
+    from pymavlink import mavutil
+
+    refusals = ("Arming denied: waiting for estimator to initialize",
+                "Arming denied: ekf not converged")
+    with sitl("--world", "realistic", "--gains", "robust", speed="1") as s:
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{s.gcs}", source_system=255,
+                                          source_component=190, dialect="common")
+        try:
+            assert conn.wait_heartbeat(timeout=60.0) is not None
+
+            def arm():  # noqa: ANN202 (the COMMAND_ACK and the STATUSTEXTs before it)
+                conn.mav.command_long_send(s.sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                           0, 1, 0, 0, 0, 0, 0, 0)
+                texts, end = [], time.monotonic() + 10.0
+                while time.monotonic() < end:
+                    m = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True,
+                                        timeout=0.5)
+                    if m is not None and m.get_type() == "STATUSTEXT":
+                        texts.append(m.text)
+                    elif m is not None and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                        late = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+                        return m, texts + ([late.text] if late is not None else [])
+                raise AssertionError("no COMMAND_ACK to the arm command")
+
+            ack, texts = arm()
+            assert ack.result in (mavlink.MAV_RESULT_DENIED,
+                                  mavlink.MAV_RESULT_TEMPORARILY_REJECTED), ack
+            assert any(t in refusals for t in texts), texts
+            want = mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_POS_HORIZ_ABS
+            status = conn.recv_match(type="ESTIMATOR_STATUS", blocking=True, timeout=30.0,
+                                     condition=f"ESTIMATOR_STATUS.flags & {want} == {want}")
+            assert status is not None, "the estimator never reported a position solution"
+            for _ in range(20):  # then the pre-arm check passes within a few seconds
+                ack, texts = arm()
+                if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                    break
+                time.sleep(0.5)
+            assert ack.result == mavlink.MAV_RESULT_ACCEPTED, texts
+        finally:
+            conn.close()

@@ -201,8 +201,12 @@ def test_gps_reports_lat_lon_on_the_tangent_plane_with_its_errors() -> None:
     lla = x[:, [layout.GPS_LAT, layout.GPS_LON, layout.GPS_ALT]]
     enu = np.array([plane.to_local(*row) for row in lla])
     # errors of the truth (at rest at the origin): stationary sigma and the AR(1) correlation
-    assert enu.std(axis=0) == pytest.approx([1.0, 1.0, 2.0], rel=0.06)
-    assert np.all(np.abs(enu.mean(axis=0)) < [0.15, 0.15, 0.3])
+    # 2000 fixes of an AR(1) of lag-one correlation rho = e^-0.4 = 0.67: the sample variance
+    # has a relative SD of sqrt(2 / N (1 + rho^2) / (1 - rho^2)) = 5.1 %, the SD half that,
+    # 2.6 %: 4 sigma is 10 %; the mean's SD is sigma sqrt((1 + rho) / (N (1 - rho))), 0.05 m
+    # for 1 m: 4 sigma 0.2 m (0.4 m vertical)
+    assert enu.std(axis=0) == pytest.approx([1.0, 1.0, 2.0], rel=0.1)
+    assert np.all(np.abs(enu.mean(axis=0)) < [0.2, 0.2, 0.4])
     lag1 = np.mean([np.corrcoef(enu[:-1, i], enu[1:, i])[0, 1] for i in range(3)])
     assert lag1 == pytest.approx(math.exp(-0.2 / 0.5), abs=0.03)
     vel = x[:, layout.GPS_VEL_NED]
@@ -320,7 +324,9 @@ def test_telemetry_carries_the_sensor_models_readings() -> None:
     gyro, accel = flu_to_frd(s.imu.values[IMU_GYRO]), flu_to_frd(s.imu.values[IMU_ACCEL])
     assert [imu.xacc, imu.yacc, imu.zacc] == pytest.approx(accel, abs=1e-5)
     assert [imu.xgyro, imu.ygyro, imu.zgyro] == pytest.approx(gyro, abs=1e-6)
-    assert imu.zacc == pytest.approx(-G, abs=0.6)  # at rest, FRD: the ground pushes up
+    # at rest, FRD: the ground pushes up; one sample's error: noise 0.126 m/s^2 (4e-3 x
+    # sqrt(1 kHz)), turn-on bias 0.196 and in-run bias 0.0735: sigma 0.244, 4 sigma 1.0
+    assert imu.zacc == pytest.approx(-G, abs=1.0)
     pressure = s.baro.values[layout.BARO_PRESSURE]
     assert imu.abs_pressure == pytest.approx(pressure / 100.0, rel=1e-6)
     assert imu.pressure_alt == pytest.approx(isa_altitude(pressure), abs=0.01)

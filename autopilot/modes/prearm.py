@@ -22,10 +22,10 @@ def prearm_problem(s: np.ndarray | None, crashed: bool, landed: bool, arms: Morp
     estimator's own check (``Ekf.prearm_problem``; None when flying on the exact state)."""
     if crashed:
         return "vehicle crashed"
+    if estimator is not None:  # before the state: PX4 names the estimator's problem first
+        return estimator
     if s is None:
         return "no sensor data yet"
-    if estimator is not None:
-        return estimator
     if not landed:
         return "not landed"
     if abs(s[6]) > ARM_TILT or abs(s[7]) > ARM_TILT:

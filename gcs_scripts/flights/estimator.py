@@ -2,6 +2,7 @@
 
     morphquad estimator rest                 on the ground, disarmed (GNSS + baro + mag)
     morphquad estimator square --aiding vision   the square flown on the motion-capture EKF
+    morphquad estimator rest --seeds 10      the same on seeds 0..9: the spread over the draws
 
 The vehicle stands on the ground, disarmed, for ``--preroll`` seconds (the filter starts and
 converges: the time the pre-arm check first passes is reported), then flies (``square``, the
@@ -9,7 +10,9 @@ schedule shifted by the pre-roll) or keeps standing (``rest``). Every tick after
 the estimate the controllers fly on is compared with the plant's state: RMS errors of position,
 velocity and attitude, the normalised estimation error squared (NEES, per dimension: about 1
 for a consistent filter, below 1 for a cautious one) and the innovation test ratios of the
-fusions (above 1: rejected).
+fusions (above 1: rejected). ``--seeds N`` repeats the check on N consecutive seeds (new noise
+and bias draws of every sensor) and prints each seed's line and the median and the maximum over
+them: one seed's numbers are one draw of the sensors' errors.
 """
 
 from __future__ import annotations
@@ -162,6 +165,42 @@ def format_check(c: EstimatorCheck) -> str:
     return "\n".join(lines)
 
 
+def format_seed_line(seed: int, c: EstimatorCheck) -> str:
+    """One seed's check in one line: RMS errors, NEES, convergence, rejections."""
+    conv = "never" if c.converged_s is None else f"{c.converged_s:.2f} s"
+    crash = f"  CRASHED: {c.crash_reason}" if c.crashed else ""
+    return (f"seed {seed:3d}  pos {_triple(c.rms[0:3], 3)} m  vel {_triple(c.rms[3:6], 3)} m/s  "
+            f"att {_triple(np.degrees(c.rms[6:9]), 2)} deg  NEES {_triple(c.nees, 2)}  "
+            f"converged {conv}  rejected {c.rejected.max():.1%}{crash}")
+
+
+def _triple(v: np.ndarray, digits: int) -> str:
+    return ", ".join(f"{x:.{digits}f}" for x in v)
+
+
+def format_spread(seeds: list[int], checks: list[EstimatorCheck]) -> str:
+    """Median and maximum over the seeds' checks of the RMS errors and the NEES."""
+    rms = np.array([c.rms for c in checks])
+    nees = np.array([c.nees for c in checks])
+    conv = [c.converged_s for c in checks if c.converged_s is not None]
+    c = checks[0]
+    what = "standing on the ground" if c.flight == "rest" else f"the square flown by {c.controller}"
+    lines = [f"over {len(checks)} seeds ({seeds[0]}..{seeds[-1]}), {c.aiding} aiding, {what}:",
+             f"{'':16}{'median x/roll, y/pitch, z/yaw':>36}{'max x/roll, y/pitch, z/yaw':>36}"]
+    for name, sl, unit, scale in (("RMS position", slice(0, 3), "m", 1.0),
+                                  ("RMS velocity", slice(3, 6), "m/s", 1.0),
+                                  ("RMS attitude", slice(6, 9), "deg", math.degrees(1.0))):
+        med, top = np.median(rms[:, sl], axis=0) * scale, rms[:, sl].max(axis=0) * scale
+        lines.append(f"{name:16}" + "".join(f"{x:12.3f}" for x in (*med, *top)) + f" {unit}")
+    lines.append(f"{'NEES pos/vel/att':16}" + "".join(
+        f"{x:12.2f}" for x in (*np.median(nees, axis=0), *nees.max(axis=0))))
+    lines.append(f"converged in {len(conv)} of {len(checks)}"
+                 + (f", after {min(conv):.2f}..{max(conv):.2f} s" if conv else "")
+                 + f"; crashed {sum(c.crashed for c in checks)}; largest rejected share "
+                 f"{max(float(c.rejected.max()) for c in checks):.1%}")
+    return "\n".join(lines)
+
+
 def _param_assignment(text: str) -> tuple[str, float]:
     try:
         return parse_assignment(text, onboard_specs())
@@ -176,6 +215,16 @@ def _positive(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (math.isfinite(value) and 0.0 < value <= 3600.0):
         raise argparse.ArgumentTypeError(f"{text} is not a duration in (0, 3600] s")
+    return value
+
+
+def _seed_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= 1000:
+        raise argparse.ArgumentTypeError(f"{value} seeds: give 1 to 1000")
     return value
 
 
@@ -195,6 +244,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="NAME=VALUE", help="on-board parameter, e.g. EKF2_BARO_NOISE=1")
     parser.add_argument("--seed", type=int, default=None,
                         help="world seed: sensor noise draws (default: the parameter file's, 0)")
+    parser.add_argument("--seeds", type=_seed_count, default=1, metavar="N",
+                        help="run on N consecutive seeds from --seed and print the median and "
+                             "maximum over them (default: %(default)s)")
     parser.add_argument("--preroll", type=_positive, default=10.0, metavar="S",
                         help="seconds on the ground before the comparison (default: %(default)s)")
     parser.add_argument("--duration", type=_positive, default=30.0, metavar="S",
@@ -211,10 +263,19 @@ def _world(args: argparse.Namespace) -> SimConfig:
 
 def run(args: argparse.Namespace) -> int:
     try:  # a refused world or parameter: one line
-        check = check_estimator(args.flight, args.controller, args.aiding, _world(args),
-                                dict(args.set), args.preroll, args.duration)
+        world = _world(args)
+        checks = []
+        for seed in range(world.seed, world.seed + args.seeds):
+            checks.append(check_estimator(args.flight, args.controller, args.aiding,
+                                          replace(world, seed=seed), dict(args.set),
+                                          args.preroll, args.duration))
+            if args.seeds > 1:
+                print(format_seed_line(seed, checks[-1]), flush=True)
     except ValueError as exc:
         print(f"morphquad estimator: {exc}", file=sys.stderr)
         return 2
-    print(format_check(check))
-    return 1 if check.crashed or check.converged_s is None else 0
+    if args.seeds > 1:
+        print(format_spread(list(range(world.seed, world.seed + args.seeds)), checks))
+    else:
+        print(format_check(checks[0]))
+    return 1 if any(c.crashed or c.converged_s is None for c in checks) else 0
