@@ -21,7 +21,8 @@ services:
   sitl:
     image: morphquad:latest
     depends_on: [router, capture]   # it resolves "capture" (its API link) when it starts
-    # --insecure: inside the container it binds every interface; the ports below decide
+    # the realistic world (sitl's default: sensors, the EKF, wind); "--world", "paper" for the
+    # paper's. --insecure: inside the container it binds every interface; the ports below decide
     command: ["sitl", "--bind", "0.0.0.0", "--insecure",
               "--gcs", "host.docker.internal:14550",
               "--api", "capture:14540",

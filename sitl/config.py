@@ -527,11 +527,12 @@ def _airframes(data: dict, base: SimConfig) -> tuple[Airframe, Airframe | None, 
     return spec, None, mismatch
 
 
-def load_config(path: str | Path | None = None, world: str | None = None) -> SimConfig:
-    """The preset of ``world`` (else the file's ``world`` key, else paper: the embedded
-    defaults), overridden by the TOML file at ``path`` if given."""
+def load_config(path: str | Path | None = None, world: str | None = None,
+                default_world: str = PAPER) -> SimConfig:
+    """The preset of ``world`` (else the file's ``world`` key, else ``default_world``; paper:
+    the embedded defaults), overridden by the TOML file at ``path`` if given."""
     if path is None:
-        return config_from_dict({}, world=world)
+        return config_from_dict({}, world=world or default_world)
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -544,7 +545,7 @@ def load_config(path: str | Path | None = None, world: str | None = None) -> Sim
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"parameter file {path} is not valid TOML: {exc}") from None
     try:
-        return config_from_dict(data, world=world)
+        return config_from_dict(data, world=world or data.get("world", default_world))
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
 

@@ -9,8 +9,10 @@
 The 1 ms loop of DESIGN.md with the plant, the autopilot (flight modes as its guidance) and
 MAVLink 2 over UDP: telemetry to 127.0.0.1:14550 (ground-station profile) and to
 127.0.0.1:14540+N (API profile), replies to whoever writes, system id N+1, as PX4 SITL. One line
-per link says where to connect. SIGINT / SIGTERM stop it cleanly (sockets and the Zenoh session
-closed, a summary of the pacing printed).
+per link says where to connect. The world is the realistic one (sitl/worlds.py: sensors, the
+EKF, the robust gains) unless ``--world`` or the ``--params`` file names another. SIGINT /
+SIGTERM stop it cleanly (sockets and the Zenoh session closed, a summary of the pacing
+printed).
 
 ``--status-file PATH`` is the same for programs: one JSON object, written (atomically) when
 the loop starts — ``"state": "running"``, the pid, system id, instance, speed (null: max),
@@ -64,7 +66,7 @@ from sitl.pacing import Pacer, parse_speed, set_timer_slack_ns
 from sitl.plant import Plant
 from sitl.udp import MavlinkEndpoint, UdpPort, parse_address
 from sitl.wind import wind_param_specs
-from sitl.worlds import WORLDS
+from sitl.worlds import REALISTIC, WORLDS
 
 #: Link-loss timeouts at --speed max are scaled by this many times the measured speed, so
 #: that a burst of speed does not trip them.
@@ -119,12 +121,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--world", choices=WORLDS, default=None,
                         help="the simulated world (sitl/worlds.py): paper (the paper's) or "
                              "realistic (rotor chain, wind, sensors, the fidelity terms, a model "
-                             "mismatch); "
-                             "default: the --params file's world, else paper")
+                             "mismatch, the sensors and the EKF); "
+                             "default: the --params file's world, else realistic")
     parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
                         help="the controllers' gain preset: paper (Table 4) or robust "
                              "(docs/gains.md); --set and PARAM_SET change single gains over it; "
-                             "default: the --params file's gains, else paper")
+                             "default: the --params file's gains, else the world's (paper: "
+                             "paper, realistic: robust)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="TOML file overriding the simulated world, laid over the --world "
                              "preset (sitl/default.toml)")
@@ -197,7 +200,8 @@ class _Options:
         if args.duration < 0 or not math.isfinite(args.duration):
             raise ValueError("--duration must be >= 0")
         self.duration_us = int(args.duration * 1e6)
-        self.config = load_config(args.params, args.world)
+        # a SITL is flown from ground tools: it meets what a real vehicle meets unless asked
+        self.config = load_config(args.params, args.world, default_world=REALISTIC)
         if getattr(args, "gains", None) is not None:
             self.config = replace(self.config, gains=args.gains)
         self.settings = [self._assignment(text) for text in args.set]

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from autopilot.controllers.base import ROBUST_GAINS
+
 PAPER, REALISTIC = "paper", "realistic"
 
 #: world name -> sections (and top-level keys), as in a --params file (sitl/default.toml
@@ -41,6 +43,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "sensors": {name: {"enabled": True} for name in ("imu", "baro", "mag", "gps", "arms")},
         # and the autopilot flies on its EKF's estimate of them, not on the exact state
         "estimator": "ekf",
+        # with the gains derived for this world (docs/gains.md): the paper's crash in it (the
+        # rotor lag); --gains or a file's gains key still chooses
+        "gains": ROBUST_GAINS,
     },
 }
 WORLDS = tuple(PRESETS)

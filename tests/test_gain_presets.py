@@ -135,7 +135,8 @@ def test_sitl_and_sim_take_the_preset_from_the_command_line_over_the_file(
     by_file = process._Options(parser.parse_args(["--params", str(path)]))
     by_flag = process._Options(parser.parse_args(["--params", str(path), "--gains", "paper"]))
     assert (by_file.config.gains, by_flag.config.gains) == ("robust", "paper")
-    assert process._Options(parser.parse_args([])).config.gains == "paper"
+    assert process._Options(parser.parse_args([])).config.gains == "robust"  # realistic's
+    assert process._Options(parser.parse_args(["--world", "paper"])).config.gains == "paper"
     parser = argparse.ArgumentParser()
     sim.add_arguments(parser)
     assert parser.parse_args(["square", "--gains", "robust"]).gains == "robust"

@@ -452,10 +452,18 @@ def test_ftp_requests_get_a_nak(h: Harness) -> None:
     assert (p[0], p[3], p[4], p[5], p[12]) == (6, 129, 1, 4, 10)  # NAK, FileNotFound
 
 
-def test_qgroundcontrol_connect_sequence(h: Harness) -> None:
+@pytest.mark.parametrize("world", ["paper", "realistic"])
+def test_qgroundcontrol_connect_sequence(world: str) -> None:
     """QGC's initial connect (reference §1.10): autopilot version, protocol version, standard
     modes (a fast UNSUPPORTED), component information (UNSUPPORTED), the parameter list to
-    component 0, then the mission, fence and rally counts; all answered at once."""
+    component 0, then the mission, fence and rally counts; all answered at once. In the
+    realistic world (``morphquad sitl``'s default) the vehicle flies on its EKF: ready to fly
+    once it has converged, as QGC waits for it."""
+    from sitl.config import load_config
+
+    config = load_config(None, world)
+    h = Harness(config=config, estimator=config.estimator)
+    h.run(0.2)
     answers = {}
     for msg_id in (148, 300, 435, 397, 395):
         h.new()
@@ -477,12 +485,16 @@ def test_qgroundcontrol_connect_sequence(h: Harness) -> None:
     caps = answers[148][1].capabilities
     assert caps & M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     assert caps & M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    sys_status = h.wait_for("SYS_STATUS", timeout=1.5)
     prearm = M.MAV_SYS_STATUS_PREARM_CHECK
+    sys_status = h.wait_for("SYS_STATUS", timeout=1.5)
     assert sys_status.onboard_control_sensors_enabled & prearm
-    assert sys_status.onboard_control_sensors_health & prearm  # ready to fly
+    # ready to fly: at once on the exact state, within the EKF's convergence (~3 s) on it
+    ready = h.wait_for("SYS_STATUS", lambda m: m.onboard_control_sensors_health & prearm,
+                       timeout=1.5 if world == "paper" else 10.0)
+    assert ready is not None
     gps = h.wait_for("GPS_RAW_INT", timeout=1.5)
     assert gps.fix_type >= 3 and gps.satellites_visible > 5
+    h.close()
 
 
 def test_long_statustext_is_sent_in_chunks(h: Harness) -> None:

@@ -114,7 +114,7 @@ def test_mavsdk_velocity_stop_then_attitude_and_attitude_rate_examples() -> None
             drone = await _connect(m, port)
             tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
             await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok
-                         and h.is_home_position_ok)
+                         and h.is_home_position_ok and h.is_armable)
             rec = _Recorder(tel)
             await act.arm()
             await act.takeoff()

@@ -136,6 +136,9 @@ def _fly_mission(api_port: int, sysid: int) -> None:
                  item(1, M.MAV_CMD_NAV_WAYPOINT, 2.0, 2.0),
                  item(2, M.MAV_CMD_NAV_LAND, 2.0, 0.0)]
         assert _upload(conn, sysid, items) == M.MAV_MISSION_ACCEPTED
+        ready = M.MAV_SYS_STATUS_PREARM_CHECK  # armable (its EKF converged), as QGC waits
+        assert conn.recv_match(type="SYS_STATUS", blocking=True, timeout=WALL, condition=(
+            f"SYS_STATUS.onboard_control_sensors_health & {ready}")) is not None
         for command, params in ((M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                                           wire.PX4_MAIN_AUTO,
                                                           wire.PX4_AUTO_MISSION)),
@@ -205,7 +208,9 @@ def test_three_instances_are_independent_vehicles() -> None:
         with watch.lock:
             assert set(watch.first) == {1, 2, 3}
             assert watch.max_up[2] > 1.5
-            assert watch.last[2][:2] == pytest.approx([0.0, 2.0], abs=0.3)
+            # the truth (Zenoh state) where it landed, 2 m north: the default (realistic) world
+            # flies on the GNSS-aided estimate, about 1 m RMS off the truth (README; 1.3 m seen)
+            assert math.dist(watch.last[2][:2], (0.0, 2.0)) < 2.0
             for other in (1, 3):
                 assert watch.max_shift[other] < 0.01, (other, watch.max_shift)
                 # and they were running all along: their clocks covered the flight

@@ -166,7 +166,12 @@ def test_a_pymavlink_client_sees_and_sets_its_parameters_and_flies_it(installed:
             echo = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=WALL_TIMEOUT,
                                    condition="PARAM_VALUE.param_id=='MINE_POS_KD'")
             assert echo is not None and echo.param_value == pytest.approx(3.0)
-            # a takeoff to MIS_TAKEOFF_ALT flown by the plug-in
+            # a takeoff to MIS_TAKEOFF_ALT flown by the plug-in, once armable (its EKF
+            # converged: the pre-arm checks pass), as QGC waits
+            ready = M.MAV_SYS_STATUS_PREARM_CHECK
+            assert conn.recv_match(type="SYS_STATUS", blocking=True, timeout=WALL_TIMEOUT,
+                                   condition=f"SYS_STATUS.onboard_control_sensors_health & "
+                                             f"{ready}") is not None
             for command, params in ((M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan,
                                                              math.nan, math.nan)),
                                     (M.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0, 0, 0, 0, 0, 0))):

@@ -58,9 +58,10 @@ def test_mavsdk_health_params_takeoff_offboard_land() -> None:
             assert await drone.get_system_id() == 1
             tel, act = TelemetryAsync(drone), ActionAsync(drone)
             par, off = ParamAsync(drone), OffboardAsync(drone)
+            # as MAVSDK's examples: wait until armable (the EKF converged: pre-arm checks pass)
             health = await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok
-                                  and h.is_home_position_ok)
-            assert health.is_armable and health.is_gyrometer_calibration_ok
+                                  and h.is_home_position_ok and h.is_armable)
+            assert health.is_gyrometer_calibration_ok
             assert health.is_local_position_ok
             home = await _first(tel.subscribe_home())
             assert home.latitude_deg == pytest.approx(47.397742, abs=1e-6)
@@ -145,7 +146,7 @@ def test_mavsdk_mission_raw_upload_and_start_with_a_fold() -> None:
             drone = await _connect(m, port)
             tel, act, mr = TelemetryAsync(drone), ActionAsync(drone), MissionRawAsync(drone)
             await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok
-                         and h.is_home_position_ok)
+                         and h.is_home_position_ok and h.is_armable)
             await mr.upload_mission(items)
             back = await mr.download_mission()
             assert [(i.seq, i.command, i.frame, i.param1, i.x, i.y) for i in back] == [
@@ -166,8 +167,9 @@ def test_mavsdk_mission_raw_upload_and_start_with_a_fold() -> None:
             await _first(tel.subscribe_armed(), lambda a: not a)
             watcher.cancel()
             pv = await _first(tel.subscribe_position_velocity_ned())
-            assert pv.position.north_m == pytest.approx(0.0, abs=0.3)
-            assert pv.position.east_m == pytest.approx(2.0, abs=0.3)
+            # landed 2 m east, within the estimate's walk with the GPS error (RMS about 1 m at
+            # rest, README "On-board state estimation"; 0.9 m seen) and the wind's push
+            assert math.hypot(pv.position.north_m, pv.position.east_m - 2.0) < 1.5
             # the fold items were flown: the arms went to T, then back to X
             t_sigma, x_sigma = CONFIG_BY_NAME["T"].sigma, CONFIG_BY_NAME["X"].sigma
             at_t = [i for i, a in enumerate(arms) if np.allclose(a, t_sigma, atol=0.03)]

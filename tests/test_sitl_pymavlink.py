@@ -32,6 +32,11 @@ pytestmark = pytest.mark.slow  # every test here runs a vehicle process or fligh
 M = mavutil.mavlink
 NAN = math.nan
 WALL_TIMEOUT = 60.0
+#: how near a held or landed position is [m]: the default (realistic) world's wind and
+#: turbulence push the vehicle, and LOCAL_POSITION_NED is its GNSS-aided estimate, which walks
+#: with the GPS error (RMS about 1 m at rest, README "On-board state estimation"; 0.36 and
+#: 0.59 m seen here)
+NEAR_M = 1.5
 
 
 class Client:
@@ -64,6 +69,12 @@ class Client:
             if m is not None and pred(m):
                 return m
         raise AssertionError(f"timed out waiting for {types}")
+
+    def wait_armable(self, tick=None) -> None:
+        """Until SYS_STATUS says the pre-arm checks pass (the estimator has converged), as
+        QGroundControl waits before it offers to arm."""
+        ok = M.MAV_SYS_STATUS_PREARM_CHECK
+        self.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & ok, tick=tick)
 
     def command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
@@ -109,6 +120,7 @@ def test_connect_params_arm_takeoff_offboard_square_fold_land() -> None:
                 got.values())
             # takeoff (MAVSDK style: NaN altitude = MIS_TAKEOFF_ALT), arm
             assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN).result == 0
+            c.wait_armable()
             assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
             c.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 2300)
             loiter = px4_custom_mode(PX4_MAIN_AUTO, PX4_AUTO_LOITER)
@@ -141,7 +153,7 @@ def test_connect_params_arm_takeoff_offboard_square_fold_land() -> None:
             c.wait("NAMED_VALUE_FLOAT", lambda m: m.name == "FOLD_CFG" and m.value == 1,
                    tick=stream)
             pos = c.wait("LOCAL_POSITION_NED", tick=stream)
-            assert math.hypot(pos.x, pos.y) < 0.3 and pos.z == pytest.approx(-2.5, abs=0.3)
+            assert math.hypot(pos.x, pos.y) < NEAR_M and pos.z == pytest.approx(-2.5, abs=0.3)
             # land and disarm by itself
             assert c.ack(M.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN).result == 0
             c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and not m.base_mode & 128)
@@ -196,6 +208,7 @@ def test_mission_with_a_fold_item_flown_to_the_end() -> None:
             count = c.wait("MISSION_COUNT")
             assert count.count == len(items)
             assert c.set_mode(PX4_MAIN_AUTO, PX4_AUTO_MISSION).result == 0
+            c.wait_armable()
             assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
             reached = set()
             folds = set()
@@ -215,7 +228,7 @@ def test_mission_with_a_fold_item_flown_to_the_end() -> None:
             cur = c.wait("MISSION_CURRENT")
             assert cur.seq == len(items) - 1
             pos = c.wait("LOCAL_POSITION_NED")
-            assert pos.x == pytest.approx(2.0, abs=0.3) and pos.y == pytest.approx(0.0, abs=0.3)
+            assert math.hypot(pos.x - 2.0, pos.y) < NEAR_M  # the landing point, 2 m north
         finally:
             c.close()
 
@@ -247,6 +260,7 @@ def test_a_crash_of_the_plant_reaches_the_process_and_its_ground_station() -> No
         c = Client(s.gcs)
         try:
             assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 3.0).result == 0
+            c.wait_armable()
             assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
             c.wait("LOCAL_POSITION_NED", lambda m: m.z < -2.8)
             assert c.ack(M.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == 0
@@ -268,6 +282,7 @@ def _take_off_then_fall_silent(c: Client) -> None:
         c.conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     assert c.ack(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 2.0, tick=heartbeat).result == 0
+    c.wait_armable(tick=heartbeat)
     assert c.ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, tick=heartbeat).result == 0
     c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.8, tick=heartbeat)
     heartbeat()  # the last one

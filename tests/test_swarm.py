@@ -78,6 +78,10 @@ def test_plan_gives_each_vehicle_its_instance_ports_and_home() -> None:
     sitl_args = sitl_parser.parse_args(list(default[1].argv))
     opts = process._Options(sitl_args)
     assert opts.api == ("127.0.0.1", 14541) and sitl_args.zenoh_listen == ["tcp/127.0.0.1:7448"]
+    assert (opts.config.world, opts.config.gains) == ("realistic", "robust")  # sitl's default
+    paper = swarm_module.plan(_args("--count", "2", "--world", "paper", "--gains", "robust"))
+    opts = process._Options(sitl_parser.parse_args(list(paper[1].argv)))
+    assert (opts.config.world, opts.config.gains) == ("paper", "robust")
     client = swarm_module.plan(_args("--count", "2", "--zenoh-mode", "client",
                                      "--zenoh-connect", "tcp/127.0.0.1:7447",
                                      "--local-ports", "any"))
@@ -137,7 +141,8 @@ def _heartbeat_sysid(port: int) -> int | None:
 
 
 def test_swarm_flies_a_formation_on_one_gcs_port_and_stops_all() -> None:
-    with swarm(3, "--spacing", "4") as run:
+    # the paper world: the positions checked to 5 cm are the exact state (an EKF's are ~1 m)
+    with swarm(3, "--spacing", "4", "--world", "paper") as run:
         positions, sources = _positions_on(run.gcs, 3)
         assert set(positions) == {1, 2, 3}  # one ground-station port, three system ids
         assert len(sources) == 3  # each from its own socket: a GCS answers each one apart

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from autopilot.controllers import gain_preset
+from autopilot.controllers.base import PAPER_GAINS, ROBUST_GAINS
 from gcs_scripts.flights import sim
 from gcs_scripts.report import tables
 from sitl.config import SimConfig, load_config
@@ -93,7 +95,8 @@ def test_a_crashed_realistic_flight_is_a_row_with_its_time_and_cause(tmp_path: P
     row says when and why, with no metrics of the partial flight, and the other rows keep
     theirs."""
     result, metrics = sim.fly_to_directory("square", "st", tmp_path / "st",
-                                           load_config(None, REALISTIC), {}, figures=False,
+                                           replace(load_config(None, REALISTIC),
+                                                   gains=PAPER_GAINS), {}, figures=False,
                                            ulog=False)
     assert result.crashed and result.crash_reason
     flown = {"mse_position": 0.1, "mse_attitude": 0.01, "msi": 116.0}
@@ -133,7 +136,24 @@ def test_sitl_takes_the_world_from_its_command_line_over_the_file(tmp_path: Path
     assert by_file.config.world == REALISTIC and by_file.config.fidelity.inertia_rate
     assert by_flag.config.world == PAPER and not by_flag.config.fidelity.inertia_rate
     assert by_file.config.actuators.motor_tau == by_flag.config.actuators.motor_tau == 0.02
-    assert default.config == SimConfig()  # sitl's default world: the paper's (README)
+    # sitl's default world: the realistic one, with its robust gains (README "Two worlds")
+    assert default.config == load_config(None, REALISTIC) and default.config.gains == "robust"
+
+
+def test_the_realistic_world_flies_the_robust_gains_unless_the_user_chose(
+        tmp_path: Path) -> None:
+    """The paper's gains crash in the realistic world (README "Gain presets"), so its preset
+    brings the robust ones; a file's ``gains`` key and --gains still choose."""
+    from sitl import process
+
+    assert load_config(None, REALISTIC).gains == ROBUST_GAINS
+    assert load_config(None, PAPER).gains == PAPER_GAINS
+    chosen = _file(tmp_path, 'world = "realistic"\ngains = "paper"\n')
+    assert load_config(chosen).gains == PAPER_GAINS
+    parser = argparse.ArgumentParser()
+    process.add_arguments(parser)
+    flag = process._Options(parser.parse_args(["--world", "realistic", "--gains", "paper"]))
+    assert not flag.error and flag.config.gains == PAPER_GAINS
 
 
 @pytest.mark.slow

@@ -31,6 +31,7 @@ from gcs_scripts.bench import Row
 from gcs_scripts.fleet.spawn import Sitl
 from gcs_scripts.link import GCS_COMPONENT
 from gcs_scripts.link.ports import free_port
+from sitl.worlds import PAPER
 
 
 @dataclass
@@ -189,15 +190,15 @@ class _Subscriber:
 
 def run_sitl(speed: str, duration_s: float, zenoh: bool, offboard: bool = True,
              instance: int = 90, extra: Sequence[str] = (), subscribe: bool = False) -> RunResult:
-    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client
-    (``extra``: more arguments of the SITL; ``subscribe``: a subscriber on every Zenoh topic,
-    so that every sample is built and published); the figures are the ones its status file
-    gives when it stops."""
+    """One ``morphquad sitl`` run of ``duration_s`` simulated seconds, flown by the client,
+    in the paper world unless ``extra`` (more arguments of the SITL) names another;
+    ``subscribe``: a subscriber on every Zenoh topic, so that every sample is built and
+    published. The figures are the ones its status file gives when it stops."""
     gcs, api = free_port(), free_port()
     zenoh_at = f"tcp/127.0.0.1:{free_port(tcp=True)}"
     args = ["--instance", str(instance), "--speed", speed, "--duration", str(duration_s),
             "--gcs", f"127.0.0.1:{gcs}", "--api", f"127.0.0.1:{api}", "--gcs-local", "0",
-            "--api-local", "0", *extra]
+            "--api-local", "0", "--world", PAPER, *extra]  # the last --world wins
     if zenoh:
         args += ["--zenoh-listen", zenoh_at]
     else:

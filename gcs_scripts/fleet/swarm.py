@@ -34,7 +34,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from autopilot.controllers import controller_names, describe
+from autopilot.controllers import GAIN_PRESETS, controller_names, describe
 from autopilot.frames import TangentPlane
 from autopilot.wire import (
     API_LOCAL_BASE,
@@ -50,6 +50,7 @@ from gcs_scripts.fleet.spawn import Sitl
 from sitl.pacing import parse_speed
 from sitl.process import parse_home
 from sitl.udp import parse_address
+from sitl.worlds import WORLDS
 
 FORMATIONS = ("line", "grid")
 #: CPU share of one vehicle at --speed 1 on the 2-core reference machine (26-36 %,
@@ -170,6 +171,10 @@ def plan(args: argparse.Namespace) -> list[VehicleSpec]:
         common += ["--controller", args.controller]
     if args.duration:
         common += ["--duration", f"{args.duration:g}"]
+    if args.world:
+        common += ["--world", args.world]
+    if args.gains:
+        common += ["--gains", args.gains]
     if args.params:
         common += ["--params", args.params]
     for assignment in args.set:
@@ -411,6 +416,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop after S simulated seconds (default 0: until stopped)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="on-board parameter of every vehicle at boot, repeatable")
+    parser.add_argument("--world", choices=WORLDS, default=None,
+                        help="simulated world of every vehicle (morphquad sitl --world; "
+                             "default: sitl's, the --params file's world, else realistic)")
+    parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
+                        help="gain preset of every vehicle (morphquad sitl --gains; default: "
+                             "the world's)")
     parser.add_argument("--params", default=None, metavar="FILE",
                         help="TOML file overriding the simulated world of every vehicle")
     g = parser.add_argument_group("addresses")

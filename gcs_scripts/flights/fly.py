@@ -83,7 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gains", choices=GAIN_PRESETS, default=None,
                         help="the controllers' gain preset, set on the vehicle as parameters "
                              "before the flight: paper (Table 4) or robust (docs/gains.md); "
-                             "default: the vehicle's own (a spawned one: paper); compare: "
+                             "default: the vehicle's own (a spawned one: its --world's); compare: "
                              "paper in the paper world, robust in the realistic one")
     names = controller_names()
     parser.add_argument("--controller", choices=names, default=names[0],

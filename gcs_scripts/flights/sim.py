@@ -96,8 +96,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the controllers' gain preset: paper (Table 4, Tables 5 and 6 bit "
                              "for bit) or robust (derived for the realistic world: "
                              "docs/gains.md); --set changes single gains over it; default: the "
-                             "--params file's gains, else paper; compare: paper in the paper "
-                             "world, robust in the realistic one")
+                             "--params file's gains, else the world's (paper in the paper "
+                             "world, robust in the realistic one)")
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of random disturbances (default: the parameter file's, 0)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
