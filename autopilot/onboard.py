@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.allocation import LAPACK_WORK, allocate, refresh_model
+from autopilot.kernel_views import matrix
 from autopilot.morphing import servo_pid
 
 #: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
@@ -46,10 +47,10 @@ def begin(
     """Servo PIDs, model refresh and land detector; zero outputs while disarmed. Returns
     whether the vehicle stands on the ground and is not asked to leave it."""
     servo_pid(dt, x, servo)
-    J = model[MD_J:MD_R].reshape((3, 3))
-    Minv = model[MD_MINV:MD_WORK].reshape((4, 4))
+    J = matrix(model[MD_J:MD_R], 3, 3)
+    Minv = matrix(model[MD_MINV:MD_WORK], 4, 4)
     refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
-                  model[MD_R:MD_M].reshape((4, 3)), model[MD_M:MD_MINV].reshape((4, 4)), Minv,
+                  matrix(model[MD_R:MD_M], 4, 3), matrix(model[MD_M:MD_MINV], 4, 4), Minv,
                   model[MD_WORK:MD_LEN])
     grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
                 and abs(x[5]) < GROUND_VZ)
@@ -63,7 +64,7 @@ def begin(
 @njit(cache=True)
 def believed_inertia(model: np.ndarray) -> np.ndarray:
     """J at the measured arm angles (a view of the model block)."""
-    return model[MD_J:MD_R].reshape((3, 3))
+    return matrix(model[MD_J:MD_R], 3, 3)
 
 
 @njit(cache=True)
@@ -81,7 +82,7 @@ def finish(
     rotor speed never reaches the motors: the outputs are zeroed and OUT_FAULT says which;
     returns OUT_FAULT (a compiled tick returns it, so that Python tests one number)."""
     if armed:
-        out[OUT_SAT] = allocate(model[MD_MINV:MD_WORK].reshape((4, 4)), out[OUT_U:OUT_OMEGA],
+        out[OUT_SAT] = allocate(matrix(model[MD_MINV:MD_WORK], 4, 4), out[OUT_U:OUT_OMEGA],
                                 af, out[OUT_OMEGA:OUT_SAT])
         for i in range(OUT_SAT):
             if not math.isfinite(out[i]):

@@ -60,6 +60,7 @@ from autopilot.controllers.base import (
     ROBUST_GAINS,
     Controller,
 )
+from autopilot.kernel_views import matrix
 from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
 from autopilot.params import ParamSpec, ParamTable
 from autopilot.reference import REF_ATTITUDE, REF_PITCH, REF_ROLL, REF_THRUST
@@ -216,7 +217,7 @@ def backstepping_step(
 
     ``ctl`` is the controller's block (C_* layout): gains, settings, filter, integrals and the
     diagnostics this step writes."""
-    gains = ctl[C_GAINS:C_SET].reshape((4, 6))
+    gains = matrix(ctl[C_GAINS:C_SET], 4, 6)
     settings = ctl[C_SET:C_FILT]
     filt = ctl[C_FILT:C_INT]
     integral = ctl[C_INT:C_DIAG]

@@ -49,6 +49,7 @@ from autopilot.controllers.kernel import (
     sign,
 )
 from autopilot.controllers.registry import register
+from autopilot.kernel_views import matrix
 from autopilot.onboard import (
     MD_J,
     MD_M,
@@ -102,8 +103,8 @@ def _applied(M: np.ndarray, out: np.ndarray, i: int) -> float:
 def observer_predict(dt: float, x: np.ndarray, af: np.ndarray, model: np.ndarray,
                      out: np.ndarray, blk: np.ndarray) -> None:
     """z0 += dt a_nom: the nominal model's accelerations under the controls applied."""
-    M = model[MD_M:MD_MINV].reshape((4, 4))
-    J = model[MD_J:MD_J + 9].reshape((3, 3))
+    M = matrix(model[MD_M:MD_MINV], 4, 4)
+    J = matrix(model[MD_J:MD_J + 9], 3, 3)
     applied = (_applied(M, out, 0), _applied(M, out, 1), _applied(M, out, 2),
                _applied(M, out, 3))
     m = total_mass(af)
