@@ -82,6 +82,7 @@ class Progress:
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A Dask client: of the cluster at ``scheduler`` (tcp://HOST:PORT), or of an embedded
     LocalCluster of ``workers`` processes (default: one per core) on 127.0.0.1, no dashboard."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -92,10 +93,13 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             client.close()
         return
     # No dashboard; the scheduler's HTTP endpoints (health, metrics) on a free loopback port.
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, host="127.0.0.1", dashboard_address=None,
-                           worker_dashboard_address=None, silence_logs=logging.ERROR,
-                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    # No statistical profiler in the workers (their config is ours): it samples the flying
+    # thread 100 times a second, ~3 % of a core per worker for a dashboard nobody sees.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                               processes=True, host="127.0.0.1", dashboard_address=None,
+                               worker_dashboard_address=None, silence_logs=logging.ERROR,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
     try:
         client = Client(cluster)
         try:
