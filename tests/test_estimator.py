@@ -125,8 +125,12 @@ def _arm(h: Harness):
     return h.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
 
-def test_arming_refused_until_the_estimator_has_converged() -> None:
-    h = Harness(estimator="ekf", sensors=PlantSensors)
+@pytest.mark.parametrize("seed", [0, 4])  # 4: the GNSS height at the start 0.3 m off
+def test_arming_refused_until_the_estimator_has_converged(seed: int) -> None:
+    """Refused before convergence, accepted after; the ground is the one of the first
+    solution (taken from the zeros before it, a start 0.3 m off read as not landed)."""
+    h = Harness(estimator="ekf",
+                sensors=lambda plant, inputs: PlantSensors(plant, inputs, seed=seed))
     try:
         h.run(0.01)
         ack = _arm(h)

@@ -325,6 +325,11 @@ class Commander(FlightRequests):
 
     def _decide(self, t_us: int, s: np.ndarray) -> None:
         if self.sensors is None:
+            ekf = self.ap.ekf
+            if ekf is not None and not ekf.initialised:
+                # its output is zeros until its first solution: the ground and home taken
+                # from them would be off by that solution's error (GNSS height: metres)
+                return
             self.sensors = self.nav.state = s
             self.flight.ground_z = float(s[2])
             self._set_home(t_us, np.array(s[POS], dtype=float), float(s[8]), announce=False)
