@@ -26,8 +26,12 @@ from autopilot.kernel_views import matrix
 from autopilot.morphing import servo_pid
 
 #: Land detector: on the ground when below GROUND_Z above home [m], not asked to climb (the
-#: reference is below GROUND_REF [m] and not rising) and not moving vertically faster than
-#: GROUND_VZ [m/s].
+#: reference is below GROUND_REF [m], not rising and at most GROUND_REF above the vehicle)
+#: and not moving vertically faster than GROUND_VZ [m/s]. The last: flown on an estimate that
+#: has sunk below home while the vehicle is still in the air (the EKF's height is off by tens
+#: of centimetres), a vehicle asked to be higher than it believes it is descends, it does not
+#: stand; taken for grounded it flew level, without tilt, and drifted with the wind (dob, the
+#: realistic square's landing: 7 m from 0.4 m up). With the exact state it is implied.
 GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1, the
@@ -53,7 +57,7 @@ def begin(
                   matrix(model[MD_R:MD_M], 4, 3), matrix(model[MD_M:MD_MINV], 4, 4), Minv,
                   model[MD_WORK:MD_LEN])
     grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
-                and abs(x[5]) < GROUND_VZ)
+                and ref[2] <= x[2] + GROUND_REF and abs(x[5]) < GROUND_VZ)
     out[OUT_GROUNDED] = 1.0 if grounded else 0.0
     if not armed:
         for i in range(OUT_SAT + 1):

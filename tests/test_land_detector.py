@@ -53,3 +53,31 @@ def test_in_flight_it_stays_airborne(z: float, vz: float, ref_z: float, what: st
 def test_disarmed_only_the_height_counts() -> None:
     assert not _landed_within(2 * LAND_TIME_S, z=1.0, vz=0.0, ref_z=0.0, armed=False)
     assert _landed_within(2 * LAND_TIME_S, z=0.05, vz=0.0, ref_z=0.5, armed=False)
+
+
+# --- the on-board kernel's ground test (autopilot.onboard.begin): no tilt while grounded -------
+
+
+def _grounded(z: float, ref_z: float, vz: float = -0.1, ref_vz: float = -0.5) -> bool:
+    from autopilot.airframe import Airframe
+    from autopilot.morphing import SV_LEN
+    from autopilot.onboard import MD_LEN, OUT_LEN, begin
+    from autopilot.reference import REF_LEN
+
+    x, ref = np.zeros(STATE_LEN), np.zeros(REF_LEN)
+    x[2], x[5], ref[2], ref[5] = z, vz, ref_z, ref_vz
+    x[16:20] = np.pi / 4
+    model = np.full(MD_LEN, np.nan)
+    return bool(begin(0.001, True, x, ref, Airframe().packed(), np.zeros(SV_LEN), model,
+                      np.zeros(OUT_LEN)))
+
+
+def test_the_kernel_takes_a_touchdown_for_grounded() -> None:
+    assert _grounded(z=0.001, ref_z=-0.2)
+
+
+def test_an_estimate_sunk_below_home_under_its_reference_is_not_grounded() -> None:
+    """The realistic square's dob: estimate 0.3 m below home, the landing reference 0.15 m
+    above it, the vehicle truly 0.4 m up; grounded, it flew level and drifted 7 m."""
+    assert not _grounded(z=-0.3, ref_z=-0.15)
+    assert _grounded(z=-0.3, ref_z=-0.5)  # asked to be lower still: standing
