@@ -5,18 +5,19 @@ Between two such moments nothing reaches the vehicle from outside and nothing le
 its 1 kHz records, so the plant and the autopilot's per-tick path run as one compiled call
 (``sitl.flight_kernel``, the offline path's driver, with the flight mode's trajectory segment
 as the reference). A tick is left to the per-tick path (``SimLoop.tick``, Python) when
+attitude setpoints write the reference, the controller has no compiled tick, the plant has
+crashed, or the disturbance clock starts.
 
-- the MAVLink endpoint polls its sockets or checks the wall-clock heartbeat at its start
-  (``MavlinkEndpoint.next_poll_us``: fixed simulated times, the same on both paths),
-- the commander decides (``Commander.next_decision_us``, every 20 ms),
-- attitude setpoints write the reference, the controller has no compiled tick, or the plant
-  has crashed,
-
-and a stretch ends where telemetry is due (``MavlinkVehicle.next_due_us``), so every message
-is handled and sent at the simulated time the per-tick loop would handle and send it. After
-each stretch the Zenoh bus publishes the records the kernel built (only while someone
-subscribes, as per tick), so subscribers get every sample, with the same bytes, the per-tick
-loop would give them (``tests/test_batched_sitl.py``).
+The start of a tick is Python's when the MAVLink endpoint polls its sockets or checks the
+wall-clock heartbeat (``MavlinkEndpoint.next_poll_us``: fixed simulated times, the same on both
+paths) or the commander decides (``Commander.next_decision_us``, every 20 ms): those run first
+(``SimLoop.begin_tick``, ``Commander.decide``), and the tick's steps are then compiled unless
+what they did makes them Python's. A stretch ends before the next such start and where
+telemetry is due (``MavlinkVehicle.next_due_us``), so every message is handled and sent at
+the simulated time the per-tick loop would handle and send it. After each stretch the Zenoh
+bus publishes the records the kernel built (only while someone subscribes, as per tick), so
+subscribers get every sample, with the same bytes, the per-tick loop would give them
+(``tests/test_batched_sitl.py``).
 """
 
 from __future__ import annotations
@@ -63,24 +64,32 @@ class BatchedSitl:
         assert segment is not None
         return GUIDE_SEGMENT, _NO_LEGS, segment
 
-    def _per_tick(self, t_us: int) -> bool:
-        """Whether the tick from ``t_us`` is Python's."""
+    def _steps_in_python(self) -> bool:
+        """Whether the autopilot's and the plant's steps of the next tick are Python's."""
         v = self.vehicle
-        return (self.endpoint.next_poll_us(t_us) <= t_us
-                or v.commander.next_decision_us <= t_us
-                or v.commander.plain_segment() is None
+        return (v.commander.plain_segment() is None
                 or v.autopilot.compiled_tick() is None
-                or v.plant.crashed)
+                or v.plant.crashed
+                or (v.autopilot.armed and not v.plant.disturbance_restarted))
 
     def run_to(self, stop_us: int) -> None:
         """Advance the loop to ``stop_us``."""
-        loop, commander, mav = self.vehicle.loop, self.vehicle.commander, self.vehicle.mavlink
+        v = self.vehicle
+        loop, commander, mav, endpoint = v.loop, v.commander, v.mavlink, self.endpoint
         while loop.t_us < stop_us:
             t = loop.t_us
-            if self._per_tick(t):
+            if endpoint.next_poll_us(t) <= t or commander.next_decision_us <= t:
+                # the start of the tick is Python's: the polls, then the decision (the
+                # autopilot's step would take it first); its steps are compiled if they can be
+                loop.begin_tick(t)
+                commander.decide(t, v.autopilot.state)
+                if self._steps_in_python():
+                    loop.finish_tick(t)
+                    continue
+            elif self._steps_in_python():
                 loop.tick()
                 continue
-            stop = min(stop_us, self.endpoint.next_poll_us(t), commander.next_decision_us,
+            stop = min(stop_us, endpoint.next_poll_us(t + TICK_US), commander.next_decision_us,
                        max(mav.next_due_us, t + TICK_US))
             self.flight.record = self.bus is not None and self.bus.wants_records
             self.flight.advance(stop)

@@ -54,8 +54,7 @@ class SimLoop:
         """Advance the world by one tick; afterwards ``t_us`` is the time of the new state."""
         t = self.t_us
         self.begin_tick(t)
-        cmd = self.autopilot.step(t)
-        self.end_tick(t, self.plant.step(t, TICK_US, cmd))
+        self.finish_tick(t)
 
     def begin_tick(self, t: int) -> None:
         """Steps 1 of the tick from ``t``: the attachments' polls, the disturbance clock."""
@@ -63,6 +62,11 @@ class SimLoop:
             a.poll(t)
         if self.autopilot.armed and not self.plant.disturbance_restarted:
             self.plant.restart_disturbances(t)
+
+    def finish_tick(self, t: int) -> None:
+        """Steps 2-5 of the tick from ``t``, once ``begin_tick`` has run."""
+        cmd = self.autopilot.step(t)
+        self.end_tick(t, self.plant.step(t, TICK_US, cmd))
 
     def end_tick(self, t: int, status: int) -> None:
         """The rest of the tick from ``t`` once the plant has stepped (its ``status``): the

@@ -121,7 +121,7 @@ def test_the_batched_sitl_sends_the_per_tick_sitls_datagrams(flights: tuple) -> 
     assert len(per_tick) > 1000
     assert batched == per_tick
     # it did fly in compiled stretches: most ticks, several per call
-    assert driver.compiled_ticks > 0.8 * END_US / 1000
+    assert driver.compiled_ticks > 0.97 * END_US / 1000  # the polls and decisions too
     assert driver.compiled_ticks > 3 * driver.stretches
 
 

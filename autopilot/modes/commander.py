@@ -118,9 +118,7 @@ class Commander(FlightRequests):
     # the Guidance interface (every tick): decide (every DECIDE_US), then the reference
 
     def update(self, t_us: int, state: np.ndarray, ref: np.ndarray) -> None:
-        if t_us >= self._next_decide_us:
-            self._next_decide_us = t_us + DECIDE_US
-            self._decide(t_us, state)
+        self.decide(t_us, state)
         self.nav.evaluate(t_us, ref)
         target = self.attitude_target
         if target is not None:
@@ -129,6 +127,13 @@ class Commander(FlightRequests):
         elif self._attitude_in_ref:  # once, when attitude setpoints end
             ref[REF_ATTITUDE] = 0.0
             self._attitude_in_ref = False
+
+    def decide(self, t_us: int, state: np.ndarray) -> None:
+        """The decision step, if it is due at ``t_us`` (``update`` takes it first; a driver
+        that runs the rest of the tick compiled takes it alone)."""
+        if t_us >= self._next_decide_us:
+            self._next_decide_us = t_us + DECIDE_US
+            self._decide(t_us, state)
 
     @property
     def next_decision_us(self) -> int:
