@@ -44,8 +44,9 @@ class BatchedSitl:
         self.vehicle, self.endpoint, self.bus = vehicle, endpoint, bus
         builder = getattr(bus.source, "builder", None) if bus is not None else None
         self._rows: dict[str, np.ndarray] = {}
+        # the bus copies a stretch's records as it publishes them: the arrays are reused
         self.flight = CompiledFlight(vehicle, builder, self._rows.__setitem__ if builder else None,
-                                     guide=self._guide)
+                                     guide=self._guide, reuse_rows=True)
         self.flight.on_stretch = self._after_stretch
         self.stretches = 0  #: compiled calls made
         self.compiled_ticks = 0  #: ticks run in them (the rest ran per tick)

@@ -172,12 +172,12 @@ _ENTRY: Callable[..., int] | None = None
 class CompiledFlight:
     """Flies a vehicle's loop on the compiled path, handing the ticks Python must handle to
     the per-tick path (``SimLoop.tick`` and its halves). ``rows(topic, records)`` receives
-    the records of each compiled stretch (numpy arrays of the wire dtypes, fresh each time),
-    numbered by ``builder``; without ``rows`` nothing is recorded."""
+    the records of each compiled stretch (numpy arrays of the wire dtypes, fresh each time
+    unless ``reuse_rows``), numbered by ``builder``; without ``rows`` nothing is recorded."""
 
     def __init__(self, vehicle: SimVehicle, builder: SampleBuilder | None = None,
                  rows: Callable[[str, np.ndarray], None] | None = None,
-                 guide: Callable[[], Guide] | None = None) -> None:
+                 guide: Callable[[], Guide] | None = None, reuse_rows: bool = False) -> None:
         self.vehicle = vehicle
         self.builder, self.rows = builder, rows
         if (rows is None) != (builder is None):
@@ -196,6 +196,11 @@ class CompiledFlight:
         self._tail = np.zeros(3, dtype=np.int64)
         self._no_rows = {t: np.zeros(1, RECORDS[t]) for t in _TOPICS}
         self._capacity = 0
+        #: Whether the records of a stretch are views of buffers the next one overwrites (for a
+        #: caller that copies them at once: an array of these dtypes costs ~10 us to make,
+        #: as much as ten ticks, and the SITL's stretches are about ten ticks long).
+        self.reuse_rows = reuse_rows
+        self._recs = self._no_rows
 
     @staticmethod
     def why_not(vehicle: SimVehicle, known: tuple[type, ...] = (),
@@ -252,6 +257,14 @@ class CompiledFlight:
         assert loop.t_us > t or code != STOP_AT, "the compiled path made no progress"
         return ticks
 
+    def _record_buffers(self, count: int) -> dict[str, np.ndarray]:
+        """Arrays for ``count`` records of each topic: fresh, or reused (``reuse_rows``)."""
+        if not self.reuse_rows:
+            return {t: np.empty(count, RECORDS[t]) for t in _TOPICS}
+        if len(self._recs["state"]) < count:
+            self._recs = {t: np.empty(count, RECORDS[t]) for t in _TOPICS}
+        return self._recs
+
     def _stretch(self, stop_us: int) -> int:
         """One call of fly_ticks and its results handed back: STOP_*."""
         v = self.vehicle
@@ -260,8 +273,7 @@ class CompiledFlight:
         t0 = loop.t_us
         count = max((stop_us - t0) // TICK_US, 1)
         record = self.record and self.rows is not None
-        recs = ({t: np.empty(count, RECORDS[t]) for t in _TOPICS} if record
-                else self._no_rows)
+        recs = self._no_rows if not record else self._record_buffers(count)
         if count > self._capacity:  # the periodic states of the longest stretch so far, reused
             self._capacity = count
             self._snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
