@@ -90,6 +90,8 @@ class Telemetry(MessageBuilders):
         self.battery_cells = battery_cells  #: BAT1_N_CELLS
         self.truth = truth  #: the simulator's (SIM_STATE), None on a real vehicle
         self.streams: dict[int, list[Stream]] = {}
+        #: when the first stream of each link is due (0: unknown, its streams just changed)
+        self._first_due: dict[int, int] = {}
         self.snapshot_buffer = np.zeros(frames.W_LEN)
         self.builders = self._builders()
 
@@ -100,6 +102,7 @@ class Telemetry(MessageBuilders):
             Stream(mid, _interval(rate), _aligned(t_us, _interval(rate)))
             for mid, rate in self._rates(link.profile).items()
         ]
+        self._first_due[id(link)] = 0
 
     def _rates(self, profile: str) -> dict[int, float]:
         """The default rates of ``profile`` on this vehicle."""
@@ -116,8 +119,12 @@ class Telemetry(MessageBuilders):
     def send_due(self, link: Link, t_us: int, view: View | None) -> tuple[int, View | None]:
         """Send the streams of ``link`` due at ``t_us``; returns when the next one is due and
         the snapshot used (shared with the other links)."""
+        key = id(link)
+        nxt = self._first_due.get(key, 0)
+        if t_us < nxt:  # nothing due: the scan would send nothing and find the same time
+            return nxt, view
         nxt = 2**62
-        for st in self.streams[id(link)]:
+        for st in self.streams[key]:
             n = st.next_us
             if n <= t_us:
                 if view is None:
@@ -129,10 +136,18 @@ class Telemetry(MessageBuilders):
                 st.next_us = n
             if n < nxt:
                 nxt = n
+        self._first_due[key] = nxt
         return nxt, view
 
     def set_interval(self, link: Link, msg_id: int, interval_us: float, t_us: int) -> str | None:
         """SET_MESSAGE_INTERVAL: -1 stops, 0 restores the profile default; None if applied."""
+        refusal = self._set_interval(link, msg_id, interval_us, t_us)
+        if refusal is None:
+            self._first_due[id(link)] = 0
+        return refusal
+
+    def _set_interval(self, link: Link, msg_id: int, interval_us: float, t_us: int
+                      ) -> str | None:
         if msg_id not in self.builders or msg_id in (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 300):
             return f"Set message interval: message {msg_id} cannot be streamed"
         streams = self.streams[id(link)]
