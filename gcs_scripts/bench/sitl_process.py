@@ -9,6 +9,9 @@ MAVLink by a client like the ones people use.
   topic too;
 - in process: the cost per tick of the MAVLink component with both profiles.
 
+Both runs fly the paper world, whatever the SITL's default world is (``run_sitl``; the rows
+say so).
+
 Each run is made without and with the Zenoh state bus (the product's default). The lag and the
 overruns are the process's own pacer statistics (printed when it stops); the CPU share is read
 from /proc over the steady part of the run.
@@ -290,8 +293,8 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
                         f"sitl_lag_max_us{tag}": r.lag_max_us,
                         f"sitl_overruns_per_min{tag}": per_min,
                         f"sitl_cpu_share{tag}": r.cpu_share})
-        note = (f"--speed 1, {r.sim_s:.0f} s, gcs+api telemetry, offboard setpoints at 20 Hz, "
-                f"{bus}")
+        note = (f"--speed 1, {r.sim_s:.0f} s, paper world, gcs+api telemetry, offboard "
+                f"setpoints at 20 Hz, {bus}")
         rows.append((f"sitl lag behind wall time p50 / p99 / max ({bus})",
                      f"{r.lag_p50_us:.0f} / {r.lag_p99_us:.0f} / {r.lag_max_us:.0f} us", note))
         rows.append((f"sitl overruns ({bus})", f"{per_min:.2f} /min",
@@ -303,7 +306,8 @@ def sitl_benchmarks(quick: bool = False, figures: dict | None = None) -> list[Ro
             if not r.flew:
                 raise RuntimeError("the --speed max run did not take off: its figure would "
                                    "not be a flight's")
-            which = f"{bus}, a subscriber on every topic" if subscribe else bus
+            which = f"paper world, {bus}" + (", a subscriber on every topic" if subscribe
+                                              else "")
             key = f"sitl_realtime_factor_max{tag}{'_subscribed' if subscribe else ''}"
             figures[key], figures[f"{key}_cpu"] = r.rtf, r.cpu_rtf
             got = f", {r.samples / 1e6:.0f} MB of samples received" if subscribe else ""
