@@ -55,6 +55,19 @@ def test_disarmed_only_the_height_counts() -> None:
     assert _landed_within(2 * LAND_TIME_S, z=0.05, vz=0.0, ref_z=0.5, armed=False)
 
 
+def test_standing_disarmed_it_stays_landed_while_its_estimate_walks() -> None:
+    """The realistic SITL's EKF height walks by +-0.5 m a minute on the ground; landed went
+    off with it, and arming was refused ("not landed") until it walked back."""
+    flight = FlightState(landed=True, has_flown=False, ground_z=0.0)
+    detector = LandDetector(flight)
+    s = np.zeros(STATE_LEN)
+    for i, z in enumerate(np.linspace(0.0, 0.9, 200)):
+        s[2] = z
+        detector.update(i * TICK_US, s, False, 0.0)
+        assert flight.landed
+    assert flight.ground_z == pytest.approx(0.9)  # arming starts from the ground it stands on
+
+
 # --- the on-board kernel's ground test (autopilot.onboard.begin): no tilt while grounded -------
 
 

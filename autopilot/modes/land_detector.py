@@ -38,6 +38,13 @@ class LandDetector:
     def update(self, t_us: int, s: np.ndarray, armed: bool, ref_z: float) -> bool:
         """One decision step; True when it has just touched down."""
         f = self.flight
+        if f.landed and not armed:
+            # PX4's "when not armed, consider to be landed": standing disarmed, the ground is
+            # where the estimate says it is (on the EKF it walks by tens of centimetres a
+            # minute; measured: "Arming denied: not landed" for 2-9 s every 40-50 s before)
+            f.ground_z = float(s[2])
+            f.land_since_us = None
+            return False
         height = float(s[2]) - f.ground_z
         speed = math.sqrt(float(s[3]) ** 2 + float(s[4]) ** 2 + float(s[5]) ** 2)
         gap = ref_z - float(s[2])
