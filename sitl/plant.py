@@ -39,6 +39,7 @@ from autopilot.airframe import (
 )
 from autopilot.allocation import hover_speeds
 from autopilot.io import STATE_LEN
+from autopilot.kernel_views import matrix
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.battery import Battery
 from sitl.config import SimConfig, disturbance_terms
@@ -106,11 +107,30 @@ def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
     return min(max(cmd[4 + i], -pp[P_SERVO_V]), pp[P_SERVO_V])
 
 
-# Workspace of derivatives(): CoG, J, rotor positions, a second J, two 3-vectors, the arms'
-# angular momentum and its rate, four arm rates.
-_W_COG, _W_J, _W_R, _W_J2, _W_V1, _W_V2 = 0, 3, 12, 24, 33, 36
-_W_H, _W_HD, _W_RATES = 39, 42, 45
-_W_LEN = 49
+# A frame in a workspace: CoG, J, rotor positions, and the arm angles they are of (_F_OF: 1.0
+# once it holds them, then the four angles).
+_F_COG, _F_J, _F_R, _F_OF, _F_LEN = 0, 3, 12, 24, 29
+# Workspace of derivatives(): the frame, the frame J' is taken from (_W_J2) and its arm angles,
+# two 3-vectors, the arms' angular momentum and its rate, four arm rates.
+_W_COG, _W_J, _W_R, _W_J2 = _F_COG, _F_J, _F_R, _F_LEN
+_W_SIGMA2, _W_V1, _W_V2, _W_H, _W_HD, _W_RATES = 58, 62, 65, 68, 71, 74
+_W_LEN = 78
+
+
+@njit(cache=True)
+def _frame(sigma: np.ndarray, af: np.ndarray, ws: np.ndarray, at: int) -> None:
+    """The frame at ws[at:at + _F_LEN] for the arm angles ``sigma``: mass_properties, unless
+    it already holds those of these angles (the arms hold still between transitions, and the
+    same inputs give the same bits). A workspace serves one airframe ``af``."""
+    of = ws[at + _F_OF:at + _F_LEN]
+    if (of[0] == 1.0 and sigma[0] == of[1] and sigma[1] == of[2] and sigma[2] == of[3]
+            and sigma[3] == of[4]):  # 0.0 == -0.0: the same cos and sin of ARM_ZERO + sigma
+        return
+    mass_properties(sigma, af, ws[at + _F_COG:at + _F_J], matrix(ws[at + _F_J:at + _F_R], 3, 3),
+                    matrix(ws[at + _F_R:at + _F_OF], 4, 3))
+    of[0] = 1.0
+    for i in range(4):
+        of[1 + i] = sigma[i]
 
 
 @njit(cache=True)
@@ -157,11 +177,11 @@ def derivatives(
     the world's inputs ``ext`` (EXT_*); ``ws``: scratch space of _W_LEN floats, so that
     nothing is allocated per call."""
     m, g = total_mass(af), af[GRAVITY]
-    cog = ws[_W_COG:_W_J]
-    J = ws[_W_J:_W_R].reshape((3, 3))
-    r = ws[_W_R:_W_J2].reshape((4, 3))
     sigma = s[16:20]
-    mass_properties(sigma, af, cog, J, r)
+    _frame(sigma, af, ws, 0)
+    cog = ws[_W_COG:_W_J]
+    J = matrix(ws[_W_J:_W_R], 3, 3)
+    r = matrix(ws[_W_R:_W_R + 12], 4, 3)
 
     # Rotors: algebraic unless a lag is set; thrust and torques from the actual speeds.
     u1 = tx = ty = tz = 0.0
@@ -236,8 +256,11 @@ def derivatives(
         rhs[2] += q * h_arm[0] - p * h_arm[1]
     if pp[P_JDOT] > 0.0:
         # -J'(sigma) Omega, J' by a forward difference along the arm rates.
-        J2 = ws[_W_J2:_W_V1].reshape((3, 3))
-        mass_properties(sigma + _JDOT_H * s[20:24], af, cog, J2, r)
+        sigma2 = ws[_W_SIGMA2:_W_V1]
+        for i in range(4):
+            sigma2[i] = sigma[i] + _JDOT_H * s[20 + i]
+        _frame(sigma2, af, ws, _W_J2)
+        J2 = matrix(ws[_W_J2 + _F_J:_W_J2 + _F_R], 3, 3)
         for k in range(3):
             rhs[k] -= ((J2[k, 0] - J[k, 0]) * p + (J2[k, 1] - J[k, 1]) * q
                        + (J2[k, 2] - J[k, 2]) * rr) / _JDOT_H
@@ -337,7 +360,7 @@ def rk4_step(
         return STATUS_DIVERGED
     # Servo hard stops: an arm that reaches one stops dead.
     stopped = False
-    rates = scratch[_W_RATES:_W_LEN]
+    rates = scratch[_W_RATES:_W_RATES + 4]
     for i in range(4):
         rates[i] = s[20 + i]
         if s[16 + i] < SIGMA_MIN:
@@ -350,9 +373,9 @@ def rk4_step(
             s[20 + i] = min(s[20 + i], 0.0)
     if stopped and pp[P_ARM_MOMENTUM] > 0.0:
         # The stop's impulse hands the momentum the arms lose to the body: J dOmega = dh.
-        J = scratch[_W_J:_W_R].reshape((3, 3))
+        _frame(s[16:20], af, scratch, 0)
+        J = matrix(scratch[_W_J:_W_R], 3, 3)
         cog = scratch[_W_COG:_W_J]
-        mass_properties(s[16:20], af, cog, J, scratch[_W_R:_W_J2].reshape((4, 3)))
         impulse, h_after = scratch[_W_V1:_W_V2], scratch[_W_HD:_W_RATES]
         arm_momentum(s[16:20], rates, rates, af, cog, impulse, h_after)
         arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, scratch[_W_H:_W_HD])
@@ -459,6 +482,7 @@ class Plant:
         initial position is above it (rotors then start at their hover speeds)."""
         ini = self.config.initial
         self._ws[_WS_ESC_HELD:] = 0.0  # the ESC updates at the first step
+        self._ws[_F_OF] = self._ws[_W_J2 + _F_OF] = 0.0  # the frames: evaluated at the first step
         s = self.state
         s[:] = 0.0
         s[0:3] = ini.position
