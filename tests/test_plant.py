@@ -490,3 +490,45 @@ def test_drag_acts_on_the_air_relative_velocity() -> None:
     moving.ext[EXT_WIND:EXT_WIND + 3] = (10.0, -4.0, 2.0)
     fly(moving, hover, 100)
     assert moving.state[3:6] == pytest.approx([10.0, -4.0, 2.0], abs=1e-12)
+
+
+# --- the frame kept in the workspace -------------------------------------------------------------
+
+
+def test_the_frame_kept_in_the_workspace_follows_the_arms() -> None:
+    """derivatives() evaluates the frame only when the arm angles change: with J' on, a
+    workspace that last held other angles (and another J') gives the bits of a fresh one, and
+    so does one warm with these very angles; a reset makes the next step evaluate it again."""
+    from sitl.plant import _W_LEN, derivatives
+
+    plant = Plant(quiet(fidelity=Fidelity(inertia_rate=True, arm_momentum=True)))
+    _, af, pp, _, ext, _ = plant.kernel_arrays()
+    cmd, dist = np.array([300.0, 310.0, 290.0, 305.0, 0.5, -0.5, 1.0, 0.0]), np.zeros(6)
+    states = []
+    for config, rate in (("X", 0.0), ("H", 0.7), ("X", -0.3)):
+        s = plant.state.copy()
+        s[9:12], s[16:20], s[20:24] = (0.1, -0.2, 0.3), CONFIG_BY_NAME[config].sigma, rate
+        states.append(s)
+
+    def fresh(s: np.ndarray) -> bytes:
+        ds = np.zeros_like(s)
+        derivatives(s, cmd, dist, ext, af, pp, np.zeros(_W_LEN), ds)
+        return ds.tobytes()
+
+    warm = np.zeros(_W_LEN)
+    for s in (*states, *states):
+        ds = np.zeros_like(s)
+        derivatives(s, cmd, dist, ext, af, pp, warm, ds)
+        assert ds.tobytes() == fresh(s)
+    assert fresh(states[0]) != fresh(states[2])  # the arm rates matter (J', arm momentum)
+
+    aloft, still = Initial(position=(0.0, 0.0, 10.0)), np.concatenate((cmd[:4], np.zeros(4)))
+    heavy = Plant(quiet(airframe=Airframe().replace(m_motor=0.09), initial=aloft))
+    fly(heavy, still, 1)
+    heavy.af[:] = Airframe().packed()  # not a thing a flight does: only reset() may notice it
+    heavy.reset()
+    fly(heavy, still, 20)
+    ref = Plant(quiet(initial=aloft))
+    fly(ref, still, 20)
+    assert heavy.state.tobytes() == ref.state.tobytes()
+    assert np.abs(ref.state[9:12]).max() > 0.01  # the rotors' torques turn it: J counts
