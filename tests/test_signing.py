@@ -92,6 +92,13 @@ class Client:
                                                       mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)))
         assert self.wait(lambda m: m.get_type() == "HEARTBEAT", 5.0) is not None
 
+    def ready(self, seconds: float = 30.0) -> bool:
+        """Whether the vehicle says it may be armed (SYS_STATUS's pre-arm check healthy: its
+        estimator converged), within ``seconds``, as a ground station waits for it."""
+        ok = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        return self.wait(lambda m: m.get_type() == "SYS_STATUS"
+                         and m.onboard_control_sensors_health & ok, seconds) is not None
+
     def request(self, sysid: int, **signed: object) -> bytes:
         msg = self.enc.command_long_encode(sysid, 1, REQUEST_MESSAGE, 0,
                                            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
@@ -277,6 +284,7 @@ def test_setup_signing_is_refused_while_armed(tmp_path: Path, key_file: Path) ->
         takeoff = c.frame(e.command_long_encode(s.sysid, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
                                                 1, 4, 2, 0, 0, 0, 0), key=KEY)
         assert c.ack(takeoff, mavlink.MAV_CMD_DO_SET_MODE).result == 0
+        assert c.ready()
         arm = c.frame(e.command_long_encode(s.sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
                                             0, 1, 0, 0, 0, 0, 0, 0), key=KEY)
         assert c.ack(arm, mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == 0

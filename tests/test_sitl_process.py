@@ -198,9 +198,10 @@ def test_bench_sitl_measures_a_real_flight() -> None:
 
     cost = bench_sitl.mavlink_us_per_tick(500)
     assert math.isfinite(cost) and cost > 0
-    # long enough for a client that sends its takeoff a few loaded wall seconds late
-    r = bench_sitl.run_sitl("max", 20.0, zenoh=False, offboard=False, instance=95)
-    assert r.flew and r.sim_s == 20.0 and r.telemetry_msgs > 0
+    # long enough for a client that sends its takeoff a few loaded wall seconds late (at ~30x
+    # real time, 20 s were 0.7 s of wall time: under CI's load the client once came too late)
+    r = bench_sitl.run_sitl("max", 120.0, zenoh=False, offboard=False, instance=95)
+    assert r.flew and r.sim_s == 120.0 and r.telemetry_msgs > 0
     assert r.wall_s > 0 and r.rtf == pytest.approx(r.sim_s / r.wall_s, rel=1e-9)
     assert 0 < r.cpu_s and r.cpu_rtf == pytest.approx(r.sim_s / r.cpu_s, rel=1e-9)
 
