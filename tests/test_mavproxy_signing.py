@@ -18,6 +18,22 @@ pytestmark = pytest.mark.slow  # a vehicle process and MAVProxy
 PASSPHRASE = "morphquad-signed-session"
 
 
+def _arm_when_ready(mp: Mavproxy, timeout_s: float = 60.0) -> None:
+    """``arm throttle`` again a moment after each refusal, as the MAVProxy guide tells a user
+    to: in its first seconds the realistic world's EKF has not converged ("Arming denied: ekf
+    not converged")."""
+    answers = ("COMPONENT_ARM_DISARM: ACCEPTED", "COMPONENT_ARM_DISARM: DENIED",
+               "COMPONENT_ARM_DISARM: TEMPORARILY_REJECTED")
+    end = time.monotonic() + timeout_s
+    while True:
+        start = mp.command("arm throttle")
+        mp.wait_for(lambda line: any(a in line for a in answers), start)
+        if answers[0] in mp.since(start):
+            return
+        assert time.monotonic() < end, "arming still refused:\n" + mp.since(start)
+        time.sleep(1.0)
+
+
 def test_mavproxy_signed_session_flies_and_unsigned_is_refused(tmp_path: Path) -> None:
     state = tmp_path / "state"
     with sitl("--state-dir", str(state), speed="1") as s:
@@ -26,8 +42,8 @@ def test_mavproxy_signed_session_flies_and_unsigned_is_refused(tmp_path: Path) -
             mp.connected()
             mp.command(f"signing setup {PASSPHRASE}", "AP: Signing key set")
             mp.command("long DO_SET_MODE 1 4 2", "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
-            mp.command("arm throttle", "Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED",
-                       "AP: Takeoff complete")
+            _arm_when_ready(mp)
+            mp.wait_for("AP: Takeoff complete", start=0)
             mp.command("long MAV_CMD_USER_1 4", "AP: fold to H done",
                        "Got COMMAND_ACK: USER_1: ACCEPTED")
             # MAVProxy's own signing off: what it sends is unsigned from now on
