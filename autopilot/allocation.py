@@ -117,7 +117,7 @@ def inverse_into(M: np.ndarray, Minv: np.ndarray, work: np.ndarray) -> None:
     ints = work[:LAPACK_WORK - 4].view(F_INT_nptype)
     ints[_IW_N], ints[_IW_LWORK] = 4, 4
     a, n, info = Minv.ctypes, ints[_IW_N:].ctypes, ints[_IW_INFO:].ctypes
-    ipiv = ints.ctypes
+    ipiv = ints[_IW_PIV:].ctypes
     _DGETRF(n, n, a, n, ipiv, info)
     if ints[_IW_INFO] == 0:
         _DGETRI(n, a, n, ipiv, work[LAPACK_WORK - 4:].ctypes, ints[_IW_LWORK:].ctypes, info)

@@ -113,8 +113,10 @@ _F_COG, _F_J, _F_R, _F_OF, _F_LEN = 0, 3, 12, 24, 29
 # Workspace of derivatives(): the frame, the frame J' is taken from (_W_J2) and its arm angles,
 # two 3-vectors, the arms' angular momentum and its rate, four arm rates.
 _W_COG, _W_J, _W_R, _W_J2 = _F_COG, _F_J, _F_R, _F_LEN
-_W_SIGMA2, _W_V1, _W_V2, _W_H, _W_HD, _W_RATES = 58, 62, 65, 68, 71, 74
-_W_LEN = 78
+_W_SIGMA2 = _W_J2 + _F_LEN
+_W_V1 = _W_SIGMA2 + 4
+_W_V2, _W_H, _W_HD, _W_RATES = _W_V1 + 3, _W_V1 + 6, _W_V1 + 9, _W_V1 + 12
+_W_LEN = _W_RATES + 4
 
 
 @njit(cache=True)

@@ -1,6 +1,8 @@
 """The land detector: the vehicle rests on the ground when it is slow and low over the ground
 it last stood on, or (armed) slow while asked to be well below where it is (the ground holds
-it up), and (armed) not asked to be well above, for LAND_TIME_S.
+it up), and (armed) not asked to be well above, for LAND_TIME_S. Disarmed on the ground it
+stays landed, its ground following the estimate (PX4's "when not armed, consider to be
+landed").
 
 The second way is PX4's (its land detector needs no height: a descent commanded and none
 made): flown on an estimate, the height over the remembered ground is the estimate's, and the

@@ -309,7 +309,7 @@ def _compare(args: argparse.Namespace, worlds: tuple[str, ...]) -> int:
     """Every controller on both scenarios in each of ``worlds``, each flight beside its
     offline run: the first world's in ``args.out``, the others' in ``args.out/<world>``; the
     tables of each world, one after the other. 1 if a flight of the paper world crashed."""
-    from gcs_scripts.flights.sim import COMPARE_GAINS, fly_to_directory, table_metrics
+    from gcs_scripts.flights.sim import fly_to_directory, table_metrics
     from sitl.config import load_config
 
     if not args.spawn:
@@ -319,17 +319,16 @@ def _compare(args: argparse.Namespace, worlds: tuple[str, ...]) -> int:
     done, failed = [], False
     for i, world in enumerate(worlds):
         home = args.out if i == 0 else args.out / world
-        gains = args.gains or COMPARE_GAINS.get(world)
-        config = load_config(None, world)
-        if gains is not None:
-            config = replace(config, gains=gains)
+        config = load_config(None, world)  # its preset's gains (docs/gains.md) ...
+        if args.gains is not None:  # ... unless asked for others
+            config = replace(config, gains=args.gains)
         flights: dict[str, dict[str, dict]] = {}
         offline: dict[str, dict[str, dict]] = {}
         for scen in SCENARIOS:
             for ctl in controller_names():
                 out = home / f"{scen}-{ctl}"
                 flights.setdefault(scen, {})[ctl] = metrics = fly_one(args, scen, ctl, out,
-                                                                      world, gains)
+                                                                      world, args.gains)
                 print(_line(scen, ctl, metrics, out), file=sys.stderr)
                 result, offline_metrics = fly_to_directory(
                     scen, ctl, home / "offline" / f"{scen}-{ctl}", config, {}, figures=False)

@@ -29,7 +29,6 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from autopilot.controllers import GAIN_PRESETS, controller_names, describe, gain_preset
-from autopilot.controllers.base import ROBUST_GAINS
 from autopilot.params import ParamTable, parse_assignment
 from autopilot.vehicle import onboard_specs
 from autopilot.wire import RECORD_VERSION
@@ -46,9 +45,6 @@ from sitl.worlds import BOTH, PAPER, REALISTIC, WORLDS
 COMPARE = "compare"
 CHATTERING = "chattering"  #: st's explicit and implicit sign terms (flights.chattering)
 SWEEP = "baseline-sweep"  #: the st/classical ratio against the baseline's tuning (flights.sweep)
-#: compare's gains in a world without --gains: the preset derived for it (docs/gains.md); in
-#: any other world, the --params file's (the paper's by default)
-COMPARE_GAINS = {REALISTIC: ROBUST_GAINS}
 
 
 def package_version() -> str:
@@ -240,9 +236,6 @@ def run(args: argparse.Namespace) -> int:
         configs = [replace(config, seed=args.seed) for config in configs]
     if args.gains is not None:
         configs = [replace(config, gains=args.gains) for config in configs]
-    elif args.scenario == COMPARE:  # the honest comparison: gains derived for that world
-        configs = [replace(config, gains=COMPARE_GAINS[config.world])
-                   if config.world in COMPARE_GAINS else config for config in configs]
     params = dict(args.set)
     if args.scenario == CHATTERING:
         if (reason := chattering.refusal(params)) is not None:
