@@ -26,8 +26,12 @@ ENV PATH=/opt/morphquad/.venv/bin:$PATH \
     PYTHONUNBUFFERED=1
 USER 1000:1000
 WORKDIR /home/morphquad
-# Compile the numerical kernels into numba's cache now, so that the vehicle starts at once.
-RUN morphquad sim circle --no-figures --out /tmp/warm-up && rm -rf /tmp/warm-up
+# Compile the numerical kernels into numba's cache now, so that the vehicle starts at once:
+# both worlds, as the vehicle's default is the realistic one (sensors, EKF, rotor chain, wind)
+# and its kernels are not the paper world's.
+RUN morphquad sim circle --no-figures --out /tmp/warm-up \
+    && morphquad sim circle --world realistic --no-figures --out /tmp/warm-up-realistic \
+    && rm -rf /tmp/warm-up /tmp/warm-up-realistic
 EXPOSE 18570/udp 14580/udp 7447/tcp
 ENTRYPOINT ["morphquad"]
 CMD ["sitl", "--bind", "0.0.0.0", "--insecure", "--gcs", "host.docker.internal:14550", \
