@@ -25,7 +25,7 @@ from gcs_scripts.analysis.flight_log import (
     log_messages,
     servo_control,
 )
-from gcs_scripts.analysis.ulog import LogMessage, Topic, write_ulog
+from gcs_scripts.analysis.ulog import LogMessage, Topic, TopicSamples, write_ulog
 from gcs_scripts.cli import main
 from gcs_scripts.link.ports import free_port
 from gcs_scripts.runs.capture import Capture
@@ -244,11 +244,27 @@ def test_the_writer_lays_out_the_documented_format(tmp_path: Path) -> None:
     assert first < raw.index(b"careful") < raw.index(struct.pack("<Q", 2000))
 
 
+def test_columns_and_records_give_the_same_file(tmp_path: Path) -> None:
+    """A topic given as columns (a value for all samples, a field left out is 0) is the same
+    bytes as the records of its dtype."""
+    t = np.array([3000, 1000, 2000], np.uint64)
+    xy = np.array([[1.5, 2.0], [3.0, 4.0], [5.0, 6.25]])
+    records = np.zeros(3, POINT.dtype)
+    records["timestamp"], records["xy"], records["n"] = t, xy, 7
+    columns = TopicSamples(POINT, t, {"xy": xy, "n": 7})
+    a = write_ulog(tmp_path / "a.ulg", [(POINT, records)], logs=[LogMessage(2000, 6, "hi")])
+    b = write_ulog(tmp_path / "b.ulg", [columns], logs=[LogMessage(2000, 6, "hi")])
+    assert a.read_bytes() == b.read_bytes()
+    assert ULog(str(b)).get_dataset("point").data["n"].tolist() == [7, 7, 7]
+
+
 @pytest.mark.parametrize("bad, words", [
     (lambda: Topic("t", (("float", "x", 0),)), "first field must be uint64_t timestamp"),
     (lambda: Topic("t", (("uint64_t", "timestamp", 0), ("float128", "x", 0))), "unknown type"),
     (lambda: write_ulog("/nonexistent-dir/x.ulg", [(POINT, np.zeros(1, "<u8"))]), "dtype"),
     (lambda: write_ulog("/nonexistent-dir/x.ulg", [], logs=[LogMessage(0, 9, "x")]), "0..7"),
+    (lambda: write_ulog("/nonexistent-dir/x.ulg",
+                        [TopicSamples(POINT, np.zeros(1, "<u8"), {"nope": 1})]), "no field 'nope'"),
     (lambda: write_ulog("/nonexistent-dir/x.ulg", [], info={"two words": 1}), "word"),
 ])
 def test_the_writer_refuses_what_the_format_cannot_hold(bad, words) -> None:

@@ -45,7 +45,7 @@ from autopilot.frames import (
     TangentPlane,
     wire_snapshot,
 )
-from gcs_scripts.analysis.ulog import LogMessage, Topic, write_ulog
+from gcs_scripts.analysis.ulog import LogMessage, Topic, TopicSamples, write_ulog
 from gcs_scripts.runs import rundir
 
 ULOG_NAME = "flight.ulg"
@@ -117,7 +117,7 @@ EVENT_LEVELS = {wire.EVENT_CRASH: 2, wire.EVENT_FOLD_FAILED: 3, wire.EVENT_FAILS
 INFO_LEVEL = 6
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: the ULog may be written beside the report
 def _wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
                  enu_to_ned: np.ndarray, frd_to_flu: np.ndarray) -> np.ndarray:
     """``autopilot.frames.wire_snapshot`` of every sample: NED/FRD, quaternions."""
@@ -139,15 +139,11 @@ def wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
     return _wire_frames(c(pos), c(vel), c(euler), c(rates), ENU_TO_NED, FRD_TO_FLU)
 
 
-def _fill(topic: Topic, t_us: np.ndarray, **columns: object) -> np.ndarray:
-    records = np.zeros(len(t_us), topic.dtype)
-    records["timestamp"] = t_us
-    names = records.dtype.names or ()
-    if "timestamp_sample" in names:
-        records["timestamp_sample"] = t_us
-    for name, value in columns.items():
-        records[name] = value
-    return records
+def _fill(topic: Topic, t_us: np.ndarray, **columns: object) -> TopicSamples:
+    """A topic's samples at ``t_us`` (also its ``timestamp_sample``, if it has one)."""
+    if "timestamp_sample" in (topic.dtype.names or ()):
+        columns = {"timestamp_sample": t_us, **columns}
+    return TopicSamples(topic, t_us, columns)
 
 
 def _derivative(values: np.ndarray, t_us: np.ndarray) -> np.ndarray:
@@ -160,7 +156,7 @@ def _derivative(values: np.ndarray, t_us: np.ndarray) -> np.ndarray:
     return out
 
 
-def _global_position(state: np.ndarray, home: tuple[float, float, float]) -> np.ndarray:
+def _global_position(state: np.ndarray, home: tuple[float, float, float]) -> TopicSamples:
     """The state's position on the map at ``GLOBAL_INTERVAL_US`` (the first sample of each
     interval), through the tangent plane of the MAVLink telemetry."""
     t = state["t_us"]
@@ -172,7 +168,7 @@ def _global_position(state: np.ndarray, home: tuple[float, float, float]) -> np.
                  lat_lon_valid=True, alt_valid=True)
 
 
-def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list:
+def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list[TopicSamples]:
     t = state["t_us"]
     w = wire_frames(state["pos"], state["vel"], state["euler"], state["rates"])
     vel = w[:, W_VEL]
@@ -188,13 +184,12 @@ def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list:
     )
     rates = w[:, W_RATES]
     return [
-        (LOCAL_POSITION, local),
-        (GLOBAL_POSITION, _global_position(state, home)),
-        (ATTITUDE, _fill(ATTITUDE, t, q=w[:, W_QUAT])),
-        (ANGULAR_VELOCITY, _fill(ANGULAR_VELOCITY, t, xyz=rates,
-                                 xyz_derivative=_derivative(rates, t))),
-        (ARMS, _fill(ARMS, t, sigma=state["sigma"])),
-        (ROTORS, _fill(ROTORS, t, omega=state["omega"])),
+        local,
+        _global_position(state, home),
+        _fill(ATTITUDE, t, q=w[:, W_QUAT]),
+        _fill(ANGULAR_VELOCITY, t, xyz=rates, xyz_derivative=_derivative(rates, t)),
+        _fill(ARMS, t, sigma=state["sigma"]),
+        _fill(ROTORS, t, omega=state["omega"]),
     ]
 
 
@@ -221,7 +216,7 @@ def _armed(events: np.ndarray, t_us: np.ndarray) -> np.ndarray:
     return np.where(k >= 0, arming["value"][np.maximum(k, 0)] > 0.5, False)
 
 
-def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list:
+def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list[TopicSamples]:
     t = ref["t_us"]
     n = len(t)
     zeros = np.zeros((n, 3))
@@ -238,21 +233,19 @@ def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list:
     changed[1:] |= np.diff(tick) != 0
     pos, vel = w[:, W_POS], w[:, W_VEL]
     return [
-        (LOCAL_POSITION_SETPOINT, _fill(
+        _fill(
             LOCAL_POSITION_SETPOINT, t, x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0],
             vy=vel[:, 1], vz=vel[:, 2], acceleration=acc, yaw=w[:, W_EULER][:, 2],
-            yawspeed=yawspeed)),
-        (SERVOS, _fill(SERVOS, t, control=servos)),
-        (STATUS, _fill(STATUS, t[changed], nav_state=nav[changed], arming_state=arming[changed],
-                       vehicle_type=VEHICLE_TYPE_ROTARY_WING, system_id=sysid,
-                       component_id=1)),
-        (CONFIGURATION, _fill(CONFIGURATION, t, configuration=ref["config"],
-                              main_mode=ref["mode"], sub_mode=ref["sub_mode"],
-                              sigma_setpoint=ref["sigma"])),
+            yawspeed=yawspeed),
+        _fill(SERVOS, t, control=servos),
+        _fill(STATUS, t[changed], nav_state=nav[changed], arming_state=arming[changed],
+              vehicle_type=VEHICLE_TYPE_ROTARY_WING, system_id=sysid, component_id=1),
+        _fill(CONFIGURATION, t, configuration=ref["config"], main_mode=ref["mode"],
+              sub_mode=ref["sub_mode"], sigma_setpoint=ref["sigma"]),
     ]
 
 
-def _control_topics(ctl: np.ndarray, omega_max: float) -> list:
+def _control_topics(ctl: np.ndarray, omega_max: float) -> list[TopicSamples]:
     t = ctl["t_us"]
     zeros = np.zeros((len(t), 3))
     w = wire_frames(zeros, zeros, ctl["att_d"], zeros)
@@ -260,13 +253,11 @@ def _control_topics(ctl: np.ndarray, omega_max: float) -> list:
     motors[:, :4] = ctl["omega_cmd"] / omega_max
     euler = w[:, W_EULER]
     return [
-        (ATTITUDE_SETPOINT, _fill(ATTITUDE_SETPOINT, t, roll_body=euler[:, 0],
-                                  pitch_body=euler[:, 1], yaw_body=euler[:, 2],
-                                  q_d=w[:, W_QUAT])),
-        (MOTORS, _fill(MOTORS, t, control=motors)),
-        (CONTROL, _fill(CONTROL, t, u=ctl["u"], ux=ctl["ux"], uy=ctl["uy"],
-                        omega_cmd=ctl["omega_cmd"], servo_voltage=ctl["servo_v"],
-                        saturation=ctl["saturation"])),
+        _fill(ATTITUDE_SETPOINT, t, roll_body=euler[:, 0], pitch_body=euler[:, 1],
+              yaw_body=euler[:, 2], q_d=w[:, W_QUAT]),
+        _fill(MOTORS, t, control=motors),
+        _fill(CONTROL, t, u=ctl["u"], ux=ctl["ux"], uy=ctl["uy"], omega_cmd=ctl["omega_cmd"],
+              servo_voltage=ctl["servo_v"], saturation=ctl["saturation"]),
     ]
 
 
@@ -296,14 +287,14 @@ def _info(run: rundir.Run) -> dict[str, str | int | float]:
     return info
 
 
-def _topics(run: rundir.Run) -> list:
+def _topics(run: rundir.Run) -> list[TopicSamples]:
     m = run.manifest
     home = tuple(m.get("home") or wire.DEFAULT_HOME)
     sysid = int(m.get("sysid") or 1)
     omega_max = float((m.get("sim_config") or {}).get("airframe", {}).get("omega_max")
                       or Airframe().omega_max)
     events = run.stream("event") if "event" in run.dtypes else np.zeros(0, wire.RECORDS["event"])
-    topics: list = []
+    topics: list[TopicSamples] = []
     if "state" in run.dtypes:
         topics += _state_topics(run.stream("state"), home)  # type: ignore[arg-type]
     if "reference" in run.dtypes:
@@ -312,14 +303,13 @@ def _topics(run: rundir.Run) -> list:
         topics += _control_topics(run.stream("control"), omega_max)
     if "estimate" in run.dtypes:
         est = run.stream("estimate")
-        topics.append((ESTIMATE, _fill(ESTIMATE, est["t_us"], correction=est["correction"],
-                                       integral=est["integral"])))
+        topics.append(_fill(ESTIMATE, est["t_us"], correction=est["correction"],
+                            integral=est["integral"]))
     if "timing" in run.dtypes and len(run.stream("timing")):
         tim = run.stream("timing")
-        topics.append((TIMING, _fill(TIMING, tim["t_us"], lag_us=tim["lag_us"],
-                                     overruns=tim["overruns"], step_us=tim["step_us"],
-                                     speed=tim["speed"])))
-    return [(topic, records) for topic, records in topics if len(records)]
+        topics.append(_fill(TIMING, tim["t_us"], lag_us=tim["lag_us"], overruns=tim["overruns"],
+                            step_us=tim["step_us"], speed=tim["speed"]))
+    return [samples for samples in topics if len(samples.t_us)]
 
 
 def write_flight_log(run_dir: str | os.PathLike, path: str | os.PathLike | None = None) -> Path:

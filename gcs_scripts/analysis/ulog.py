@@ -2,10 +2,12 @@
 then format, info and parameter messages (the definitions), then subscriptions, data and
 logged messages in time order. Every record is little-endian and packed, as the format says.
 
-``write_ulog`` takes each topic as a numpy structured array whose dtype is the topic's
-``Topic.dtype``: a topic's data messages are packed in one vectorised step (a message header
-column in front of the records), and all messages are merged by timestamp with one sort, so a
-log of a million samples costs milliseconds of Python, not a loop per sample.
+``write_ulog`` takes each topic as ``TopicSamples`` (its timestamps and a column per field) or
+as a numpy structured array of the topic's ``Topic.dtype``. Every topic's data messages are
+built in place in one buffer, each field by one vectorised assignment into a structured view
+whose dtype holds the message header too (``Topic.message_dtype``); all messages are merged by
+timestamp with one sort and one compiled gather, and written with one write: a log of a
+million samples costs milliseconds of Python, not a loop per sample.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ TYPES: dict[str, str] = {
     "float": "<f4", "double": "<f8", "bool": "?", "char": "S1",
 }
 _MAX_SIZE = 0xFFFF  # a message's size field is a uint16
+#: The message header's fields in ``Topic.message_dtype`` (no topic field starts with "_").
+_HEADER = (("_msg_size", "<u2"), ("_msg_type", "u1"), ("_msg_id", "<u2"))
 
 
 @dataclass(frozen=True)
@@ -47,10 +51,8 @@ class Topic:
                 raise ValueError(f"topic {self.name!r}: field {field!r} has unknown type "
                                  f"{type_name!r}")
 
-    @property
-    def dtype(self) -> np.dtype:
-        """The packed little-endian record of one sample."""
-        parts = []
+    def _parts(self) -> list[tuple]:
+        parts: list[tuple] = []
         for type_name, field, count in self.fields:
             if type_name == "char":
                 parts.append((field, f"S{max(count, 1)}"))
@@ -58,12 +60,36 @@ class Topic:
                 parts.append((field, TYPES[type_name], (count,)))
             else:
                 parts.append((field, TYPES[type_name]))
-        return np.dtype(parts)
+        return parts
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The packed little-endian record of one sample."""
+        return np.dtype(self._parts())
+
+    @property
+    def message_dtype(self) -> np.dtype:
+        """One data message of a sample: the message header (size, 'D', msg id), then the
+        record."""
+        return np.dtype([*_HEADER, *self._parts()])
 
     def format_text(self) -> str:
         """The body of its format message: ``name:type field;type[n] field;...``."""
         parts = [f"{t}[{n}] {f}" if n else f"{t} {f}" for t, f, n in self.fields]
         return f"{self.name}:" + "".join(p + ";" for p in parts)
+
+
+class TopicSamples(NamedTuple):
+    """A topic's samples as columns: ``t_us`` the timestamps, ``columns`` a value per field
+    (an array of one entry per sample, or one value for all); a field not given is 0."""
+
+    topic: Topic
+    t_us: np.ndarray
+    columns: Mapping[str, object]
+
+
+#: What ``write_ulog`` takes of a topic: its samples as columns, or as records of its dtype.
+TopicData = TopicSamples | tuple[Topic, np.ndarray]
 
 
 class LogMessage(NamedTuple):
@@ -114,18 +140,38 @@ def _definitions(start_us: int, topics: Iterable[Topic], info: Mapping[str, str 
     return b"".join(out)
 
 
-def _data_messages(msg_id: int, records: np.ndarray) -> np.ndarray:
-    """The data messages of one topic, one row of bytes per sample."""
-    body = records.dtype.itemsize
+def _samples(item: TopicData) -> TopicSamples:
+    if isinstance(item, TopicSamples):
+        unknown = set(item.columns) - set((item.topic.dtype.names or ())[1:])
+        if unknown:
+            raise ValueError(f"topic {item.topic.name!r} has no field {sorted(unknown)[0]!r} "
+                             "(the timestamps are t_us, not a column)")
+        return item
+    topic, records = item
+    if records.dtype != topic.dtype:
+        raise ValueError(f"topic {topic.name!r}: records have dtype {records.dtype}, "
+                         f"expected {topic.dtype}")
+    return TopicSamples(topic, records["timestamp"],
+                        {name: records[name] for name in (records.dtype.names or ())[1:]})
+
+
+def _fill_messages(messages: np.ndarray, msg_id: int, samples: TopicSamples) -> None:
+    """The data messages of one topic, written into ``messages`` (of its ``message_dtype``):
+    every byte once, one assignment (and cast) per field."""
+    body = samples.topic.dtype.itemsize
     if 2 + body > _MAX_SIZE:
         raise ValueError(f"a record of {body} bytes is too long for ULog")
-    rows = np.empty((len(records), 5 + body), np.uint8)
-    rows[:, :5] = np.frombuffer(struct.pack("<HBH", 2 + body, ord("D"), msg_id), np.uint8)
-    rows[:, 5:] = np.ascontiguousarray(records).view(np.uint8).reshape(len(records), body)
-    return rows
+    messages["_msg_size"] = 2 + body
+    messages["_msg_type"] = ord("D")
+    messages["_msg_id"] = msg_id
+    messages["timestamp"] = samples.t_us
+    for name in (samples.topic.dtype.names or ())[1:]:
+        value = samples.columns.get(name)
+        # a field not given is zero bytes (0 as a char array would be the text "0")
+        messages[name] = np.zeros((), messages.dtype[name].base) if value is None else value
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gather(out: np.ndarray, src: np.ndarray, src_offsets: np.ndarray, sizes: np.ndarray,
             order: np.ndarray) -> None:
     """The messages of ``src`` (at ``src_offsets``, ``sizes`` bytes) into ``out`` one after
@@ -138,15 +184,32 @@ def _gather(out: np.ndarray, src: np.ndarray, src_offsets: np.ndarray, sizes: np
         pos += size
 
 
-def _merge(chunks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """Interleave messages by timestamp (stable: equal times keep the order given).
-    ``chunks`` are (timestamps, rows of message bytes) of equal-size messages."""
-    if not chunks:
-        return np.zeros(0, np.uint8)
-    times = np.concatenate([t for t, _ in chunks])
-    sizes = np.concatenate([np.full(len(t), rows.shape[1], np.int64) for t, rows in chunks])
+def _log_message(m: LogMessage) -> bytes:
+    if not 0 <= m.level <= 7:
+        raise ValueError(f"log level {m.level} is not 0..7")
+    return _message(b"L", struct.pack("<BQ", ord("0") + m.level, m.t_us) + m.text.encode())
+
+
+def _data(topics: Sequence[TopicSamples], logs: Sequence[LogMessage]) -> np.ndarray:
+    """Every data and logged message, interleaved by timestamp (stable: equal times keep the
+    order of the topics, then of the logs)."""
+    sizes_of = [5 + s.topic.dtype.itemsize for s in topics]
+    counts = [len(s.t_us) for s in topics]
+    logged = [_log_message(m) for m in logs]
+    total = sum(n * size for n, size in zip(counts, sizes_of, strict=True))
+    src = np.empty(total + sum(map(len, logged)), np.uint8)
+    pos = 0
+    for msg_id, (samples, n, size) in enumerate(zip(topics, counts, sizes_of, strict=True)):
+        _fill_messages(src[pos:pos + n * size].view(samples.topic.message_dtype), msg_id, samples)
+        pos += n * size
+    for raw in logged:
+        src[pos:pos + len(raw)] = np.frombuffer(raw, np.uint8)
+        pos += len(raw)
+    times = np.concatenate([np.asarray(s.t_us, np.uint64) for s in topics]
+                           + [np.array([m.t_us for m in logs], np.uint64)])
+    sizes = np.concatenate([np.repeat(np.array(sizes_of, np.int64), counts),
+                            np.array([len(raw) for raw in logged], np.int64)])
     order = np.argsort(times, kind="stable")
-    src = np.concatenate([rows.reshape(-1) for _, rows in chunks])
     out = np.empty(src.size, np.uint8)
     _gather(out, src, np.cumsum(sizes) - sizes, sizes, order)
     return out
@@ -154,41 +217,30 @@ def _merge(chunks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
 
 def write_ulog(
     path: str | os.PathLike,
-    topics: Sequence[tuple[Topic, np.ndarray]],
+    topics: Sequence[TopicData],
     *,
     info: Mapping[str, str | int | float] | None = None,
     params: Mapping[str, int | float] | None = None,
     logs: Iterable[LogMessage] = (),
     start_us: int | None = None,
 ) -> Path:
-    """Write a ULog file: every (topic, records) pair subscribed once (multi id 0) and its
-    records logged as data messages; ``info`` and ``params`` in the definitions; ``logs`` as
-    logged messages. The file goes through a temporary name and a rename, so a reader never
-    sees half of it. ``start_us`` defaults to the earliest timestamp."""
+    """Write a ULog file: every topic subscribed once (multi id 0) and its samples logged as
+    data messages; ``info`` and ``params`` in the definitions; ``logs`` as logged messages.
+    The file goes through a temporary name and a rename, so a reader never sees half of it.
+    ``start_us`` defaults to the earliest timestamp."""
     path = Path(path)
     logs = list(logs)
-    for topic, records in topics:
-        if records.dtype != topic.dtype:
-            raise ValueError(f"topic {topic.name!r}: records have dtype {records.dtype}, "
-                             f"expected {topic.dtype}")
+    samples = [_samples(item) for item in topics]
     if start_us is None:
-        firsts = [int(r["timestamp"].min()) for _, r in topics if len(r)]
+        firsts = [int(np.min(s.t_us)) for s in samples if len(s.t_us)]
         firsts += [m.t_us for m in logs]
         start_us = min(firsts, default=0)
-    head = _definitions(start_us, (t for t, _ in topics), info or {}, params or {})
+    head = _definitions(start_us, (s.topic for s in samples), info or {}, params or {})
     subscriptions = b"".join(
-        _message(b"A", struct.pack("<BH", 0, msg_id) + topic.name.encode())
-        for msg_id, (topic, _) in enumerate(topics)
+        _message(b"A", struct.pack("<BH", 0, msg_id) + s.topic.name.encode())
+        for msg_id, s in enumerate(samples)
     )
-    chunks = [(records["timestamp"], _data_messages(msg_id, records))
-              for msg_id, (topic, records) in enumerate(topics)]
-    for m in logs:
-        if not 0 <= m.level <= 7:
-            raise ValueError(f"log level {m.level} is not 0..7")
-        body = struct.pack("<BQ", ord("0") + m.level, m.t_us) + m.text.encode()
-        row = np.frombuffer(_message(b"L", body), np.uint8)[None, :]
-        chunks.append((np.array([m.t_us], np.uint64), row))
-    data = _merge(chunks)
+    data = _data(samples, logs)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:
