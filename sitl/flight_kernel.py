@@ -21,8 +21,9 @@ from collections.abc import Callable
 
 import numpy as np
 from numba import from_dtype, njit, types
-from numba.core.types.function_type import WrapperAddressProtocol
+from numba.core import cgutils
 from numba.experimental.function_type import _get_wrapper_address
+from numba.extending import intrinsic
 
 from autopilot.kernel_views import unowned
 from autopilot.morphing import (
@@ -58,7 +59,7 @@ _TOPICS = ("state", "reference", "control", "estimate")  #: recorded, in fly_tic
 Guide = tuple[int, np.ndarray, np.ndarray]
 _I = types.int64
 _SIGNATURE = types.int64(
-    _TICK, _I, types.int64[::1], types.boolean, types.boolean,
+    _I, _I, types.int64[::1], types.boolean, types.boolean,
     _I, types.float64[:, ::1], _A,
     _A, _A, _A, _A, _A, _A, _A, _A, _A, _A,
     _A, _A, _A, types.float64[:, :, ::1], _A, _A, _I,
@@ -66,6 +67,22 @@ _SIGNATURE = types.int64(
     _REC["state"], _REC["reference"], _REC["control"], _REC["estimate"],
     types.float64[:, ::1], types.int64[::1],
 )
+
+
+@intrinsic
+def _tick_at(typingctx, address):  # noqa: ANN001, ANN201 (a numba intrinsic)
+    """The compiled tick at ``address`` (``tick_address``) as a first-class function. Handed
+    the function itself, fly_ticks would ask numba's Python side for its addresses at every
+    call (measured: 4-8 us, about half of the call's cost, more than two ticks)."""
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, sig, args):  # noqa: ANN001, ANN202
+        function = cgutils.create_struct_proxy(_TICK)(context, builder)
+        function.c_addr = builder.inttoptr(args[0], context.get_value_type(types.voidptr))
+        return function._getvalue()  # no Python object, no jit address: calls c_addr
+
+    return _TICK(address), codegen
 
 
 @njit(_SIGNATURE, cache=True)
@@ -77,7 +94,9 @@ def fly_ticks(
     record, seq0, ref_tail, rec_state, rec_ref, rec_ctl, rec_est,
     snaps, snap_t,
 ):  # noqa: ANN001, ANN201 (typed by the signature)
-    """Ticks from clock[CK_T] until ``stop_us`` or a STOP_*; see the module's doc."""
+    """Ticks from clock[CK_T] until ``stop_us`` or a STOP_*; see the module's doc. ``tick``
+    is the address of the controller's compiled tick (``tick_address``)."""
+    tick = _tick_at(tick)
     # The caller holds every array for the call: the kernels get them uncounted.
     clock, legs, circle, x, ref, af = (unowned(clock), unowned(legs), unowned(circle),
                                        unowned(x), unowned(ref), unowned(af))
@@ -130,29 +149,15 @@ def fly_ticks(
     return code
 
 
-class _TickAddress(WrapperAddressProtocol):
-    """A compiled tick handed to fly_ticks by its address: given the dispatcher itself,
-    numba looks the address up again at every call (measured: ~45 us, more than a stretch
-    of ten ticks costs), this way once."""
-
-    def __init__(self, tick: Callable) -> None:
-        self._address = _get_wrapper_address(tick, _TICK.signature)
-
-    def __wrapper_address__(self) -> int:
-        return self._address
-
-    def signature(self):  # noqa: ANN201 (numba's Signature)
-        return _TICK.signature
+_ADDRESSES: dict[Callable, int] = {}
 
 
-_ADDRESSES: dict[Callable, _TickAddress] = {}
-
-
-def _address_of(tick: Callable) -> _TickAddress:
-    """The compiled ``tick`` (a controller's dispatcher) as fly_ticks' first argument."""
+def tick_address(tick: Callable) -> int:
+    """The address of the compiled ``tick`` (a controller's dispatcher, for the signature of
+    ``Controller.tick``), fly_ticks' first argument; the dispatcher is kept, so it stays."""
     address = _ADDRESSES.get(tick)
     if address is None:
-        address = _ADDRESSES[tick] = _TickAddress(tick)
+        address = _ADDRESSES[tick] = _get_wrapper_address(tick, _TICK.signature)
     return address
 
 
@@ -194,7 +199,7 @@ class CompiledFlight:
         self._clock = np.zeros(CK_LEN, dtype=np.int64)
         self._seq0 = np.zeros(len(_TOPICS), dtype=np.int64)
         self._tail = np.zeros(3, dtype=np.int64)
-        self._no_rows = {t: np.zeros(1, RECORDS[t]) for t in _TOPICS}
+        self._no_rows = tuple(np.zeros(1, RECORDS[t]) for t in _TOPICS)
         self._capacity = 0
         #: Whether the records of a stretch are views of buffers the next one overwrites (for a
         #: caller that copies them at once: an array of these dtypes costs ~10 us to make,
@@ -257,12 +262,13 @@ class CompiledFlight:
         assert loop.t_us > t or code != STOP_AT, "the compiled path made no progress"
         return ticks
 
-    def _record_buffers(self, count: int) -> dict[str, np.ndarray]:
-        """Arrays for ``count`` records of each topic: fresh, or reused (``reuse_rows``)."""
+    def _record_buffers(self, count: int) -> tuple[np.ndarray, ...]:
+        """Arrays for ``count`` records of each topic (in ``_TOPICS``' order): fresh, or
+        reused (``reuse_rows``)."""
         if not self.reuse_rows:
-            return {t: np.empty(count, RECORDS[t]) for t in _TOPICS}
-        if len(self._recs["state"]) < count:
-            self._recs = {t: np.empty(count, RECORDS[t]) for t in _TOPICS}
+            return tuple(np.empty(count, RECORDS[t]) for t in _TOPICS)
+        if len(self._recs[0]) < count:
+            self._recs = tuple(np.empty(count, RECORDS[t]) for t in _TOPICS)
         return self._recs
 
     def _stretch(self, stop_us: int) -> int:
@@ -279,31 +285,39 @@ class CompiledFlight:
             self._snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
             self._snap_t = np.empty(self._snaps.shape[0], dtype=np.int64)
         snaps, snap_t = self._snaps, self._snap_t
-        clock = self._clock
+        # element by element: numpy converts a tuple assigned to a slice ~1 us slower, and the
+        # SITL makes some hundred stretches per simulated second
+        clock, tail = self._clock, self._tail
         last = ap.last_step_us
-        clock[:] = (t0, -1 if last is None else last, 0, 0, plant.status)
+        clock[CK_T], clock[CK_T_PREV], clock[CK_STATUS] = t0, -1 if last is None else last, \
+            plant.status
+        clock[CK_ROWS] = clock[CK_SNAPS] = 0
         if record:
-            self._seq0[:] = [self.builder.seq(t) for t in _TOPICS]
-        self._tail[:] = (ap.morphing.target_config, *ap.mode)
+            seq0, builder = self._seq0, self.builder
+            for i, topic in enumerate(_TOPICS):
+                seq0[i] = builder.seq(topic)
+        tail[0] = ap.morphing.target_config
+        tail[1], tail[2] = ap.mode
         kind, legs, circle = self.guide()
-        code = _fly_ticks()(_address_of(tick), stop_us, clock, ap.armed,
+        code = _fly_ticks()(tick_address(tick), stop_us, clock, ap.armed,
                             ap.morphing.state is FoldState.MOVING, kind, legs, circle, *args,
                             ap.morphing.move, diag, *plant.kernel_arrays(),
-                            plant.disturbance_origin_us, record, self._seq0, self._tail,
-                            *(recs[t] for t in _TOPICS), snaps, snap_t)
-        if clock[CK_T_PREV] >= 0:
-            ap.ran_steps(int(clock[CK_T_PREV]))
+                            plant.disturbance_origin_us, record, self._seq0, tail,
+                            *recs, snaps, snap_t)
+        t, t_prev, n, k, status = clock.tolist()
+        if t_prev >= 0:
+            ap.ran_steps(t_prev)
         if code != STOP_PLANT:
-            plant.status = int(clock[CK_STATUS])
-        if clock[CK_T] > t0:
-            loop.t_us = int(clock[CK_T])
-            ap.sensors.state.t_us = loop.t_us
-        sensors.sample_periodic_many(snap_t[:clock[CK_SNAPS]], snaps)
-        n = int(clock[CK_ROWS])
+            plant.status = status
+        if t > t0:
+            loop.t_us = t
+            ap.sensors.state.t_us = t
+        if k:
+            sensors.sample_periodic_many(snap_t[:k], snaps)
         if record and n:
             self.builder.skip(_TOPICS, n)
-            for t in _TOPICS:
-                self.rows(t, recs[t][:n])
-        elif not record and self.builder is not None and clock[CK_T] > t0:
-            self.builder.skip(_TOPICS, int(clock[CK_T] - t0) // TICK_US)
+            for topic, r in zip(_TOPICS, recs, strict=True):
+                self.rows(topic, r[:n])
+        elif not record and self.builder is not None and t > t0:
+            self.builder.skip(_TOPICS, (t - t0) // TICK_US)
         return int(code)
