@@ -8,13 +8,12 @@ mixer desaturation, so that a yaw demand the T configuration cannot meet never c
 
 from __future__ import annotations
 
-import ctypes
 import math
+import sys
 
 import numpy as np
-from llvmlite import binding as llvm
 from numba import njit, types
-from numba.np.linalg import F_INT_nbtype, F_INT_nptype
+from numba.extending import intrinsic
 
 from autopilot.airframe import (
     B_THRUST,
@@ -32,6 +31,8 @@ from autopilot.airframe import (
 COND_LIMIT = 1.0e3
 #: Damping of the least-squares inverse (model-spec §4, 5a).
 DLS_LAMBDA = 1.0e-2
+#: The smallest normal float (C's DBL_MIN): getf2 scales by a pivot's reciprocal from here up.
+_DBL_MIN = sys.float_info.min
 
 #: Saturation flags returned by ``allocate`` (bit set).
 SAT_YAW, SAT_ROLL_PITCH, SAT_CLIPPED, SAT_ILL_CONDITIONED = 1, 2, 4, 8
@@ -71,67 +72,110 @@ def cond_bound(A: np.ndarray) -> float:
     return math.sqrt(a2) * math.sqrt(adj2) / abs(det)
 
 
-def _lapack_address(name: str) -> int:
-    """The address of SciPy's LAPACK routine ``name``, the one numba's np.linalg.inv calls."""
-    from scipy.linalg import cython_lapack
+@intrinsic
+def _fma(typingctx, a, b, c):  # noqa: ANN001, ANN201 (a numba intrinsic)
+    """a * b + c rounded once (llvm.fma.f64: exact on every CPU, in hardware where it has FMA)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
 
-    capsule = cython_lapack.__pyx_capi__[name]
-    api = ctypes.pythonapi
-    get_name = ctypes.PYFUNCTYPE(ctypes.c_char_p, ctypes.py_object)(("PyCapsule_GetName", api))
-    get_pointer = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object, ctypes.c_char_p)(
-        ("PyCapsule_GetPointer", api))
-    return get_pointer(capsule, get_name(capsule))
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        return builder.fma(*args)
+
+    return sig, codegen
 
 
-# LAPACK as numba's np.linalg.inv calls it: LU factors (getrf), then the inverse (getri), but
-# called directly, by symbols named here (so the compiled code still caches), with a
-# workspace of our own: numba's getri asks LAPACK for the workspace size and allocates it on
-# every call, which cost a quarter of the inverse. For n = 4, below getri's block size, the
-# unblocked code runs whatever the workspace beyond n, so the bits are np.linalg.inv's (test).
-_F_INT_P = types.CPointer(F_INT_nbtype)
-_F64_P = types.CPointer(types.float64)
-for _name in ("dgetrf", "dgetri"):
-    llvm.add_symbol(f"morphquad_{_name}", _lapack_address(_name))
-_DGETRF = types.ExternalFunction(
-    "morphquad_dgetrf", types.void(_F_INT_P, _F_INT_P, _F64_P, _F_INT_P, _F_INT_P, _F_INT_P))
-_DGETRI = types.ExternalFunction(
-    "morphquad_dgetri",
-    types.void(_F_INT_P, _F64_P, _F_INT_P, _F_INT_P, _F64_P, _F_INT_P, _F_INT_P))
-# The scratch of inverse_into, in floats: LAPACK's integers (the pivots, then n = lda, lwork,
-# info; int32, two to a float) and getri's workspace (n floats, the least it accepts).
-_IW_PIV, _IW_N, _IW_LWORK, _IW_INFO, _IW_LEN = 0, 4, 5, 6, 8
-LAPACK_WORK = _IW_LEN * np.dtype(F_INT_nptype).itemsize // 8 + 4
+#: inverse_into's scratch, in floats: the pivots, then the inverse's column workspace.
+INVERSE_WORK = 8
 
 
 @njit(cache=True)
 def inverse_into(M: np.ndarray, Minv: np.ndarray, work: np.ndarray) -> None:
-    """Minv = np.linalg.inv(M) for a 4x4 M, bit for bit: the same LAPACK calls on the same
-    column-major copy of M, made in Minv itself, with ``work`` (LAPACK_WORK floats) as their
-    scratch, so that nothing is allocated (the arms move on most ticks of a flight and
-    np.linalg.inv's allocations cost more than its arithmetic)."""
+    """Minv = M^-1 for a 4x4 M, without allocating (the arms move on most ticks of a flight),
+    in a fixed order of IEEE operations, so that its bits are the same on every CPU.
+
+    The order is that of LAPACK's getrf + getri as OpenBLAS 0.3 runs them for n = 4 with its
+    SkylakeX kernels (what numba's np.linalg.inv called here before; its bits, test): getf2's
+    left-looking LU with partial pivoting (dot and gemv tails fused multiply-adds, the
+    pivot's reciprocal scaling the column), trti2's inverse of U (trmv's axpy fused), then
+    getri's unblocked columns (gemv's 4x2 kernel fma(a0, x0, a1 x1), its 4x1 kernel unfused)
+    and the column swaps. Minv holds the column-major factors while it works (``Minv[j, i]``
+    is row i, column j); ``work``: INVERSE_WORK floats."""
+    w = Minv
     for i in range(4):
         for j in range(4):
             if not math.isfinite(M[i, j]):
                 raise np.linalg.LinAlgError("Array must not contain infs or NaNs.")
-            Minv[j, i] = M[i, j]
-    ints = work[:LAPACK_WORK - 4].view(F_INT_nptype)
-    ints[_IW_N], ints[_IW_LWORK] = 4, 4
-    a, n, info = Minv.ctypes, ints[_IW_N:].ctypes, ints[_IW_INFO:].ctypes
-    ipiv = ints[_IW_PIV:].ctypes
-    _DGETRF(n, n, a, n, ipiv, info)
-    if ints[_IW_INFO] == 0:
-        _DGETRI(n, a, n, ipiv, work[LAPACK_WORK - 4:].ctypes, ints[_IW_LWORK:].ctypes, info)
-    if ints[_IW_INFO] != 0:
-        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+            w[j, i] = M[i, j]
+    piv = work[0:4]
+    for j in range(4):  # getf2: column j of L and U
+        for i in range(j):
+            ip = int(piv[i])
+            if ip != i:
+                w[j, i], w[j, ip] = w[j, ip], w[j, i]
+        for i in range(1, j):
+            dot = 0.0
+            for k in range(i):
+                dot = _fma(w[k, i], w[j, k], dot)
+            w[j, i] -= dot + 0.0
+        if j > 0:
+            for r in range(j, 4):
+                t = 0.0
+                for k in range(j):
+                    t = _fma(w[k, r], w[j, k], t)
+                w[j, r] = w[j, r] - t
+        jp, big = j, abs(w[j, j])
+        for r in range(j + 1, 4):
+            if abs(w[j, r]) > big:
+                jp, big = r, abs(w[j, r])
+        piv[j] = jp
+        p = w[j, jp]
+        if p == 0.0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        if abs(p) >= _DBL_MIN:  # getf2 leaves a subnormal pivot's column unscaled, unswapped
+            p = 1.0 / p
+            if jp != j:
+                for k in range(j + 1):
+                    w[k, j], w[k, jp] = w[k, jp], w[k, j]
+            for r in range(j + 1, 4):
+                w[j, r] = p * w[j, r]
+    for j in range(4):  # trti2: U^-1, column j from the columns before it
+        ajj = 1.0 / w[j, j]
+        w[j, j] = ajj
+        for i in range(j):
+            xi = w[j, i]
+            for r in range(i):
+                w[j, r] = _fma(xi, w[i, r], w[j, r])
+            w[j, i] = w[j, i] * w[i, i]
+        for r in range(j):
+            w[j, r] = -ajj * w[j, r]
+    col = work[4:8]
+    for j in range(3, -1, -1):  # getri: A^-1 U = L^-1 column by column, from the last
+        for i in range(j + 1, 4):
+            col[i] = w[j, i]
+            w[j, i] = 0.0
+        k = j + 1
+        if (3 - j) & 2:
+            x0, x1 = col[k], col[k + 1]
+            for r in range(4):
+                w[j, r] = w[j, r] - _fma(w[k, r], x0, w[k + 1, r] * x1)
+            k += 2
+        if (3 - j) & 1:
+            x0 = -col[k]
+            for r in range(4):
+                w[j, r] = w[j, r] + w[k, r] * x0
+    for j in range(2, -1, -1):
+        jp = int(piv[j])
+        if jp != j:
+            for r in range(4):
+                w[j, r], w[jp, r] = w[jp, r], w[j, r]
     for i in range(4):  # back from column-major
         for j in range(i + 1, 4):
-            Minv[i, j], Minv[j, i] = Minv[j, i], Minv[i, j]
+            w[i, j], w[j, i] = w[j, i], w[i, j]
 
 
 @njit(cache=True)
 def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, work: np.ndarray) -> bool:
     """Fill Minv with the inverse of M, or its damped least-squares inverse when M is badly
-    conditioned; returns True when the damped inverse was used. ``work``: LAPACK_WORK
+    conditioned; returns True when the damped inverse was used. ``work``: INVERSE_WORK
     floats of scratch."""
     b, kd = af[B_THRUST], af[K_DRAG]
     # The row-normalised matrix goes into Minv, overwritten below: no allocation per call

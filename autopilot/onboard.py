@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.allocation import LAPACK_WORK, allocate, refresh_model
+from autopilot.allocation import INVERSE_WORK, allocate, refresh_model
 from autopilot.kernel_views import matrix
 from autopilot.morphing import servo_pid
 
@@ -35,9 +35,9 @@ from autopilot.morphing import servo_pid
 GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1, the
-# scratch of M^-1's LAPACK calls.
+# scratch of M^-1 (allocation.inverse_into).
 MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_WORK = 0, 4, 7, 16, 28, 44, 60
-MD_LEN = MD_WORK + LAPACK_WORK
+MD_LEN = MD_WORK + INVERSE_WORK
 # The output block: U, rotor speed commands, saturation flags, grounded, and the numerical
 # fault of this tick (0: none, else 1 + the index of the first non-finite output).
 OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_FAULT, OUT_LEN = 0, 4, 8, 9, 10, 11

@@ -15,7 +15,7 @@ from autopilot.airframe import Airframe, allocation_matrix, mass_properties
 from autopilot.allocation import (
     COND_LIMIT,
     DLS_LAMBDA,
-    LAPACK_WORK,
+    INVERSE_WORK,
     SAT_CLIPPED,
     SAT_ILL_CONDITIONED,
     SAT_ROLL_PITCH,
@@ -42,7 +42,7 @@ def model(sigma, packed: np.ndarray = PACKED) -> tuple[np.ndarray, np.ndarray, b
     mass_properties(np.asarray(sigma, dtype=np.float64), packed, cog, J, r)
     allocation_matrix(r, packed, M)
     Minv = np.zeros((4, 4))
-    damped = mixer_inverse(M, packed, Minv, np.zeros(LAPACK_WORK))
+    damped = mixer_inverse(M, packed, Minv, np.zeros(INVERSE_WORK))
     return M, Minv, damped
 
 
@@ -156,7 +156,7 @@ def test_damped_inverse_is_used_for_an_ill_conditioned_sigma() -> None:
     # and the autopilot's model refresh uses it too
     cog, J, r, M2, Minv2 = (np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4)),
                             np.zeros((4, 4)))
-    sigma_model, work = np.full(4, np.nan), np.zeros(LAPACK_WORK)
+    sigma_model, work = np.full(4, np.nan), np.zeros(INVERSE_WORK)
     assert refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)
     assert np.array_equal(Minv2, Minv)
     assert not refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)  # unchanged
@@ -214,23 +214,97 @@ def test_the_condition_bound_is_never_below_the_condition_number() -> None:
     assert cond_bound(singular) == math.inf
 
 
+def _openblas_core() -> str | None:
+    """The kernel set SciPy's OpenBLAS chose for this CPU (None: not OpenBLAS, or unknown)."""
+    import ctypes
+
+    from scipy.linalg import cython_lapack
+
+    lib = ctypes.CDLL(cython_lapack.__file__)  # its LAPACK's symbols resolve through it
+    for name in ("scipy_openblas_get_corename", "openblas_get_corename"):
+        get = getattr(lib, name, None)
+        if get is not None:
+            get.restype = ctypes.c_char_p
+            return get().decode()
+    return None
+
+
 @njit(cache=True)
-def _compiled_inv(M: np.ndarray) -> np.ndarray:
-    return np.linalg.inv(M)
+def _mismatches(matrices: np.ndarray) -> int:
+    """How many of ``matrices`` inverse_into inverts to other bits than numba's np.linalg.inv
+    (LAPACK getrf + getri), or refuses where it does not."""
+    out, work, bad = np.empty((4, 4)), np.zeros(INVERSE_WORK), 0
+    for n in range(matrices.shape[0]):
+        try:
+            expected = np.linalg.inv(matrices[n])
+        except Exception:  # noqa: BLE001 (numba catches no class in particular)
+            expected = np.full((4, 4), np.nan)
+        try:
+            inverse_into(matrices[n], out, work)
+        except Exception:  # noqa: BLE001
+            out[:, :] = np.nan
+        for i in range(4):
+            for j in range(4):
+                a, b = out[i, j], expected[i, j]
+                if not ((a == b and math.copysign(1.0, a) == math.copysign(1.0, b))
+                        or (a != a and b != b)):
+                    bad += 1
+                    break
+            else:
+                continue
+            break
+    return bad
 
 
-def test_inverse_into_is_the_compiled_inverse_bit_for_bit() -> None:
-    """The allocation-free inverse makes the LAPACK calls of np.linalg.inv compiled by numba
-    (getrf, getri; numpy's own solves instead): the same bits, on the allocation matrices of
-    every configuration and on random matrices; a singular or non-finite matrix is refused
-    as np.linalg.inv refuses it."""
+@pytest.mark.skipif(_openblas_core() != "SkylakeX",
+                    reason="inverse_into follows OpenBLAS's SkylakeX kernels, not this CPU's")
+def test_inverse_into_is_this_cpus_lapack_inverse_bit_for_bit() -> None:
+    """inverse_into's operation order is LAPACK's (getrf + getri, as numba's np.linalg.inv
+    calls them) on OpenBLAS's SkylakeX kernels, the ones this CPU runs: the same bits on the
+    allocation matrices of every configuration and on random, ill-scaled, nearly singular and
+    small-integer matrices (ties and exact zeros in the pivoting); a refusal where it refuses."""
     rng = np.random.default_rng(12)
-    matrices = [model(c.sigma)[0] for c in CONFIGURATIONS]
-    matrices += [rng.normal(size=(4, 4)) * rng.choice([1e-6, 1.0, 1e6]) for _ in range(200)]
-    out, work = np.empty((4, 4)), np.zeros(LAPACK_WORK)
-    for M in matrices:
+    n = 4000
+    sets = [np.array([model(c.sigma)[0] for c in CONFIGURATIONS]),
+            rng.normal(size=(n, 4, 4)),
+            rng.normal(size=(n, 4, 4)) * 10.0 ** rng.uniform(-8, 8, size=(n, 4, 1)),
+            rng.normal(size=(n, 4, 4)) * 10.0 ** rng.uniform(-8, 8, size=(n, 1, 4)),
+            rng.normal(size=(n, 4, 4)) * 10.0 ** rng.uniform(-6, 6, size=(n, 4, 4)),
+            rng.integers(-3, 4, size=(n, 4, 4)).astype(float)]
+    near = rng.normal(size=(n, 4, 4))
+    near[:, 3] = (near[:, 0] + near[:, 1] * rng.normal(size=(n, 1))
+                  + rng.normal(size=(n, 4)) * 10.0 ** rng.uniform(-17, -2, size=(n, 1)))
+    sets.append(near)
+    for matrices in sets:
+        assert _mismatches(np.ascontiguousarray(matrices)) == 0
+
+
+#: sha256 of inverse_into's bits on the matrices of ``_pinned_matrices``, as computed when its
+#: order was fixed: fixed IEEE operations (llvm.fma included) give them on any CPU.
+PINNED_INVERSES = {
+    "X": "b4865a44d09eaa423568d2484ad844408229822b462a598712b8c3c9dd486c10",
+    "T": "d0c15b6060daf40f750b68205f45c4db7222e09b37e602e412747049c8448f31",
+    "pivoting": "462a8a44a3dea405f552ec115bf16188ceb86b03118dc8fbe8ded664ebc4f086",
+}
+
+
+def _pinned_matrices() -> dict[str, np.ndarray]:
+    pivoting = np.array([[1e-3, 2.0, -1.0, 0.5], [3.0, -1.0, 0.25, 2.0],
+                         [-2.0, 0.5, 4.0, 1.0], [0.1, 3.0, -0.7, -5.0]])
+    return {"X": model(sigma_of("X"))[0], "T": model(sigma_of("T"))[0], "pivoting": pivoting}
+
+
+def test_inverse_into_gives_the_same_bits_on_every_cpu() -> None:
+    """Pinned bits of inverse_into on fixed matrices (whatever this CPU's LAPACK kernels), and
+    that they are the inverse; a singular or non-finite matrix is refused as np.linalg.inv
+    refuses it."""
+    import hashlib
+
+    out, work = np.empty((4, 4)), np.zeros(INVERSE_WORK)
+    for name, M in _pinned_matrices().items():
         inverse_into(M, out, work)
-        assert out.tobytes() == _compiled_inv(M).tobytes()
+        assert hashlib.sha256(out.tobytes()).hexdigest() == PINNED_INVERSES[name], name
+        assert np.allclose(M @ out, np.eye(4), atol=1e-9 * np.abs(M).max() * np.abs(out).max())
     for bad, why in ((np.ones((4, 4)), "singular"), (np.full((4, 4), np.nan), "infs or NaNs")):
         with pytest.raises(np.linalg.LinAlgError, match=why):
             inverse_into(bad, out, work)
