@@ -76,6 +76,9 @@ MAX_SPEED_GUESS = 200.0
 #: At --speed max the sockets are read every this many ticks (10 ms simulated: at 100x, a
 #: tenth of a millisecond of wall time), the compiled stretches between (``sitl.batched``).
 MAX_SPEED_POLL_TICKS = 10
+#: ... and the wall clock checked for the >= 1 Hz heartbeat every this many (a multiple of the
+#: polls, so that the checks cut no stretch of their own; 1 ms of wall time at 100x).
+MAX_SPEED_WALL_CHECK_TICKS = 10 * MAX_SPEED_POLL_TICKS
 #: Give up after this many loop errors in a row.
 MAX_ERRORS_IN_A_ROW = 100
 #: The signing timestamp is written to the key file this often [wall s] (spec: >= 1/min).
@@ -346,6 +349,8 @@ def run(args: argparse.Namespace) -> int:
                                else 1 if speed <= 4 else 4)
     if speed is not None:  # the wall-clock heartbeat check at least every 64 ms of wall time
         endpoint.wall_check_every = max(1, min(64, int(64 * speed)))
+    else:
+        endpoint.wall_check_every = MAX_SPEED_WALL_CHECK_TICKS
     links: dict[str, UdpPort] = {}  #: link name -> its socket
     try:
         for name, profile, local, remote in (("gcs", GCS_PROFILE, opts.gcs_local, opts.gcs),

@@ -243,7 +243,10 @@ class MavlinkVehicle(ServiceHandlers):
         if t_us >= self._next_housekeeping:
             self._last_housekeeping = t_us
             busy = self.params.streaming() or self.commands.running or self.missions.upload
-            self._next_housekeeping = t_us + (HOUSEKEEPING_US if busy else IDLE_HOUSEKEEPING_US)
+            # on its grid (the telemetry's is 10 ms): a host that runs many ticks between its
+            # services (sitl.batched) stops at fewer distinct times
+            period = HOUSEKEEPING_US if busy else IDLE_HOUSEKEEPING_US
+            self._next_housekeeping = (t_us // period + 1) * period
             self._housekeeping(t_us)
         view = None
         due = self._next_housekeeping
