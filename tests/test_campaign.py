@@ -143,6 +143,20 @@ def test_confidence_intervals() -> None:
     assert math.isnan(quantile_ci(x[:5], 0.95)[2])  # 5 flights say nothing of a p95's top
 
 
+@pytest.mark.parametrize("flights, workers", [(1000, 2), (16, 2), (5000, 2), (7, 3), (1, 1)])
+def test_tasks_shrink_towards_the_end_and_cover_every_row_once(flights: int,
+                                                               workers: int) -> None:
+    from gcs_scripts.campaign.runner import MAX_BATCH, batch_sizes, batches
+
+    sizes = batch_sizes(flights, workers)
+    assert sum(sizes) == flights and all(1 <= s <= MAX_BATCH for s in sizes)
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
+    rows = [r * 3 for r in range(flights)]  # e.g. the rows a --resume still has to fly
+    assert [r for task in batches(rows, None, workers) for r in task] == rows
+    assert [len(t) for t in batches(rows, 4, workers)] == [4] * (flights // 4) + (
+        [flights % 4] if flights % 4 else [])
+
+
 def test_sitl_and_autopilot_never_import_dask() -> None:
     for package in ("sitl", "autopilot"):
         for path in (ROOT / package).rglob("*.py"):

@@ -137,7 +137,7 @@ def _campaign(args: argparse.Namespace) -> int:
     write_json_atomic(args.out / CAMPAIGN_NAME, doc)
     rate = outcome.flown / outcome.wall_s if outcome.wall_s > 0 else 0.0
     print(f"flew {outcome.flown} flights in {outcome.wall_s:.1f} s on {outcome.workers} "
-          f"workers ({rate:.1f} flights/s, {outcome.batch} per task) -> {table_path}",
+          f"workers ({rate:.1f} flights/s, at most {outcome.batch} per task) -> {table_path}",
           file=sys.stderr)
     from gcs_scripts.campaign.report import write_summary
 

@@ -12,6 +12,7 @@ a row with that error, so that one bad flight never loses a campaign.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import os
@@ -31,13 +32,25 @@ TASKS_PER_WORKER = 8
 MAX_BATCH = 100
 
 
-def batch_size(flights: int, workers: int) -> int:
-    """Flights per task: about TASKS_PER_WORKER tasks per worker, at most MAX_BATCH flights."""
-    return max(1, min(MAX_BATCH, math.ceil(flights / (max(1, workers) * TASKS_PER_WORKER))))
+def batch_sizes(flights: int, workers: int) -> list[int]:
+    """Flights per task, in the order sent: each about 1/(workers x TASKS_PER_WORKER) of the
+    flights still to send (at most MAX_BATCH), so the tasks shrink towards the end and the
+    workers finish together (with equal batches the worker that takes the last one flies it
+    alone: half a batch of idle core on average, ~8 s of 1000 flights on 2 cores)."""
+    sizes, left = [], flights
+    while left > 0:
+        size = max(1, min(MAX_BATCH, left, math.ceil(left / (max(1, workers) * TASKS_PER_WORKER))))
+        sizes.append(size)
+        left -= size
+    return sizes
 
 
-def batches(rows: list[int], size: int) -> list[list[int]]:
-    return [rows[i:i + size] for i in range(0, len(rows), size)]
+def batches(rows: list[int], size: int | None, workers: int) -> list[list[int]]:
+    """``rows`` cut into consecutive tasks: of ``size`` flights each, or of ``batch_sizes``."""
+    if size is not None:
+        return [rows[i:i + size] for i in range(0, len(rows), size)]
+    starts = [0, *itertools.accumulate(batch_sizes(len(rows), workers))]
+    return [rows[a:b] for a, b in itertools.pairwise(starts)]
 
 
 class Progress:
@@ -78,6 +91,21 @@ class Progress:
             self.stream.flush()
 
 
+#: Dask's settings for the embedded cluster (its workers' config is ours), each a background
+#: chore that takes the flying threads' cores and GIL for what nobody looks at here: the
+#: statistical profiler (samples the flying thread 100 times a second, ~3 % of a core per
+#: worker, for a dashboard there is none of), the event loops' 20 ms tick (it only warns of a
+#: blocked loop), the system monitor's 0.5 s samples (dashboard plots) and the nannies' memory
+#: checks every 0.1 s (now each second: a runaway worker is still stopped). Measured: an idle
+#: cluster of 2 workers took 1.36 s of CPU in 20 s with Dask's defaults, 0.29 s with these.
+EMBEDDED_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "10s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 @contextmanager
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A Dask client: of the cluster at ``scheduler`` (tcp://HOST:PORT), or of an embedded
@@ -93,9 +121,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             client.close()
         return
     # No dashboard; the scheduler's HTTP endpoints (health, metrics) on a free loopback port.
-    # No statistical profiler in the workers (their config is ours): it samples the flying
-    # thread 100 times a second, ~3 % of a core per worker for a dashboard nobody sees.
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(EMBEDDED_CONFIG):
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                processes=True, host="127.0.0.1", dashboard_address=None,
                                worker_dashboard_address=None, silence_logs=logging.ERROR,
@@ -127,7 +153,7 @@ class Outcome:
     failed: int  #: flights of this call that did not succeed
     wall_s: float
     workers: int
-    batch: int
+    batch: int  #: flights of the largest task (the first)
 
 
 def fly_rows(spec: CampaignSpec, store: FlightStore, rows: list[int], client: Any,
@@ -139,7 +165,7 @@ def fly_rows(spec: CampaignSpec, store: FlightStore, rows: list[int], client: An
 
     t0 = time.perf_counter()
     workers = worker_count(client)
-    size = batch or batch_size(len(rows), workers)
+    tasks = batches(rows, batch, workers)
     source = spec.source  # a few kB: sent with each task, so no worker holds what others need
     rows_of: dict[str, list[int]] = {}
 
@@ -148,7 +174,7 @@ def fly_rows(spec: CampaignSpec, store: FlightStore, rows: list[int], client: An
         rows_of[future.key] = task_rows
         return future
 
-    pending = as_completed([submit(b) for b in batches(rows, size)])
+    pending = as_completed([submit(b) for b in tasks])
     flown = failed = 0
     for future in pending:
         task_rows = rows_of.pop(future.key)
@@ -165,4 +191,5 @@ def fly_rows(spec: CampaignSpec, store: FlightStore, rows: list[int], client: An
         failed += sum(not r["success"] for r in result)
         if on_rows is not None:
             on_rows(result)
-    return Outcome(flown, spec.flights, failed, time.perf_counter() - t0, workers, size)
+    return Outcome(flown, spec.flights, failed, time.perf_counter() - t0, workers,
+                   max(map(len, tasks), default=0))
