@@ -92,16 +92,20 @@ def high_frequency_part(x: np.ndarray, dt_s: float,
     x = np.asarray(x, dtype=np.float64)
     n = x.shape[0]
     # Each column's transform over contiguous memory (along axis 0 of (N, m) it strides: ~2x
-    # the time); the same transform of the same numbers, so the same bits.
-    spectrum = np.fft.rfft(np.ascontiguousarray((x - x.mean(axis=0)).T), axis=1)
+    # the time): x minus its mean written straight into (m, N) rows; the same transform of
+    # the same numbers, so the same bits.
+    centred = np.empty(x.shape[::-1])
+    np.subtract(x.T, x.mean(axis=0)[:, np.newaxis], out=centred)
+    spectrum = np.fft.rfft(centred, axis=1)
     # The power back in (bins, m) rows: its sums over the bins add in the same order as ever.
     power = np.empty(spectrum.shape[::-1])
     np.abs(spectrum.T, out=power)
     power **= 2
     # One-sided: every bin but DC (and Nyquist for even N) stands for two.
     power[1 : (n + 1) // 2] *= 2.0
-    above = np.fft.rfftfreq(n, dt_s) > cutoff_hz
-    hf, total = power[above].sum(axis=0), power.sum(axis=0)
+    # The bins above the cutoff are the last ones (rfftfreq rises): a view, not a copy.
+    first = int(np.searchsorted(np.fft.rfftfreq(n, dt_s), cutoff_hz, side="right"))
+    hf, total = power[first:].sum(axis=0), power.sum(axis=0)
     rms = np.sqrt(hf) / n
     share = np.divide(hf, total, out=np.zeros_like(hf), where=total > 0.0)
     return rms, share
