@@ -95,11 +95,25 @@ def disturbance_at(t: float, terms: np.ndarray, out: np.ndarray) -> None:
     """out[0:3] = d1(t), out[3:6] = d2(t) from ``terms`` (3, 6, K): the amplitude, angular
     frequency and phase of K sinusoids per component (a constant is w = 0, phase = pi/2)."""
     for k in range(6):
-        v = 0.0
-        for j in range(terms.shape[2]):
-            if terms[0, k, j] != 0.0:
-                v += terms[0, k, j] * math.sin(terms[1, k, j] * t + terms[2, k, j])
-        out[k] = v
+        out[k] = 0.0
+    for j in range(terms.shape[2]):
+        # A column of six sinusoids of one frequency and phase (the paper's: all six share
+        # sin(0.5 t)) takes one sine, not six: the same argument, the same bits. (Equal
+        # zeros of opposite signs give sines of opposite signs, which add the same to a
+        # sum that starts at +0.0.)
+        w, phase = terms[1, 0, j], terms[2, 0, j]
+        shared = True
+        for k in range(1, 6):
+            shared = shared and terms[1, k, j] == w and terms[2, k, j] == phase
+        if shared:
+            sine = math.sin(w * t + phase)
+            for k in range(6):
+                if terms[0, k, j] != 0.0:
+                    out[k] += terms[0, k, j] * sine
+        else:
+            for k in range(6):
+                if terms[0, k, j] != 0.0:
+                    out[k] += terms[0, k, j] * math.sin(terms[1, k, j] * t + terms[2, k, j])
 
 
 @njit(cache=True)

@@ -18,7 +18,7 @@ from autopilot.morphing import FoldState, MorphingManager
 from autopilot.vehicle import Autopilot
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
 from sitl.config import Actuators, Disturbance, Fidelity, Initial, SimConfig
-from sitl.plant import STATUS_CRASHED, STATUS_FLYING, STATUS_GROUND, Plant
+from sitl.plant import STATUS_CRASHED, STATUS_FLYING, STATUS_GROUND, Plant, disturbance_at
 from sitl.sensors import PaperSensors
 
 OFF = Disturbance(kind="off")
@@ -339,6 +339,27 @@ def test_default_disturbance_is_the_specs_sinusoid() -> None:
         s = math.sin(0.5 * t)
         assert plant.disturbance(round(t * 1e6)) == pytest.approx([0.5 * s] * 3 + [0.01 * s] * 3,
                                                                    abs=1e-15)
+
+
+def test_disturbance_is_the_sum_of_its_sinusoids_bit_for_bit() -> None:
+    """Columns of one frequency and phase (one sine for six) and mixed columns, zeros of both
+    signs among them: each component the sum of its own terms in order, the same bits."""
+    rng = np.random.default_rng(7)
+    terms = rng.normal(size=(3, 6, 4))
+    terms[1:, :, 0] = [[0.5], [0.0]]  # the paper's: all six share sin(0.5 t)
+    terms[1, :, 1] = 0.5  # one frequency, six phases
+    terms[1:, :, 2] = [[0.0], [math.pi / 2]]  # constants
+    terms[1, ::2, 3], terms[2, :, 3] = -0.0, 0.0  # zero arguments of both signs
+    terms[0, 1, 1] = terms[0, 4, 0] = 0.0  # terms off
+    out = np.empty(6)
+    for t in (0.0, 0.001, 1.2345, 59.999, math.nan):
+        disturbance_at(t, terms, out)
+        want = np.zeros(6)
+        for k in range(6):
+            for j in range(4):
+                if terms[0, k, j] != 0.0:
+                    want[k] += terms[0, k, j] * math.sin(terms[1, k, j] * t + terms[2, k, j])
+        assert out.tobytes() == want.tobytes(), t
 
 
 def test_random_disturbance_is_seeded_bounded_and_smooth() -> None:
