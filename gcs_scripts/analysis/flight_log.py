@@ -312,10 +312,12 @@ def _topics(run: rundir.Run) -> list[TopicSamples]:
     return [samples for samples in topics if len(samples.t_us)]
 
 
-def write_flight_log(run_dir: str | os.PathLike, path: str | os.PathLike | None = None) -> Path:
-    """Write the ULog of a run directory (default ``<run_dir>/flight.ulg``); returns its path.
-    Raises ``RunDirError`` for a directory the run-directory reader refuses."""
-    run = rundir.open_run(run_dir, require=())
+def write_flight_log(run_dir: str | os.PathLike | rundir.Run,
+                     path: str | os.PathLike | None = None) -> Path:
+    """Write the ULog of a run directory, or of a ``Run`` already open (default
+    ``<run_dir>/flight.ulg``); returns its path. Raises ``RunDirError`` for a directory the
+    run-directory reader refuses."""
+    run = run_dir if isinstance(run_dir, rundir.Run) else rundir.open_run(run_dir, require=())
     params = {str(k): float(v) for k, v in (run.manifest.get("parameters") or {}).items()
               if isinstance(v, int | float) and math.isfinite(v)}
     events = run.stream("event") if "event" in run.dtypes else np.zeros(0, wire.RECORDS["event"])

@@ -29,10 +29,11 @@ from gcs_scripts.runs.rundir import Run, RunDirError, open_run, strict_json
 FIGURES_DIR = "figures"
 
 
-def write_report(run_dir: str | os.PathLike, figures: bool = True) -> dict:
-    """Compute the metrics of a run, write ``metrics.json`` and (unless ``figures`` is False)
-    ``figures/*.png`` into it; returns the metrics. Raises ``RunDirError`` for a bad directory."""
-    run = open_run(run_dir)
+def write_report(run_dir: str | os.PathLike | Run, figures: bool = True) -> dict:
+    """Compute the metrics of a run (a directory, or a ``Run`` already open), write
+    ``metrics.json`` and (unless ``figures`` is False) ``figures/*.png`` into it; returns the
+    metrics. Raises ``RunDirError`` for a bad directory."""
+    run = run_dir if isinstance(run_dir, Run) else open_run(run_dir)
     metrics = write_metrics(run)
     if figures:
         from gcs_scripts.report.figures import write_figures  # matplotlib only when drawing

@@ -327,6 +327,14 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
     return path
 
 
+def _write_all(f: Any, chunks: list[bytes | memoryview]) -> None:
+    """``chunks`` to the unbuffered file ``f``: one chunk as it is, several joined first (one
+    write call for all of them, never one per record)."""
+    data = memoryview(chunks[0] if len(chunks) == 1 else b"".join(chunks))
+    while data:  # a raw write may be partial
+        data = data[f.write(data) :]
+
+
 class RunWriter:
     """Creates a run directory and appends records to its streams.
 
@@ -339,7 +347,9 @@ class RunWriter:
     ``manifest`` given at construction is written at once marked ``"complete": false`` so that
     even a run killed before ``close`` can be reported. ``schema`` is the layout of the records
     written (default: this morphquad's, ``autopilot.wire.schema()``; a capture gives the one
-    the vehicle serves); it goes into ``schema.json``.
+    the vehicle serves); it goes into ``schema.json``. With ``keep_streams`` the writer also
+    keeps what it wrote, and ``run()`` reads the closed directory with those streams in
+    memory (an offline run's ULog and report, without reading the streams back).
     """
 
     def __init__(
@@ -350,6 +360,7 @@ class RunWriter:
         schema: dict | None = None,
         chunk_bytes: int = 1 << 20,
         flush_interval_s: float = 0.5,
+        keep_streams: bool = False,
     ) -> None:
         self.path = Path(path)
         if (self.path / MANIFEST_NAME).exists() or any(
@@ -368,8 +379,10 @@ class RunWriter:
         self._size = {t: dt.itemsize for t, dt in self._dtype.items()}
         # Unbuffered files: our own chunks are the buffer, so each write() is whole records.
         self._files = {t: open(stream_path(self.path, t), "ab", buffering=0) for t in self._dtype}
-        self._pending: dict[str, list[bytes]] = {t: [] for t in self._dtype}
+        self._pending: dict[str, list[bytes | memoryview]] = {t: [] for t in self._dtype}
         self._pending_bytes = 0
+        self._kept: dict[str, list[bytes | memoryview]] | None = (
+            {t: [] for t in self._dtype} if keep_streams else None)
         self.counts: dict[str, int] = dict.fromkeys(self._dtype, 0)
         self._chunk_bytes = chunk_bytes
         self._flush_interval_s = flush_interval_s
@@ -382,7 +395,8 @@ class RunWriter:
         self, topic: str, records: np.ndarray | np.void | bytes | bytearray | memoryview
     ) -> None:
         """Append whole records of ``topic``: a numpy array (or one ``np.void`` record) of its
-        wire dtype, or raw bytes of whole records (e.g. Zenoh payloads)."""
+        wire dtype, or raw bytes of whole records (e.g. Zenoh payloads). Bytes and read-only
+        memoryviews are kept as they are (they cannot change), anything else is copied."""
         if self.closed:
             raise ValueError(f"{self.path}: writer is closed")
         size = self._size.get(topic)
@@ -394,7 +408,11 @@ class RunWriter:
                     f"topic {topic!r}: records have dtype {records.dtype}, "
                     f"expected {self._dtype[topic]} (the schema's)"
                 )
-            data = records.tobytes()
+            data: bytes | memoryview = records.tobytes()
+        elif isinstance(records, bytes):
+            data = records
+        elif isinstance(records, memoryview) and records.readonly:
+            data = records.cast("B")
         else:
             data = bytes(records)
         n, rest = divmod(len(data), size)
@@ -403,6 +421,8 @@ class RunWriter:
                 f"topic {topic!r}: {len(data)} bytes is not a whole number of {size}-byte records"
             )
         self._pending[topic].append(data)
+        if self._kept is not None:
+            self._kept[topic].append(data)
         self.counts[topic] += n
         self._pending_bytes += len(data)
         if self._pending_bytes >= self._chunk_bytes or (
@@ -413,13 +433,9 @@ class RunWriter:
     def flush(self) -> None:
         """Hand all pending records to the kernel (they survive the process being killed)."""
         for topic, chunks in self._pending.items():
-            if not chunks:
-                continue
-            data = memoryview(b"".join(chunks))
-            chunks.clear()
-            f = self._files[topic]
-            while data:  # a raw write may be partial
-                data = data[f.write(data) :]
+            if chunks:
+                _write_all(self._files[topic], chunks)
+                chunks.clear()
         self._pending_bytes = 0
         self._last_flush = time.monotonic()
 
@@ -442,6 +458,17 @@ class RunWriter:
             self.closed = True
         self._write_manifest(manifest, complete=True)
         return self.path
+
+    def run(self) -> Run:
+        """The closed run directory (``open_run``) with the streams this writer kept in
+        memory (``keep_streams``) instead of read back from its files."""
+        if not self.closed or self._kept is None:
+            raise ValueError(f"{self.path}: run() needs a closed writer made with keep_streams")
+        run = open_run(self.path, require=())
+        for topic, chunks in self._kept.items():
+            data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+            run._streams[topic] = np.frombuffer(data, dtype=run.dtypes[topic])
+        return run
 
     def abort(self) -> None:
         """Flush and close the streams without a final manifest (an interrupted run)."""
