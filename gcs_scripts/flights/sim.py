@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
 from datetime import datetime
 from importlib.metadata import PackageNotFoundError, version
@@ -137,9 +137,15 @@ def fly_to_directory(
         }
         writer.close(manifest)
     run = writer.run()  # the streams as flown, not read back; one Run for the ULog and report
-    if ulog:
-        write_flight_log(run)
-    metrics = write_report(run, figures=figures)
+    if not ulog:
+        return result, write_report(run, figures=figures)
+    # The ULog is written beside the report: its heavy parts (numpy, the compiled frame
+    # conversion and gather) release the GIL, so on two cores the two overlap; both files
+    # are complete when this returns.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        flight_log = pool.submit(write_flight_log, run)
+        metrics = write_report(run, figures=figures)
+        flight_log.result()
     return result, metrics
 
 
