@@ -29,6 +29,7 @@ import json
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -224,26 +225,28 @@ class VehicleSamples:
         numbered by the builder (None: nobody listened, they were only counted), then the
         events and the timing records of those ticks."""
         b = self.builder
-        out = {} if rows is None else {topic: r.tobytes() for topic, r in rows.items()}
         events = self._events()
-        if events and rows is None:
-            b.skip(("event",), len(events))
-        elif events:
+        first, self._ticks = self._ticks, self._ticks + ticks
+        every = self._timing_every
+        timings = self._ticks // every - first // every if self._timing is not None else 0
+        if rows is None:
+            if events:
+                b.skip(("event",), len(events))
+            if timings:
+                b.skip(("timing",), timings)
+            return {}
+        out = {topic: r.tobytes() for topic, r in rows.items()}
+        if events:
             out["event"] = b"".join(
                 b.event(ev.t_us, ev.kind, ev.value, ev.text) for ev in events
             )
-        first, self._ticks = self._ticks, self._ticks + ticks
-        if self._timing is not None:
-            every = self._timing_every
-            due = range(first + every - first % every, self._ticks + 1, every)
-            if rows is None:
-                if len(due):
-                    b.skip(("timing",), len(due))
-            elif len(due):
-                probe = self._timing()
-                out["timing"] = b"".join(
-                    b.timing(t_us - (self._ticks - k) * TICK_US, *probe) for k in due
-                )
+        if timings:
+            probe = self._timing()
+            last = self._ticks // every * every  # the last tick of a timing record
+            out["timing"] = b"".join(
+                b.timing(t_us - (self._ticks - k) * TICK_US, *probe)
+                for k in range(last - (timings - 1) * every, last + 1, every)
+            )
         return out
 
     def records(self, t_us: int) -> dict[str, bytes]:
@@ -307,6 +310,10 @@ class StateBus:
         self._max_batch = max_batch
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
+        #: whether each topic has a subscriber, kept by Zenoh's matching listeners: asking
+        #: every publisher (~3 us each) cost more than the rest of the bus at --speed max
+        self._matched: dict[str, bool] = {}
+        self._matching_listeners: list[zenoh.MatchingListener] = []
         self._queryable: zenoh.Queryable | None = None
         self._pending: dict[str, list[bytes]] = {t: [] for t in wire.TOPICS}
         self._pending_ticks = 0
@@ -358,10 +365,13 @@ class StateBus:
         self._session = session
         try:
             for topic in wire.TOPICS:
-                self._publishers[topic] = session.declare_publisher(
+                pub = self._publishers[topic] = session.declare_publisher(
                     wire.zenoh_key(self.sysid, topic),
                     congestion_control=zenoh.CongestionControl.DROP,
                 )
+                self._matching_listeners.append(
+                    pub.declare_matching_listener(partial(self._on_matching, topic)))
+                self._on_matching(topic)
             # A callback, not a channel: the schema is constant, so answering from Zenoh's
             # thread needs nothing from the loop, and a tool gets it even while the loop stalls.
             self._queryable = session.declare_queryable(self._schema_key, self._answer_schema)
@@ -383,6 +393,7 @@ class StateBus:
             self._flush_with(self._publishers)
         finally:
             self._publishers = {}
+            self._matching_listeners = []
             self._queryable = None
             session.close()
 
@@ -391,6 +402,12 @@ class StateBus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def _on_matching(self, topic: str, _status: object = None) -> None:
+        """A topic's subscribers came or went (Zenoh's thread; also once at start): the
+        status is read again here, so that the last change always leaves the right one."""
+        pub = self._publishers.get(topic)
+        self._matched[topic] = pub is not None and pub.matching_status.matching
 
     def _answer_schema(self, query: zenoh.Query) -> None:
         query.reply(self._schema_key, self._schema, encoding=zenoh.Encoding.APPLICATION_JSON)
@@ -454,7 +471,7 @@ class StateBus:
         self._ticks += ticks
         if self._ticks >= MATCH_CHECK_TICKS:
             self._ticks = 0
-            listened = any(p.matching_status.matching for p in self._publishers.values())
+            listened = any(self._matched.values())
             if self._listened and not listened:
                 # what is still pending goes now (to nobody), not as stale records at the
                 # head of the next subscriber's stream
