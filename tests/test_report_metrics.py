@@ -164,6 +164,22 @@ def test_high_frequency_part_of_two_sines() -> None:
     assert rms_c[0] == 0.0 and share_c[0] == 0.0
 
 
+@pytest.mark.parametrize("width", [1, 2, 3, 4, 7, 8, 16])
+def test_the_reductions_give_numpys_bits(width: int) -> None:
+    from gcs_scripts.report.reductions import column_means, column_sums, row_sums
+
+    rng = np.random.default_rng(width)
+    for n in (1, 2, 9, 60001):
+        a = rng.normal(size=(n, width)) * 1e3
+        for x in (a, a**2, a[:, ::-1], a[::3], np.asfortranarray(a)):
+            assert np.array_equal(column_sums(x), np.sum(x, axis=0))
+            assert np.array_equal(column_means(x), np.mean(x, axis=0))
+            assert np.array_equal(row_sums(x), np.sum(x, axis=1))
+    # and of a flight's (N, 3) squares, whose pairwise sum would differ in the last bits
+    x = (rng.normal(size=(60000, 3)) * 0.1) ** 2
+    assert not np.array_equal(np.ascontiguousarray(x.T).sum(axis=1), column_sums(x))
+
+
 def test_chattering_metrics_of_a_run(tmp_path: Path) -> None:
     k = np.arange(N + 1)
 

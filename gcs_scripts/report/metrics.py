@@ -34,6 +34,7 @@ from autopilot.airframe import Airframe, controls_of_speeds
 from autopilot.allocation import SAT_CLIPPED, SAT_ROLL_PITCH, SAT_YAW
 from autopilot.controllers import Controller, controllers
 from autopilot.wire import EVENT_CRASH, EVENT_NUMERICAL, NUMERICAL_PLANT
+from gcs_scripts.report.reductions import column_means, column_sums, row_sums
 from gcs_scripts.runs.rundir import Run, RunDirError, write_json_atomic
 
 METRICS_NAME = "metrics.json"
@@ -81,7 +82,7 @@ def _variation_rate(steps: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     span = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
     if span <= 0.0:
         return np.full(np.shape(steps)[1:], math.nan)
-    return np.sum(np.abs(steps), axis=0) / span
+    return column_sums(np.abs(steps)) / span
 
 
 def high_frequency_part(x: np.ndarray, dt_s: float,
@@ -95,7 +96,7 @@ def high_frequency_part(x: np.ndarray, dt_s: float,
     # the time): x minus its mean written straight into (m, N) rows; the same transform of
     # the same numbers, so the same bits.
     centred = np.empty(x.shape[::-1])
-    np.subtract(x.T, x.mean(axis=0)[:, np.newaxis], out=centred)
+    np.subtract(x.T, column_means(x)[:, np.newaxis], out=centred)
     spectrum = np.fft.rfft(centred, axis=1)
     # The power back in (bins, m) rows: its sums over the bins add in the same order as ever.
     power = np.empty(spectrum.shape[::-1])
@@ -105,7 +106,7 @@ def high_frequency_part(x: np.ndarray, dt_s: float,
     power[1 : (n + 1) // 2] *= 2.0
     # The bins above the cutoff are the last ones (rfftfreq rises): a view, not a copy.
     first = int(np.searchsorted(np.fft.rfftfreq(n, dt_s), cutoff_hz, side="right"))
-    hf, total = power[first:].sum(axis=0), power.sum(axis=0)
+    hf, total = column_sums(power[first:]), column_sums(power)
     rms = np.sqrt(hf) / n
     share = np.divide(hf, total, out=np.zeros_like(hf), where=total > 0.0)
     return rms, share
@@ -201,10 +202,11 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     tr = tracking(run)
     u, omega = _column(tr.control, "u"), _column(tr.control, "omega_cmd")
     e_pos2, e_att2 = tr.e_pos**2, tr.e_att**2
-    mse_pos_axes = np.mean(e_pos2, axis=0)
-    mse_att_axes = np.mean(e_att2, axis=0)
-    msi_axes = np.mean(u**2, axis=0)
-    pos_err_norm2 = np.sum(e_pos2, axis=1)
+    # Sums over the rows and the columns in numpy's order, faster (gcs_scripts.report.reductions).
+    mse_pos_axes = column_means(e_pos2)
+    mse_att_axes = column_means(e_att2)
+    msi_axes = column_means(u**2)
+    pos_err_norm2 = row_sums(e_pos2)
     out: dict[str, float | int] = {
         "mse_position": float(mse_pos_axes.sum()),
         "mse_attitude": float(mse_att_axes.sum()),
@@ -222,9 +224,9 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
 
     e_raw2 = raw_attitude_error(run, tr) ** 2
     out["mse_attitude_filtered"] = out["mse_attitude"]
-    out["mse_attitude_raw"] = float(np.mean(e_raw2, axis=0).sum())
-    out["max_attitude_error"] = float(np.sqrt(np.sum(e_att2, axis=1).max()))
-    out["max_attitude_error_raw"] = float(np.sqrt(np.sum(e_raw2, axis=1).max()))
+    out["mse_attitude_raw"] = float(column_means(e_raw2).sum())
+    out["max_attitude_error"] = float(np.sqrt(row_sums(e_att2).max()))
+    out["max_attitude_error_raw"] = float(np.sqrt(row_sums(e_raw2).max()))
 
     omega_steps = np.diff(omega, axis=0)
     tv = total_variation_rate(u[:, 1:], tr.t_s)
@@ -240,7 +242,7 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     out.update({f"hf_share_{name}": float(v)
                 for name, v in zip(TORQUES, share[:3], strict=True)})
     out["saturation_share"] = float(np.mean((tr.control["saturation"] & SATURATED) != 0))
-    out["msi_applied"] = float(np.mean(applied_controls(run, tr, u) ** 2, axis=0).sum())
+    out["msi_applied"] = float(column_means(applied_controls(run, tr, u) ** 2).sum())
     return out
 
 
