@@ -246,16 +246,18 @@ def test_the_writer_lays_out_the_documented_format(tmp_path: Path) -> None:
 
 def test_columns_and_records_give_the_same_file(tmp_path: Path) -> None:
     """A topic given as columns (a value for all samples, a field left out is 0) is the same
-    bytes as the records of its dtype."""
-    t = np.array([3000, 1000, 2000], np.uint64)
-    xy = np.array([[1.5, 2.0], [3.0, 4.0], [5.0, 6.25]])
-    records = np.zeros(3, POINT.dtype)
+    bytes as the records of its dtype, over more samples than one block of the fill."""
+    n = 10_003
+    t = np.random.default_rng(1).permutation(n).astype(np.uint64) * 1000
+    xy = np.column_stack([np.arange(n) * 0.5, np.arange(n) * -0.25])
+    records = np.zeros(n, POINT.dtype)
     records["timestamp"], records["xy"], records["n"] = t, xy, 7
     columns = TopicSamples(POINT, t, {"xy": xy, "n": 7})
     a = write_ulog(tmp_path / "a.ulg", [(POINT, records)], logs=[LogMessage(2000, 6, "hi")])
     b = write_ulog(tmp_path / "b.ulg", [columns], logs=[LogMessage(2000, 6, "hi")])
     assert a.read_bytes() == b.read_bytes()
-    assert ULog(str(b)).get_dataset("point").data["n"].tolist() == [7, 7, 7]
+    data = ULog(str(b)).get_dataset("point").data
+    assert set(data["n"].tolist()) == {7} and data["xy[0]"][-1] == xy[np.argmax(t), 0]
 
 
 @pytest.mark.parametrize("bad, words", [

@@ -33,6 +33,7 @@ TYPES: dict[str, str] = {
 _MAX_SIZE = 0xFFFF  # a message's size field is a uint16
 #: The message header's fields in ``Topic.message_dtype`` (no topic field starts with "_").
 _HEADER = (("_msg_size", "<u2"), ("_msg_type", "u1"), ("_msg_id", "<u2"))
+_FILL_ROWS = 4096  #: rows of data messages filled at a time (some 100-500 kB)
 
 
 @dataclass(frozen=True)
@@ -157,18 +158,26 @@ def _samples(item: TopicData) -> TopicSamples:
 
 def _fill_messages(messages: np.ndarray, msg_id: int, samples: TopicSamples) -> None:
     """The data messages of one topic, written into ``messages`` (of its ``message_dtype``):
-    every byte once, one assignment (and cast) per field."""
+    every byte once, one assignment (and cast) per field and block of ``_FILL_ROWS`` rows
+    (a block stays in the cache while its fields are written one after the other; a whole
+    topic at a time crossed all of it once per field: 1.3-1.5x the time)."""
     body = samples.topic.dtype.itemsize
     if 2 + body > _MAX_SIZE:
         raise ValueError(f"a record of {body} bytes is too long for ULog")
-    messages["_msg_size"] = 2 + body
-    messages["_msg_type"] = ord("D")
-    messages["_msg_id"] = msg_id
-    messages["timestamp"] = samples.t_us
+    columns: dict[str, object] = {"_msg_size": 2 + body, "_msg_type": ord("D"),
+                                  "_msg_id": msg_id, "timestamp": samples.t_us}
     for name in (samples.topic.dtype.names or ())[1:]:
         value = samples.columns.get(name)
         # a field not given is zero bytes (0 as a char array would be the text "0")
-        messages[name] = np.zeros((), messages.dtype[name].base) if value is None else value
+        columns[name] = np.zeros((), messages.dtype[name].base) if value is None else value
+    # a value per sample has one more dimension than the field (a scalar or an array field)
+    per_sample = {name: np.ndim(value) > messages.dtype[name].ndim
+                  for name, value in columns.items()}
+    for start in range(0, len(messages), _FILL_ROWS):
+        stop = start + _FILL_ROWS
+        block = messages[start:stop]
+        for name, value in columns.items():
+            block[name] = value[start:stop] if per_sample[name] else value  # type: ignore[index]
 
 
 @njit(cache=True, nogil=True)
