@@ -69,15 +69,16 @@ LAW_SUPER_TWISTING, LAW_CLASSICAL, LAW_OBSERVER = 0, 1, 2
 
 # Gain matrix rows (each a length-6 vector over the channels x, y, z, phi, theta, psi).
 G_KAPPA, G_LAM1, G_LAM2, G_C = 0, 1, 2, 3
-# Settings vector (S_ST_DISC: the super-twisting's discretisation, ST_DISC_*).
-S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX, S_ST_DISC = 0, 1, 2, 3, 4, 5
+# Settings vector (S_ST_DISC: the super-twisting's discretisation, ST_DISC_*; S_SIN_TILT:
+# sin(S_TILT_MAX), eq. 60's limit, evaluated when the parameters change, not every tick).
+S_TILT_MAX, S_FILT_W, S_FILT_Z, S_RATE_MAX, S_ACC_MAX, S_ST_DISC, S_SIN_TILT = range(7)
 ST_DISC_EXPLICIT, ST_DISC_IMPLICIT = 0, 1
 # Filter state: phi_f, phi_f', theta_f, theta_f', initialised flag.
 F_LEN = 5
 # The controller's block: everything it keeps, one array so that one argument carries it;
 # the diagnostics (controllers.base D_* layout), the law, and the acceleration each channel
 # asked for this step (upsilon1' + upsilon2: what a disturbance observer's model predicts).
-C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 30, 35, 41
+C_GAINS, C_SET, C_FILT, C_INT, C_DIAG = 0, 24, 31, 36, 42
 C_LAW = C_DIAG + D_LEN
 C_ACC = C_LAW + 1
 C_LEN = C_ACC + 6
@@ -121,10 +122,10 @@ def implicit_sign(s: float, v: float, h: float, k1: float, k2: float) -> tuple[f
 
 
 @njit(cache=True, inline="always")
-def desired_tilt(ux: float, uy: float, psi_d: float, tilt_max: float) -> tuple[float, float]:
+def desired_tilt(ux: float, uy: float, psi_d: float, s_lim: float) -> tuple[float, float]:
     """The desired roll and pitch of eq. (60) from the horizontal virtual controls and the
-    desired yaw, each limited to ``tilt_max`` [rad] (before the command filter)."""
-    s_lim = math.sin(tilt_max)
+    desired yaw, each limited to the tilt limit, of sine ``s_lim`` (before the command
+    filter)."""
     spd, cpd = math.sin(psi_d), math.cos(psi_d)
     phi_d = math.asin(min(max(spd * ux - cpd * uy, -s_lim), s_lim))
     theta_d = math.asin(min(max((cpd * ux + spd * uy) / math.cos(phi_d), -s_lim), s_lim))
@@ -138,8 +139,9 @@ def desired_tilt_series(ux: np.ndarray, uy: np.ndarray, psi_d: np.ndarray,
     recomputes from the recorded ux, uy and desired yaw (the control stream keeps only the
     command-filtered angles)."""
     out = np.empty((ux.size, 2))
+    s_lim = math.sin(tilt_max)
     for i in range(ux.size):
-        out[i, 0], out[i, 1] = desired_tilt(ux[i], uy[i], psi_d[i], tilt_max)
+        out[i, 0], out[i, 1] = desired_tilt(ux[i], uy[i], psi_d[i], s_lim)
     return out
 
 
@@ -254,7 +256,7 @@ def backstepping_step(
         ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
         uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
 
-        phi_d, theta_d = desired_tilt(ux, uy, psi_d, settings[S_TILT_MAX])
+        phi_d, theta_d = desired_tilt(ux, uy, psi_d, settings[S_SIN_TILT])
 
     # Command filter: phi_f'' = w^2 (phi_d - phi_f) - 2 zeta w phi_f'.
     w, z = settings[S_FILT_W], settings[S_FILT_Z]
@@ -386,6 +388,7 @@ class KernelController(Controller):
         self.gains[G_KAPPA] = channel(p, "CTL_KAP")
         self.load_law_gains(p)
         self.settings[S_TILT_MAX] = math.radians(p["CTL_TILT_MAX"])
+        self.settings[S_SIN_TILT] = math.sin(self.settings[S_TILT_MAX])  # libm's, as compiled
         self.settings[S_FILT_W] = p["CTL_FILT_W"]
         self.settings[S_FILT_Z] = p["CTL_FILT_Z"]
         self.settings[S_RATE_MAX] = math.radians(p["CTL_ATT_RMAX"])
