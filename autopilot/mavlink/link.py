@@ -35,7 +35,10 @@ GCS_PROFILE, API_PROFILE = "gcs", "api"
 #: frames per datagram is what routers do; every client parses them as a byte stream).
 MAX_BATCH = 1400
 
-_HEADER = struct.Struct("<BBBBBBBHB")
+#: A MAVLink 2 header: its first five bytes (marker, length, flags, seq) change from frame to
+#: frame, the last five (system, component, message id) are the same for a link's message.
+_HEAD = struct.Struct("<BBBBB")
+_ADDRESS = struct.Struct("<BBHB")
 _CRC = struct.Struct("<H")
 
 
@@ -77,6 +80,7 @@ class _Packer:
 
 
 _PACKERS: dict[type, _Packer | None] = {}
+_UNSEEN = object()
 
 
 def _packer_of(cls: type) -> _Packer | None:
@@ -168,6 +172,8 @@ class Link:
         self.seq = 0
         self._out: list[bytes] = []
         self._out_len = 0
+        #: the header's last five bytes of each message id sent (sysid and compid are fixed)
+        self._addresses: dict[int, bytes] = {}
         #: called when the first frame of a batch is queued (the owner schedules a flush)
         self.on_pending: Callable[[], None] = lambda: None
         #: signing on this link while the vehicle has a key (None: frames go unsigned)
@@ -185,7 +191,9 @@ class Link:
             cls, args = msg
         else:
             cls, args = type(msg), None
-        p = _packer_of(cls)
+        p = _PACKERS.get(cls, _UNSEEN)
+        if p is _UNSEEN:
+            p = _packer_of(cls)
         if p is None:
             if args is not None:
                 msg = cls(*args)
@@ -198,12 +206,14 @@ class Link:
             if args is None:
                 args = tuple(getattr(msg, _raw_name(msg, n)) for n in cls.fieldnames)
             payload = p.payload(args)
-            msg_id = p.msg_id
+            address = self._addresses.get(p.msg_id)
+            if address is None:
+                address = self._addresses[p.msg_id] = _ADDRESS.pack(
+                    self.sysid, self.compid, p.msg_id & 0xFFFF, p.msg_id >> 16)
             sg = self.signing
-            body = _HEADER.pack(MARKER_V2, len(payload), 0 if sg is None else IFLAG_SIGNED, 0,
-                                self.seq, self.sysid, self.compid, msg_id & 0xFFFF,
-                                msg_id >> 16) + payload
-            frame = body + _CRC.pack(_crc16(body[1:] + p.crc_extra, 0xFFFF))
+            body = _HEAD.pack(MARKER_V2, len(payload), 0 if sg is None else IFLAG_SIGNED, 0,
+                              self.seq) + address + payload
+            frame = body + _CRC.pack(_crc16(p.crc_extra, _crc16(body[1:], 0xFFFF)))
             self._queue(frame if sg is None else sg.sign(frame))
         self.seq = (self.seq + 1) & 0xFF
 

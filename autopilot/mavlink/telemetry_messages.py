@@ -61,7 +61,7 @@ class View:
     """One snapshot of the vehicle in wire units, each part computed at most once and only if
     a message needs it: the frame conversions (one compiled call), the geodetic position."""
 
-    __slots__ = ("buffer", "t_us", "s", "commander", "_w", "_global", "boot_ms")
+    __slots__ = ("buffer", "t_us", "s", "commander", "_w", "_values", "_global", "boot_ms")
 
     def __init__(self, c: Commander, buffer: np.ndarray, t_us: int) -> None:
         self.buffer = buffer
@@ -69,6 +69,7 @@ class View:
         self.commander = c
         self.s = c.sensors if c.sensors is not None else _ZERO_STATE
         self._w: np.ndarray | None = None
+        self._values: list[float] | None = None
         self._global: tuple[float, float, float] | None = None
         self.boot_ms = (t_us // 1000) & 0xFFFFFFFF
 
@@ -80,6 +81,13 @@ class View:
         return self._w
 
     @property
+    def values(self) -> list[float]:
+        """``w`` as Python floats (what the messages are packed from), converted once."""
+        if self._values is None:
+            self._values = self.w.tolist()
+        return self._values
+
+    @property
     def global_pos(self) -> tuple[float, float, float]:
         if self._global is None:
             s = self.s
@@ -88,7 +96,7 @@ class View:
 
     @property
     def heading_deg(self) -> float:
-        return math.degrees(float(self.w[8])) % 360.0
+        return math.degrees(self.values[8]) % 360.0
 
 
 _ZERO_STATE = np.zeros(STATE_LEN)
@@ -181,7 +189,7 @@ class MessageBuilders:
         if self._gps.t_us >= 0:
             return self._gps_raw_int_of_receiver()
         lat, lon, alt = w.global_pos
-        x = w.w.tolist()
+        x = w.values
         return self._gps_raw_int_fields(w.t_us, M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, x[3], x[4],
                                         12, 500, 800)
 
@@ -204,23 +212,23 @@ class MessageBuilders:
                        int(speed * 100), cog, sats, alt_mm, h_acc_mm, v_acc_mm, 200, 0, 0)
 
     def _attitude(self, w: View) -> Fields:
-        x = w.w.tolist()
+        x = w.values
         return _fields(M.MAVLink_attitude_message, w.boot_ms, x[6], x[7], x[8], x[13], x[14],
                        x[15])
 
     def _attitude_quaternion(self, w: View) -> Fields:
-        x = w.w.tolist()
+        x = w.values
         return _fields(M.MAVLink_attitude_quaternion_message, w.boot_ms, x[9], x[10], x[11],
                        x[12], x[13], x[14], x[15], _NO_OFFSET)
 
     def _local_position_ned(self, w: View) -> Fields:
-        x = w.w.tolist()
+        x = w.values
         return _fields(M.MAVLink_local_position_ned_message, w.boot_ms, x[0], x[1], x[2], x[3],
                        x[4], x[5])
 
     def _global_position_int(self, w: View) -> Fields:
         lat, lon, alt = w.global_pos
-        v = w.w.tolist()[3:6]
+        v = w.values[3:6]
         rel = float(w.s[2]) - float(w.commander.home[2])
         return _fields(M.MAVLink_global_position_int_message, w.boot_ms, int(round(lat * 1e7)),
                        int(round(lon * 1e7)), int(round(alt * 1000)), int(round(rel * 1000)),
@@ -242,7 +250,7 @@ class MessageBuilders:
                        int(active))
 
     def _vfr_hud(self, w: View) -> Fields:
-        v = w.w.tolist()[3:6]
+        v = w.values[3:6]
         speed = math.hypot(v[0], v[1])
         throttle = int(min(max(self._thrust_ratio() * 50.0, 0.0), 100.0))
         return _fields(M.MAVLink_vfr_hud_message, speed, speed, int(w.heading_deg) % 360,
@@ -268,7 +276,7 @@ class MessageBuilders:
             return (frames.flu_to_frd(v[layout.IMU_ACCEL]).tolist(),
                     frames.flu_to_frd(v[layout.IMU_GYRO]).tolist())
         c = w.commander
-        x = w.w.tolist()
+        x = w.values
         r2 = x[22:25]  # last row of the FRD -> NED rotation
         if c.landed or not c.armed:
             # at rest the ground holds the vehicle up: specific force = R^T (0, 0, -g)
