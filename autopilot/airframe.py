@@ -136,12 +136,30 @@ def _add_point(J: np.ndarray, m: float, x: float, y: float, z: float) -> None:
 
 
 @njit(cache=True)
+def arm_direction(sigma: np.ndarray, i: int) -> tuple[float, float]:
+    """Arm ``i``'s unit vector in the body plane, beta_i + sigma_i (model-spec §2)."""
+    ang = ARM_ZERO[i] + sigma[i]
+    return math.cos(ang), math.sin(ang)
+
+
+@njit(cache=True)
 def mass_properties(
     sigma: np.ndarray, af: np.ndarray, cog: np.ndarray, J: np.ndarray, r: np.ndarray
 ) -> None:
     """Fill the CoG ``cog`` (3, in the structural frame), the inertia tensor about the CoG ``J``
     (3x3, Huygens-Steiner, products of inertia included) and the rotor positions relative to
     the CoG ``r`` (4x3, body axes) for arm angles ``sigma`` (model-spec §2-§3)."""
+    arms = (arm_direction(sigma, 0), arm_direction(sigma, 1), arm_direction(sigma, 2),
+            arm_direction(sigma, 3))
+    mass_properties_of(arms, af, cog, J, r)
+
+
+@njit(cache=True)
+def mass_properties_of(
+    arms: tuple, af: np.ndarray, cog: np.ndarray, J: np.ndarray, r: np.ndarray
+) -> None:
+    """``mass_properties`` of the arms' directions ``arms`` (four ``arm_direction``): for a
+    caller that keeps the directions of arms that did not move."""
     a, d = af[A], af[D]
     ms, ma, mm, hm = af[M_SERVO], af[M_ARM], af[M_MOTOR], af[H_MOTOR]
     m = total_mass(af)
@@ -159,8 +177,7 @@ def mass_properties(
         cog[0], cog[1] = af[M_BODY] * bx, af[M_BODY] * by
     for i in range(4):
         cx, cy = a * _CORNER[i, 0], a * _CORNER[i, 1]
-        ang = ARM_ZERO[i] + sigma[i]
-        ux, uy = math.cos(ang), math.sin(ang)
+        ux, uy = arms[i]
         px, py = cx + d * ux, cy + d * uy
         gx, gy = cx + 0.5 * d * ux, cy + 0.5 * d * uy
         r[i, 0], r[i, 1], r[i, 2] = px, py, hm

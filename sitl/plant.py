@@ -34,7 +34,8 @@ from autopilot.airframe import (
     SPIN,
     A,
     D,
-    mass_properties,
+    arm_direction,
+    mass_properties_of,
     total_mass,
 )
 from autopilot.allocation import hover_speeds
@@ -121,9 +122,9 @@ def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
     return min(max(cmd[4 + i], -pp[P_SERVO_V]), pp[P_SERVO_V])
 
 
-# A frame in a workspace: CoG, J, rotor positions, and the arm angles they are of (_F_OF: 1.0
-# once it holds them, then the four angles).
-_F_COG, _F_J, _F_R, _F_OF, _F_LEN = 0, 3, 12, 24, 29
+# A frame in a workspace: CoG, J, rotor positions, the arm angles they are of (_F_OF: 1.0
+# once it holds them, then the four angles) and the arms' directions at those angles.
+_F_COG, _F_J, _F_R, _F_OF, _F_ARMS, _F_LEN = 0, 3, 12, 24, 29, 37
 # Workspace of derivatives(): the frame, the frame J' is taken from (_W_J2) and its arm angles,
 # two 3-vectors, the arms' angular momentum and its rate, four arm rates.
 _W_COG, _W_J, _W_R, _W_J2 = _F_COG, _F_J, _F_R, _F_LEN
@@ -138,15 +139,21 @@ def _frame(sigma: np.ndarray, af: np.ndarray, ws: np.ndarray, at: int) -> None:
     """The frame at ws[at:at + _F_LEN] for the arm angles ``sigma``: mass_properties, unless
     it already holds those of these angles (the arms hold still between transitions, and the
     same inputs give the same bits). A workspace serves one airframe ``af``."""
-    of = ws[at + _F_OF:at + _F_LEN]
-    if (of[0] == 1.0 and sigma[0] == of[1] and sigma[1] == of[2] and sigma[2] == of[3]
+    of, u = ws[at + _F_OF:at + _F_ARMS], ws[at + _F_ARMS:at + _F_LEN]
+    held = of[0] == 1.0
+    if (held and sigma[0] == of[1] and sigma[1] == of[2] and sigma[2] == of[3]
             and sigma[3] == of[4]):  # 0.0 == -0.0: the same cos and sin of ARM_ZERO + sigma
         return
-    mass_properties(sigma, af, ws[at + _F_COG:at + _F_J], matrix(ws[at + _F_J:at + _F_R], 3, 3),
-                    matrix(ws[at + _F_R:at + _F_OF], 4, 3))
-    of[0] = 1.0
+    # Most transitions turn one or two arms: the others keep their directions (their cosine
+    # and sine are a third of the frame's cost).
     for i in range(4):
-        of[1 + i] = sigma[i]
+        if not (held and sigma[i] == of[1 + i]):
+            u[2 * i], u[2 * i + 1] = arm_direction(sigma, i)
+            of[1 + i] = sigma[i]
+    mass_properties_of(((u[0], u[1]), (u[2], u[3]), (u[4], u[5]), (u[6], u[7])), af,
+                       ws[at + _F_COG:at + _F_J], matrix(ws[at + _F_J:at + _F_R], 3, 3),
+                       matrix(ws[at + _F_R:at + _F_OF], 4, 3))
+    of[0] = 1.0
 
 
 @njit(cache=True)

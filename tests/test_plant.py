@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from autopilot.airframe import Airframe, frame_at
+from autopilot.airframe import Airframe, frame_at, mass_properties
 from autopilot.morphing import FoldState, MorphingManager
 from autopilot.vehicle import Autopilot
 from autopilot.wire import CONFIG_BY_NAME, SIGMA_MAX, SIGMA_MIN
@@ -360,6 +360,28 @@ def test_disturbance_is_the_sum_of_its_sinusoids_bit_for_bit() -> None:
                 if terms[0, k, j] != 0.0:
                     want[k] += terms[0, k, j] * math.sin(terms[1, k, j] * t + terms[2, k, j])
         assert out.tobytes() == want.tobytes(), t
+
+
+def test_the_plants_frame_keeps_still_arms_and_is_mass_properties_bit_for_bit() -> None:
+    """The frame cached in the workspace, arms moving one, two or all at a time (the still
+    ones keep their directions), zeros of both signs: each time mass_properties' own bits."""
+    from sitl.plant import _F_COG, _F_J, _F_LEN, _F_OF, _F_R, _frame
+
+    af = Airframe(body_x=0.004, inertia_factor=1.1).packed()
+    ws = np.zeros(_F_LEN)
+    sigma = np.array(CONFIG_BY_NAME["X"].sigma, dtype=np.float64)
+    rng = np.random.default_rng(5)
+    for step in range(40):
+        moving = [step % 4] if step < 12 else rng.choice(4, size=1 + step % 4, replace=False)
+        sigma[moving] += rng.normal(0.0, 0.05, size=len(moving))
+        if step == 20:
+            sigma[1] = -0.0 if sigma[1] == 0.0 else 0.0
+        _frame(sigma, af, ws, 0)
+        cog, J, r = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3))
+        mass_properties(sigma, af, cog, J, r)
+        assert ws[_F_COG:_F_J].tobytes() == cog.tobytes(), step
+        assert ws[_F_J:_F_R].tobytes() == J.tobytes(), step
+        assert ws[_F_R:_F_OF].tobytes() == r.tobytes(), step
 
 
 def test_random_disturbance_is_seeded_bounded_and_smooth() -> None:
