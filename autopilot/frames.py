@@ -20,6 +20,8 @@ from enum import Enum
 import numpy as np
 from numba import njit
 
+from autopilot.kernel_views import matrix
+
 #: ENU world vector -> NED world vector (swap x/y, negate z). Its own inverse.
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 NED_TO_ENU = ENU_TO_NED.T.copy()
@@ -227,31 +229,31 @@ W_LEN = 25
 
 
 @njit(cache=True)
-def _mat3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-
-
-@njit(cache=True)
 def wire_snapshot(state: np.ndarray, enu_to_ned: np.ndarray, frd_to_flu: np.ndarray,
                   out: np.ndarray) -> None:
     """Everything the telemetry needs of a state vector (autopilot.io layout), in wire frames:
     NED position and velocity, NED/FRD Euler angles and quaternion (w, x, y, z), FRD body
     rates, and the FRD-to-NED rotation matrix. The same matrices as the functions above
     (``T R F``), compiled, because this runs at the telemetry rates (hundreds per simulated
-    second)."""
+    second) and over every sample of a flight's log."""
     roll, pitch, yaw = state[6], state[7], state[8]
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    r = np.empty((3, 3))
-    r[0, 0], r[0, 1], r[0, 2] = cy * cp, sr * sp * cy - sy * cr, cr * sp * cy + sy * sr
-    r[1, 0], r[1, 1], r[1, 2] = sy * cp, sr * sp * sy + cy * cr, cr * sp * sy - sr * cy
-    r[2, 0], r[2, 1], r[2, 2] = -sp, sr * cp, cr * cp
-    tmp, rn = np.empty((3, 3)), np.empty((3, 3))
-    _mat3(enu_to_ned, r, tmp)
-    _mat3(tmp, frd_to_flu, rn)
+    r00, r01, r02 = cy * cp, sr * sp * cy - sy * cr, cr * sp * cy + sy * sr
+    r10, r11, r12 = sy * cp, sr * sp * sy + cy * cr, cr * sp * sy - sr * cy
+    r20, r21, r22 = -sp, sr * cp, cr * cp
+    # rn = (T R) F row by row, straight into out[W_ROT]: no 3x3 temporaries (three arrays
+    # allocated per call cost more than the arithmetic).
+    f = frd_to_flu
+    for i in range(3):
+        e0, e1, e2 = enu_to_ned[i, 0], enu_to_ned[i, 1], enu_to_ned[i, 2]
+        t0 = e0 * r00 + e1 * r10 + e2 * r20
+        t1 = e0 * r01 + e1 * r11 + e2 * r21
+        t2 = e0 * r02 + e1 * r12 + e2 * r22
+        for j in range(3):
+            out[16 + 3 * i + j] = t0 * f[0, j] + t1 * f[1, j] + t2 * f[2, j]
+    rn = matrix(out[16:25], 3, 3)
     for i in range(3):
         out[i] = enu_to_ned[i, 0] * state[0] + enu_to_ned[i, 1] * state[1] + \
             enu_to_ned[i, 2] * state[2]
@@ -260,9 +262,6 @@ def wire_snapshot(state: np.ndarray, enu_to_ned: np.ndarray, frd_to_flu: np.ndar
         # FLU -> FRD is the transpose of FRD -> FLU
         out[13 + i] = frd_to_flu[0, i] * state[9] + frd_to_flu[1, i] * state[10] + \
             frd_to_flu[2, i] * state[11]
-    for i in range(3):
-        for j in range(3):
-            out[16 + 3 * i + j] = rn[i, j]
     out[7] = math.asin(max(-1.0, min(1.0, -rn[2, 0])))
     out[6] = math.atan2(rn[2, 1], rn[2, 2])
     out[8] = math.atan2(rn[1, 0], rn[0, 0])
