@@ -98,7 +98,12 @@ class Progress:
 #: blocked loop), the system monitor's 0.5 s samples (dashboard plots) and the nannies' memory
 #: checks every 0.1 s (now each second: a runaway worker is still stopped). Measured: an idle
 #: cluster of 2 workers took 1.36 s of CPU in 20 s with Dask's defaults, 0.29 s with these.
+#: And one malloc arena in the workers (glibc): a task flies in a thread of the worker's pool,
+#: whose own arena gives a flight's freed records back to the kernel whatever
+#: ``reuse_freed_memory`` says (~7000 page faults, 15 ms of system time and ~20 ms more of
+#: user time a 60 s flight, measured); in the main arena they are kept for the next flight.
 EMBEDDED_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_ARENA_MAX": "1",
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "10s",
