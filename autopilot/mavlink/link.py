@@ -80,7 +80,6 @@ class _Packer:
 
 
 _PACKERS: dict[type, _Packer | None] = {}
-_UNSEEN = object()
 
 
 def _packer_of(cls: type) -> _Packer | None:
@@ -191,9 +190,7 @@ class Link:
             cls, args = msg
         else:
             cls, args = type(msg), None
-        p = _PACKERS.get(cls, _UNSEEN)
-        if p is _UNSEEN:
-            p = _packer_of(cls)
+        p = _packer_of(cls)
         if p is None:
             if args is not None:
                 msg = cls(*args)
