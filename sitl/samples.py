@@ -7,11 +7,16 @@ The four 1 kHz records (state, reference, control, estimate) are filled by compi
 arrays with them every tick, and the compiled whole-flight driver (``sitl.flight_kernel``)
 fills the rows of a whole flight's arrays with the same kernels. The timing and event records
 are rare: a preallocated byte buffer and ``struct`` packers derived from the layouts.
+
+The metric samples (``MetricSamples``) are what the report's metrics read of a flight, one row
+per tick: made from a run's joined records (``metric_samples``), or written by the flight itself
+(``fill_metric_state`` and ``fill_metric_tick``) when its streams are not kept.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -92,6 +97,58 @@ def fill_estimate(recs: np.ndarray, i: int, t_us: int, seq: int, diag: np.ndarra
     r.t_us, r.seq = t_us, seq
     for k in range(6):
         r.correction[k], r.integral[k] = diag[D_CORR + k], diag[D_INT + k]
+
+
+#: The kinematics of a metric sample, each a block of a flight-long float64 array: the state
+#: a tick started from (position, ZYX Euler angles, arm angles) and the reference position it
+#: tracked; (first block, width). Blocks, not columns of rows: the metrics read each as a
+#: contiguous (N, width) array.
+MS_POS, MS_EULER, MS_SIGMA, MS_REF_POS = (0, 3), (3, 3), (6, 4), (10, 3)
+MS_WIDTH = 13  #: floats of kinematics per sample
+
+
+def _block(kin: np.ndarray, rows: int, where: tuple[int, int]) -> np.ndarray:
+    first, width = where
+    return kin[first * rows:(first + width) * rows].reshape(rows, width)
+
+
+@dataclass(frozen=True)
+class MetricSamples:
+    """What the report's metrics read of a flight, one row per tick: the state stamped ``t``
+    beside the reference and control stamped ``t`` (``Run.join``'s rows: each reference and
+    control beside the state it was computed from). The control records are whole, so that a
+    controller's ``unfiltered_tilt`` reads them by field name as it reads a run's."""
+
+    pos: np.ndarray  #: (N, 3) state.pos [m]
+    euler: np.ndarray  #: (N, 3) state.euler [rad]
+    sigma: np.ndarray  #: (N, 4) state.sigma [rad]
+    ref_pos: np.ndarray  #: (N, 3) reference.pos [m]
+    control: np.ndarray  #: (N,) control records (``RECORDS["control"]``)
+
+    @classmethod
+    def of(cls, kin: np.ndarray, control: np.ndarray) -> MetricSamples:
+        """The samples held in ``kin`` (``MS_WIDTH`` floats a row, in blocks) and ``control``."""
+        rows = len(control)
+        return cls(*(_block(kin, rows, b) for b in (MS_POS, MS_EULER, MS_SIGMA, MS_REF_POS)),
+                   control)
+
+    @property
+    def t_us(self) -> np.ndarray:
+        return self.control["t_us"]
+
+    def __len__(self) -> int:
+        return len(self.control)
+
+
+def metric_samples(state: np.ndarray, reference: np.ndarray,
+                   control: np.ndarray) -> MetricSamples:
+    """The metric samples of joined state, reference and control records (row by row the
+    same ticks): one pass over each field, the control records kept as they are (no copy)."""
+    ms = MetricSamples.of(np.empty(len(state) * MS_WIDTH), control)
+    for out, records, name in ((ms.pos, state, "pos"), (ms.euler, state, "euler"),
+                               (ms.sigma, state, "sigma"), (ms.ref_pos, reference, "pos")):
+        out[...] = records[name]
+    return ms
 
 
 class _Record:

@@ -17,7 +17,10 @@ error. MSI_applied: eq. (84)'s MSI of the controls the rotor commands make (afte
 ``U = M(σ) ω_cmd²`` with the autopilot's allocation matrix.
 
 All are taken over the same N samples: the ticks where state, reference and control share a
-``t_us`` (``Run.join``), i.e. each reference/control beside the state it was computed from.
+``t_us`` (``Run.join``), i.e. each reference/control beside the state it was computed from:
+the metric samples (``sitl.samples.MetricSamples``), taken from a run's records
+(``run_samples``) or written by an offline flight that keeps no streams
+(``run_offline(..., samples=True)``); ``sample_metrics`` computes every metric from them.
 Every sample is used; nothing is downsampled here.
 """
 
@@ -36,6 +39,7 @@ from autopilot.controllers import Controller, controllers
 from autopilot.wire import EVENT_CRASH, EVENT_NUMERICAL, NUMERICAL_PLANT
 from gcs_scripts.report.reductions import column_means, column_sums, row_sums
 from gcs_scripts.runs.rundir import Run, RunDirError, write_json_atomic
+from sitl.samples import MetricSamples, metric_samples
 
 METRICS_NAME = "metrics.json"
 POSITION_AXES = ("x", "y", "z")
@@ -124,17 +128,17 @@ class Tracking:
     e_att: np.ndarray  #: (N, 3) state.euler − control.att_d, yaw wrapped [rad]
 
 
-def tracking(run: Run) -> Tracking:
-    """Join state, reference and control on ``t_us`` and compute the tracking errors; only
-    the samples inside the manifest's ``window_us`` [first, last] when it has one (a SITL
-    flight marks the scenario's part of a longer capture so)."""
+def _joined(run: Run) -> dict[str, np.ndarray]:
+    """State, reference and control joined on ``t_us``; only the samples inside the
+    manifest's ``window_us`` [first, last] when it has one (a SITL flight marks the scenario's
+    part of a longer capture so)."""
     joined = run.join(("state", "reference", "control"))
     window = run.manifest.get("window_us")
     if window is not None:
         keep = (joined["t_us"] >= int(window[0])) & (joined["t_us"] <= int(window[1]))
         joined = {k: v[keep] for k, v in joined.items()}
-    for topic, name in (("state", "pos"), ("state", "euler"), ("reference", "pos"),
-                        ("control", "att_d"), ("control", "u")):
+    for topic, name in (("state", "pos"), ("state", "euler"), ("state", "sigma"),
+                        ("reference", "pos"), ("control", "att_d"), ("control", "u")):
         run.field(topic, name)  # a clear error if an older/newer schema lacks a field
     if joined["t_us"].size == 0:
         raise RunDirError(
@@ -142,11 +146,31 @@ def tracking(run: Run) -> Tracking:
             + (f" inside window_us {window}" if window is not None else
                " (expected state stamped k+1 ms beside reference/control stamped k ms)")
         )
-    state, reference, control = joined["state"], joined["reference"], joined["control"]
-    e_pos = _column(state, "pos") - _column(reference, "pos")
-    e_att = _column(state, "euler") - _column(control, "att_d")
+    return joined
+
+
+def run_samples(run: Run) -> MetricSamples:
+    """The metric samples of a run: its joined state, reference and control (``_joined``)."""
+    joined = _joined(run)
+    return metric_samples(joined["state"], joined["reference"], joined["control"])
+
+
+def tracking_errors(ms: MetricSamples) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) state.pos − reference.pos and (N, 3) state.euler − control.att_d, yaw wrapped."""
+    e_pos = ms.pos - ms.ref_pos
+    e_att = ms.euler - _column(ms.control, "att_d")
     e_att[:, 2] = wrap_pi(e_att[:, 2])
-    return Tracking(joined["t_us"] / 1e6, state, reference, control, e_pos, e_att)
+    return e_pos, e_att
+
+
+def tracking(run: Run) -> Tracking:
+    """Join state, reference and control on ``t_us`` (inside the manifest's ``window_us``)
+    and compute the tracking errors."""
+    joined = _joined(run)
+    e_pos, e_att = tracking_errors(metric_samples(joined["state"], joined["reference"],
+                                                  joined["control"]))
+    return Tracking(joined["t_us"] / 1e6, joined["state"], joined["reference"],
+                    joined["control"], e_pos, e_att)
 
 
 def _column(records: np.ndarray, name: str) -> np.ndarray:
@@ -155,53 +179,63 @@ def _column(records: np.ndarray, name: str) -> np.ndarray:
     return np.ascontiguousarray(records[name])
 
 
-def _controller(run: Run) -> type[Controller] | None:
-    name = run.manifest.get("controller")
+def _controller(manifest: dict) -> type[Controller] | None:
+    name = manifest.get("controller")
     return next((c for c in controllers() if c.name == name), None)
 
 
-def raw_attitude_error(run: Run, tr: Tracking) -> np.ndarray:
+def raw_attitude_error(ms: MetricSamples, e_att: np.ndarray, manifest: dict) -> np.ndarray:
     """(N, 3) state.euler − eq. (60)'s desired roll and pitch (before the command filter) and
-    the desired yaw, yaw wrapped; NaN when the run's controller is not installed here."""
-    cls = _controller(run)
+    the desired yaw, yaw wrapped (``e_att``'s third column); NaN when the flight's controller
+    is not installed here."""
+    cls = _controller(manifest)
     if cls is None:
-        return np.full_like(tr.e_att, math.nan)
-    tilt = cls.unfiltered_tilt(tr.control, run.manifest.get("parameters") or {})
-    e = tr.e_att.copy()
-    e[:, :2] = _column(tr.state, "euler")[:, :2] - tilt
+        return np.full_like(e_att, math.nan)
+    tilt = cls.unfiltered_tilt(ms.control, manifest.get("parameters") or {})
+    e = e_att.copy()
+    e[:, :2] = ms.euler[:, :2] - tilt
     return e
 
 
-def believed_airframe(run: Run) -> Airframe:
+def believed_airframe(manifest: dict) -> Airframe:
     """The airframe the autopilot was told (the manifest's ``sim_config``; the default one
-    for a run that does not say)."""
-    config = run.manifest.get("sim_config") or {}
+    for a flight that does not say)."""
+    config = manifest.get("sim_config") or {}
     fields = config.get("believed") or config.get("airframe")
     return Airframe(**fields) if fields else Airframe()
 
 
-def applied_controls(run: Run, tr: Tracking, u: np.ndarray | None = None) -> np.ndarray:
+def applied_controls(ms: MetricSamples, u: np.ndarray, manifest: dict) -> np.ndarray:
     """(N, 4) the U1..U4 the rotor speed commands make after the allocation's saturation, with
     the autopilot's allocation matrix at the recorded arm angles. On a tick without any
-    allocation flag the mixer inverted M exactly, so they are the demanded U (``u``: the
-    control records' U, if already taken out) to rounding: only the flagged ticks are
-    recomputed (a flight's geometry at every tick costs ~40 ms)."""
-    applied = np.array(tr.control["u"] if u is None else u, dtype=np.float64)
-    flagged = np.flatnonzero(tr.control["saturation"] != 0)
+    allocation flag the mixer inverted M exactly, so they are the demanded U (``u``, the
+    control records' U taken out) to rounding: only the flagged ticks are recomputed (a
+    flight's geometry at every tick costs ~40 ms)."""
+    applied = np.array(u, dtype=np.float64)
+    flagged = np.flatnonzero(ms.control["saturation"] != 0)
     if flagged.size:
         applied[flagged] = controls_of_speeds(
-            np.ascontiguousarray(tr.state["sigma"][flagged], dtype=np.float64),
-            np.ascontiguousarray(tr.control["omega_cmd"][flagged], dtype=np.float64),
-            believed_airframe(run).packed())
+            np.ascontiguousarray(ms.sigma[flagged], dtype=np.float64),
+            np.ascontiguousarray(ms.control["omega_cmd"][flagged], dtype=np.float64),
+            believed_airframe(manifest).packed())
     return applied
 
 
 def compute_metrics(run: Run) -> dict[str, float | int]:
+    """Every metric of ``METRIC_KEYS`` of a run (``sample_metrics`` of ``run_samples``)."""
+    return sample_metrics(run_samples(run), run.manifest)
+
+
+def sample_metrics(ms: MetricSamples, manifest: dict) -> dict[str, float | int]:
     """Every metric of ``METRIC_KEYS`` as a plain dict of numbers (their meaning: the module
-    docstring and docs/run-directory.md)."""
-    tr = tracking(run)
-    u, omega = _column(tr.control, "u"), _column(tr.control, "omega_cmd")
-    e_pos2, e_att2 = tr.e_pos**2, tr.e_att**2
+    docstring and docs/run-directory.md), from a flight's metric samples and its manifest
+    (controller, parameters, sim_config); ValueError for no samples."""
+    if len(ms) == 0:
+        raise ValueError("no metric samples (the flight made no tick)")
+    t_s = ms.t_us / 1e6
+    e_pos, e_att = tracking_errors(ms)
+    u, omega = _column(ms.control, "u"), _column(ms.control, "omega_cmd")
+    e_pos2, e_att2 = e_pos**2, e_att**2
     # Sums over the rows and the columns in numpy's order, faster (gcs_scripts.report.reductions).
     mse_pos_axes = column_means(e_pos2)
     mse_att_axes = column_means(e_att2)
@@ -215,34 +249,34 @@ def compute_metrics(run: Run) -> dict[str, float | int]:
     out.update({f"mse_{a}": float(v) for a, v in zip(POSITION_AXES, mse_pos_axes, strict=True)})
     out.update({f"mse_{a}": float(v) for a, v in zip(ATTITUDE_AXES, mse_att_axes, strict=True)})
     out.update({f"msi_u{i + 1}": float(v) for i, v in enumerate(msi_axes)})
-    out["n_samples"] = int(tr.t_s.size)
-    out["t_start_s"] = float(tr.t_s[0])
-    out["t_end_s"] = float(tr.t_s[-1])
-    out["duration_s"] = float(tr.t_s[-1] - tr.t_s[0])
+    out["n_samples"] = int(t_s.size)
+    out["t_start_s"] = float(t_s[0])
+    out["t_end_s"] = float(t_s[-1])
+    out["duration_s"] = float(t_s[-1] - t_s[0])
     out["max_position_error"] = float(np.sqrt(pos_err_norm2.max()))
     out["rms_position_error"] = float(np.sqrt(pos_err_norm2.mean()))
 
-    e_raw2 = raw_attitude_error(run, tr) ** 2
+    e_raw2 = raw_attitude_error(ms, e_att, manifest) ** 2
     out["mse_attitude_filtered"] = out["mse_attitude"]
     out["mse_attitude_raw"] = float(column_means(e_raw2).sum())
     out["max_attitude_error"] = float(np.sqrt(row_sums(e_att2).max()))
     out["max_attitude_error_raw"] = float(np.sqrt(row_sums(e_raw2).max()))
 
     omega_steps = np.diff(omega, axis=0)
-    tv = total_variation_rate(u[:, 1:], tr.t_s)
+    tv = total_variation_rate(u[:, 1:], t_s)
     out.update({f"tv_{name}": float(v) for name, v in zip(TORQUES, tv, strict=True)})
-    out["tv_rotor"] = float(_variation_rate(omega_steps, tr.t_s).mean())
-    out["max_rotor_step"] = (float(np.abs(omega_steps).max()) if tr.t_s.size > 1
+    out["tv_rotor"] = float(_variation_rate(omega_steps, t_s).mean())
+    out["max_rotor_step"] = (float(np.abs(omega_steps).max()) if t_s.size > 1
                              else math.nan)
-    dt_s = float(np.median(np.diff(tr.t_s))) if tr.t_s.size > 1 else 1e-3
+    dt_s = float(np.median(np.diff(t_s))) if t_s.size > 1 else 1e-3
     # The torques' and the rotor commands' spectra in one transform of the seven columns.
     rms, share = high_frequency_part(np.concatenate([u[:, 1:], omega], axis=1), dt_s)
     out.update({f"hf_rms_{name}": float(v) for name, v in zip(TORQUES, rms[:3], strict=True)})
     out["hf_rms_rotor"] = float(rms[3:].mean())
     out.update({f"hf_share_{name}": float(v)
                 for name, v in zip(TORQUES, share[:3], strict=True)})
-    out["saturation_share"] = float(np.mean((tr.control["saturation"] & SATURATED) != 0))
-    out["msi_applied"] = float(column_means(applied_controls(run, tr, u) ** 2).sum())
+    out["saturation_share"] = float(np.mean((ms.control["saturation"] & SATURATED) != 0))
+    out["msi_applied"] = float(column_means(applied_controls(ms, u, manifest) ** 2).sum())
     return out
 
 
