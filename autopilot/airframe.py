@@ -136,9 +136,10 @@ def _add_point(J: np.ndarray, m: float, x: float, y: float, z: float) -> None:
 
 
 @njit(cache=True)
-def arm_direction(sigma: np.ndarray, i: int) -> tuple[float, float]:
-    """Arm ``i``'s unit vector in the body plane, beta_i + sigma_i (model-spec §2)."""
-    ang = ARM_ZERO[i] + sigma[i]
+def arm_direction(sigma_i: float, i: int) -> tuple[float, float]:
+    """Arm ``i``'s unit vector in the body plane at its angle ``sigma_i``: beta_i + sigma_i
+    (model-spec §2)."""
+    ang = ARM_ZERO[i] + sigma_i
     return math.cos(ang), math.sin(ang)
 
 
@@ -149,8 +150,8 @@ def mass_properties(
     """Fill the CoG ``cog`` (3, in the structural frame), the inertia tensor about the CoG ``J``
     (3x3, Huygens-Steiner, products of inertia included) and the rotor positions relative to
     the CoG ``r`` (4x3, body axes) for arm angles ``sigma`` (model-spec §2-§3)."""
-    arms = (arm_direction(sigma, 0), arm_direction(sigma, 1), arm_direction(sigma, 2),
-            arm_direction(sigma, 3))
+    arms = (arm_direction(sigma[0], 0), arm_direction(sigma[1], 1), arm_direction(sigma[2], 2),
+            arm_direction(sigma[3], 3))
     mass_properties_of(arms, af, cog, J, r)
 
 

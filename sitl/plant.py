@@ -70,9 +70,12 @@ EXT_LEN = 4
 
 
 @njit(cache=True)
-def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = J^-1 b for a symmetric positive definite 3x3 J (Cramer's rule)."""
-    a00, a01, a02, a11, a12, a22 = J[0, 0], J[0, 1], J[0, 2], J[1, 1], J[1, 2], J[2, 2]
+def _solve3(ws: np.ndarray, at: int, b0: float, b1: float, b2: float) -> tuple[float, float, float]:
+    """J^-1 b for the symmetric positive definite 3x3 J held row by row at ws[at:at + 9]
+    (Cramer's rule). Scalars and an offset, not views: a view costs two reference-counting
+    calls, and derivatives() solves at every RK4 stage."""
+    a00, a01, a02 = ws[at], ws[at + 1], ws[at + 2]
+    a11, a12, a22 = ws[at + 4], ws[at + 5], ws[at + 8]
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
     c02 = a01 * a12 - a02 * a11
@@ -80,9 +83,8 @@ def _solve3(J: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     c12 = a01 * a02 - a00 * a12
     c22 = a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
-    out[0] = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det
-    out[1] = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det
-    out[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+    return ((c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det)
 
 
 @njit(cache=True)
@@ -135,25 +137,27 @@ _W_LEN = _W_RATES + 4
 
 
 @njit(cache=True)
-def _frame(sigma: np.ndarray, af: np.ndarray, ws: np.ndarray, at: int) -> None:
-    """The frame at ws[at:at + _F_LEN] for the arm angles ``sigma``: mass_properties, unless
-    it already holds those of these angles (the arms hold still between transitions, and the
-    same inputs give the same bits). A workspace serves one airframe ``af``."""
-    of, u = ws[at + _F_OF:at + _F_ARMS], ws[at + _F_ARMS:at + _F_LEN]
-    held = of[0] == 1.0
-    if (held and sigma[0] == of[1] and sigma[1] == of[2] and sigma[2] == of[3]
-            and sigma[3] == of[4]):  # 0.0 == -0.0: the same cos and sin of ARM_ZERO + sigma
-        return
+def _frame(src: np.ndarray, i0: int, af: np.ndarray, ws: np.ndarray, at: int) -> None:
+    """The frame at ws[at:at + _F_LEN] for the arm angles src[i0:i0 + 4]: mass_properties,
+    unless it already holds those of these angles (the arms hold still between transitions,
+    and the same inputs give the same bits). A workspace serves one airframe ``af``. (Offsets,
+    not views: this runs at every RK4 stage, and each view costs two reference counts.)"""
+    of, u = at + _F_OF, at + _F_ARMS
+    held = ws[of] == 1.0
+    if (held and src[i0] == ws[of + 1] and src[i0 + 1] == ws[of + 2]
+            and src[i0 + 2] == ws[of + 3] and src[i0 + 3] == ws[of + 4]):
+        return  # 0.0 == -0.0: the same cos and sin of ARM_ZERO + sigma
     # Most transitions turn one or two arms: the others keep their directions (their cosine
     # and sine are a third of the frame's cost).
     for i in range(4):
-        if not (held and sigma[i] == of[1 + i]):
-            u[2 * i], u[2 * i + 1] = arm_direction(sigma, i)
-            of[1 + i] = sigma[i]
-    mass_properties_of(((u[0], u[1]), (u[2], u[3]), (u[4], u[5]), (u[6], u[7])), af,
+        if not (held and src[i0 + i] == ws[of + 1 + i]):
+            ws[u + 2 * i], ws[u + 2 * i + 1] = arm_direction(src[i0 + i], i)
+            ws[of + 1 + i] = src[i0 + i]
+    mass_properties_of(((ws[u], ws[u + 1]), (ws[u + 2], ws[u + 3]), (ws[u + 4], ws[u + 5]),
+                        (ws[u + 6], ws[u + 7])), af,
                        ws[at + _F_COG:at + _F_J], matrix(ws[at + _F_J:at + _F_R], 3, 3),
                        matrix(ws[at + _F_R:at + _F_OF], 4, 3))
-    of[0] = 1.0
+    ws[of] = 1.0
 
 
 @njit(cache=True)
@@ -191,6 +195,12 @@ def arm_momentum(sigma: np.ndarray, rate: np.ndarray, acc: np.ndarray, af: np.nd
     hd[0], hd[1], hd[2] = dx + gz * qy, dy - gz * qx, dz - (gx * qy - gy * qx)
 
 
+@njit(cache=True, inline="always")
+def _row(ws: np.ndarray, at: int, k: int, x: float, y: float, z: float) -> float:
+    """Row k of the 3x3 matrix held row by row at ws[at:at + 9] times (x, y, z)."""
+    return ws[at + 3 * k] * x + ws[at + 3 * k + 1] * y + ws[at + 3 * k + 2] * z
+
+
 @njit(cache=True)
 def derivatives(
     s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, ext: np.ndarray, af: np.ndarray,
@@ -198,13 +208,10 @@ def derivatives(
 ) -> None:
     """ds = ds/dt of the state ``s`` under actuator commands ``cmd``, disturbance ``dist`` and
     the world's inputs ``ext`` (EXT_*); ``ws``: scratch space of _W_LEN floats, so that
-    nothing is allocated per call."""
+    nothing is allocated per call. The frame is read from ``ws`` by offset (J row by row at
+    _W_J, the rotor positions at _W_R): views would cost reference counts at every stage."""
     m, g = total_mass(af), af[GRAVITY]
-    sigma = s[16:20]
-    _frame(sigma, af, ws, 0)
-    cog = ws[_W_COG:_W_J]
-    J = matrix(ws[_W_J:_W_R], 3, 3)
-    r = matrix(ws[_W_R:_W_R + 12], 4, 3)
+    _frame(s, 16, af, ws, 0)
 
     # Rotors: algebraic unless a lag is set; thrust and torques from the actual speeds.
     u1 = tx = ty = tz = 0.0
@@ -214,8 +221,8 @@ def derivatives(
         w = s[12 + i]
         f = af[B_THRUST] * w * w
         u1 += f
-        tx += f * r[i, 1]
-        ty -= f * r[i, 0]
+        tx += f * ws[_W_R + 3 * i + 1]
+        ty -= f * ws[_W_R + 3 * i]
         tz -= af[K_DRAG] * SPIN[i] * w * w
         omega_r += SPIN[i] * w
         if pp[P_MOTOR_TAU] > 0.0:
@@ -252,13 +259,13 @@ def derivatives(
     ds[8] = (sf * q + cf * rr) / ct
 
     # Rotation: J Omega' = -Omega x (J Omega) - Omega x h_r + tau - K_af Omega|Omega| + J d2.
-    Jw0 = J[0, 0] * p + J[0, 1] * q + J[0, 2] * rr
-    Jw1 = J[1, 0] * p + J[1, 1] * q + J[1, 2] * rr
-    Jw2 = J[2, 0] * p + J[2, 1] * q + J[2, 2] * rr
+    Jw0, Jw1, Jw2 = _row(ws, _W_J, 0, p, q, rr), _row(ws, _W_J, 1, p, q, rr), \
+        _row(ws, _W_J, 2, p, q, rr)
     hz = af[J_ROTOR] * omega_r
-    h_arm, hd_arm = ws[_W_H:_W_HD], ws[_W_HD:_W_RATES]
-    if pp[P_ARM_MOMENTUM] > 0.0:  # -h_arm' - Omega x h_arm (its z part joins the rotors')
-        arm_momentum(sigma, s[20:24], ds[20:24], af, cog, h_arm, hd_arm)
+    arms = pp[P_ARM_MOMENTUM] > 0.0
+    if arms:  # -h_arm' - Omega x h_arm (its z part joins the rotors')
+        h_arm, hd_arm = ws[_W_H:_W_HD], ws[_W_HD:_W_RATES]
+        arm_momentum(s[16:20], s[20:24], ds[20:24], af, ws[_W_COG:_W_J], h_arm, hd_arm)
         hz += h_arm[2]
         tz -= hd_arm[2]
     if pp[P_ROTOR_REACTION] > 0.0:
@@ -267,29 +274,29 @@ def derivatives(
         fp, fq, fr = p * p, q * q, rr * rr
     else:
         fp, fq, fr = p * abs(p), q * abs(q), rr * abs(rr)
-    rhs = ws[_W_V1:_W_V2]
-    rhs[0] = -(q * Jw2 - rr * Jw1) - q * hz + tx - af[K_AF_X] * fp
-    rhs[1] = -(rr * Jw0 - p * Jw2) + p * hz + ty - af[K_AF_Y] * fq
-    rhs[2] = -(p * Jw1 - q * Jw0) + tz - af[K_AF_Z] * fr
-    for k in range(3):
-        rhs[k] += J[k, 0] * dist[3] + J[k, 1] * dist[4] + J[k, 2] * dist[5]
-    if pp[P_ARM_MOMENTUM] > 0.0:  # the x, y parts (motors above or below the arms' plane)
-        rhs[0] += rr * h_arm[1] - hd_arm[0]
-        rhs[1] -= rr * h_arm[0] + hd_arm[1]
-        rhs[2] += q * h_arm[0] - p * h_arm[1]
+    rhs0 = -(q * Jw2 - rr * Jw1) - q * hz + tx - af[K_AF_X] * fp
+    rhs1 = -(rr * Jw0 - p * Jw2) + p * hz + ty - af[K_AF_Y] * fq
+    rhs2 = -(p * Jw1 - q * Jw0) + tz - af[K_AF_Z] * fr
+    rhs0 += _row(ws, _W_J, 0, dist[3], dist[4], dist[5])
+    rhs1 += _row(ws, _W_J, 1, dist[3], dist[4], dist[5])
+    rhs2 += _row(ws, _W_J, 2, dist[3], dist[4], dist[5])
+    if arms:  # the x, y parts (motors above or below the arms' plane)
+        rhs0 += rr * ws[_W_H + 1] - ws[_W_HD]
+        rhs1 -= rr * ws[_W_H] + ws[_W_HD + 1]
+        rhs2 += q * ws[_W_H] - p * ws[_W_H + 1]
     if pp[P_JDOT] > 0.0:
         # -J'(sigma) Omega, J' by a forward difference along the arm rates.
-        sigma2 = ws[_W_SIGMA2:_W_V1]
         for i in range(4):
-            sigma2[i] = sigma[i] + _JDOT_H * s[20 + i]
-        _frame(sigma2, af, ws, _W_J2)
-        J2 = matrix(ws[_W_J2 + _F_J:_W_J2 + _F_R], 3, 3)
-        for k in range(3):
-            rhs[k] -= ((J2[k, 0] - J[k, 0]) * p + (J2[k, 1] - J[k, 1]) * q
-                       + (J2[k, 2] - J[k, 2]) * rr) / _JDOT_H
-    dw = ws[_W_V2:_W_LEN]
-    _solve3(J, rhs, dw)
-    ds[9], ds[10], ds[11] = dw[0], dw[1], dw[2]
+            ws[_W_SIGMA2 + i] = s[16 + i] + _JDOT_H * s[20 + i]
+        _frame(ws, _W_SIGMA2, af, ws, _W_J2)
+        j2, j1 = _W_J2 + _F_J, _W_J
+        rhs0 -= ((ws[j2] - ws[j1]) * p + (ws[j2 + 1] - ws[j1 + 1]) * q
+                 + (ws[j2 + 2] - ws[j1 + 2]) * rr) / _JDOT_H
+        rhs1 -= ((ws[j2 + 3] - ws[j1 + 3]) * p + (ws[j2 + 4] - ws[j1 + 4]) * q
+                 + (ws[j2 + 5] - ws[j1 + 5]) * rr) / _JDOT_H
+        rhs2 -= ((ws[j2 + 6] - ws[j1 + 6]) * p + (ws[j2 + 7] - ws[j1 + 7]) * q
+                 + (ws[j2 + 8] - ws[j1 + 8]) * rr) / _JDOT_H
+    ds[9], ds[10], ds[11] = _solve3(ws, _W_J, rhs0, rhs1, rhs2)
 
 
 #: Workspace of rk4_step(): derivatives' scratch, the four slopes, the stage state, d(t),
@@ -396,16 +403,13 @@ def rk4_step(
             s[20 + i] = min(s[20 + i], 0.0)
     if stopped and pp[P_ARM_MOMENTUM] > 0.0:
         # The stop's impulse hands the momentum the arms lose to the body: J dOmega = dh.
-        _frame(s[16:20], af, scratch, 0)
-        J = matrix(scratch[_W_J:_W_R], 3, 3)
+        _frame(s, 16, af, scratch, 0)
         cog = scratch[_W_COG:_W_J]
         impulse, h_after = scratch[_W_V1:_W_V2], scratch[_W_HD:_W_RATES]
         arm_momentum(s[16:20], rates, rates, af, cog, impulse, h_after)
         arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, scratch[_W_H:_W_HD])
-        for k in range(3):
-            impulse[k] -= h_after[k]
-        dw = scratch[_W_V2:_W_V2 + 3]
-        _solve3(J, impulse, dw)
+        dw = _solve3(scratch, _W_J, impulse[0] - h_after[0], impulse[1] - h_after[1],
+                     impulse[2] - h_after[2])
         s[9], s[10], s[11] = s[9] + dw[0], s[10] + dw[1], s[11] + dw[2]
     # Ground: no passing through; resting when the thrust cannot lift the vehicle.
     if s[2] > 0.0:

@@ -376,7 +376,7 @@ def test_the_plants_frame_keeps_still_arms_and_is_mass_properties_bit_for_bit() 
         sigma[moving] += rng.normal(0.0, 0.05, size=len(moving))
         if step == 20:
             sigma[1] = -0.0 if sigma[1] == 0.0 else 0.0
-        _frame(sigma, af, ws, 0)
+        _frame(sigma, 0, af, ws, 0)
         cog, J, r = np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3))
         mass_properties(sigma, af, cog, J, r)
         assert ws[_F_COG:_F_J].tobytes() == cog.tobytes(), step
