@@ -25,7 +25,7 @@ from gcs_scripts.analysis.flight_log import (
     log_messages,
     servo_control,
 )
-from gcs_scripts.analysis.ulog import LogMessage, Topic, TopicSamples, write_ulog
+from gcs_scripts.analysis.ulog import _CHUNK_BYTES, LogMessage, Topic, TopicSamples, write_ulog
 from gcs_scripts.cli import main
 from gcs_scripts.link.ports import free_port
 from gcs_scripts.runs.capture import Capture
@@ -258,6 +258,57 @@ def test_columns_and_records_give_the_same_file(tmp_path: Path) -> None:
     assert a.read_bytes() == b.read_bytes()
     data = ULog(str(b)).get_dataset("point").data
     assert set(data["n"].tolist()) == {7} and data["xy[0]"][-1] == xy[np.argmax(t), 0]
+
+
+def _data_section(topics: list[TopicSamples], logs: list[LogMessage]) -> bytes:
+    """The data and logged messages as the format describes them, one message at a time:
+    each sample a packed record of its topic's dtype behind its header (size, 'D', msg id),
+    all in time order, equal times in the order of the topics, then of the logs."""
+    messages = []
+    for msg_id, s in enumerate(topics):
+        records = np.zeros(len(s.t_us), s.topic.dtype)
+        records["timestamp"] = s.t_us
+        for name, value in s.columns.items():
+            records[name] = value
+        head = struct.pack("<HBH", 2 + records.dtype.itemsize, ord("D"), msg_id)
+        messages += [(int(r["timestamp"]), head + r.tobytes()) for r in records]
+    for m in logs:
+        body = struct.pack("<BQ", ord("0") + m.level, m.t_us) + m.text.encode()
+        messages.append((m.t_us, struct.pack("<HB", len(body), ord("L")) + body))
+    return b"".join(raw for _, raw in sorted(messages, key=lambda m: m[0]))  # stable
+
+
+def test_every_message_is_the_formats_bytes_in_time_order(tmp_path: Path) -> None:
+    """The writer's bytes against the format's, message by message, over more than one chunk
+    of its fill: topics given as record arrays (their fields read in place) and as columns
+    (cast, strided, out of order, one value for all, left out), equal times across topics
+    and logs, logs out of order, a topic without samples."""
+    rng = np.random.default_rng(3)
+    n = 7_001
+    t = (np.arange(n, dtype=np.uint64) // 2) * 1000  # a repeated time every other sample
+    records = np.zeros(n, POINT.dtype)
+    records["timestamp"], records["xy"] = t, rng.normal(size=(n, 2))
+    records["tag"], records["n"] = b"rec", rng.integers(-99, 99, n)
+    wide = rng.normal(size=(n, 5))  # float64, strided columns, cast to float32
+    shuffled = rng.permutation(n)
+    columns = TopicSamples(POINT, t[shuffled] + 500, {"xy": wide[shuffled, 1:3], "n": 3})
+    vector = Topic("vector", (("uint64_t", "timestamp", 0), ("double", "v", 3),
+                              ("bool", "ok", 0), ("uint8_t", "k", 0)))
+    m = len(t[::10])
+    vectors = TopicSamples(vector, t[::10], {"v": wide[::10, :3], "ok": wide[::10, 4] > 0,
+                                             "k": np.arange(m) % 256})
+    empty = TopicSamples(vector, np.zeros(0, np.uint64), {})
+    as_columns = TopicSamples(POINT, t, {k: records[k] for k in ("xy", "tag", "n")})
+    topics = [as_columns, columns, vectors, empty]
+    logs = [LogMessage(3000, 4, "later"), LogMessage(1000, 6, "equal time"),
+            LogMessage(1000, 3, "equal time, second")]
+    path = write_ulog(tmp_path / "x.ulg", [(POINT, records), columns, vectors, empty], logs=logs)
+    expected = _data_section(topics, logs)
+    raw = path.read_bytes()
+    assert len(expected) > _CHUNK_BYTES  # more than one chunk of the fill
+    assert raw.endswith(expected)
+    log = ULog(str(path))
+    assert not log.file_corruption and log.get_dataset("vector").data["k"].size == m
 
 
 @pytest.mark.parametrize("bad, words", [

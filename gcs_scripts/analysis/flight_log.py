@@ -29,7 +29,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from autopilot import wire
 from autopilot.airframe import Airframe
@@ -117,7 +117,13 @@ EVENT_LEVELS = {wire.EVENT_CRASH: 2, wire.EVENT_FOLD_FAILED: 3, wire.EVENT_FAILS
 INFO_LEVEL = 6
 
 
-@njit(cache=True, nogil=True)  # nogil: the ULog may be written beside the report
+#: Any (n, 3) float64 samples, strided or not, writable or not: one compiled version for all
+#: (a record array's fields are read where they are, not copied first).
+_COLUMNS = types.Array(types.float64, 2, "A", readonly=True)
+
+
+@njit(types.float64[:, ::1](_COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS),
+      cache=True, nogil=True)  # nogil: the ULog may be written beside the report
 def _wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
                  enu_to_ned: np.ndarray, frd_to_flu: np.ndarray) -> np.ndarray:
     """``autopilot.frames.wire_snapshot`` of every sample: NED/FRD, quaternions."""
@@ -125,7 +131,9 @@ def _wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.
     out = np.empty((n, W_LEN))
     state = np.empty(12)
     for k in range(n):
-        state[0:3], state[3:6], state[6:9], state[9:12] = pos[k], vel[k], euler[k], rates[k]
+        for j in range(3):  # element by element: a slice assignment per vector cost 2x
+            state[j], state[3 + j] = pos[k, j], vel[k, j]
+            state[6 + j], state[9 + j] = euler[k, j], rates[k, j]
         wire_snapshot(state, enu_to_ned, frd_to_flu, out[k])
     return out
 
@@ -135,7 +143,7 @@ def wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
     """(n, ``autopilot.frames.W_LEN``) of n samples of ENU/FLU position, velocity, ZYX Euler
     angles and body rates: the same conversion the MAVLink telemetry uses."""
     def c(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3)
+        return np.asarray(a, dtype=np.float64).reshape(-1, 3)
     return _wire_frames(c(pos), c(vel), c(euler), c(rates), ENU_TO_NED, FRD_TO_FLU)
 
 
@@ -171,23 +179,23 @@ def _global_position(state: np.ndarray, home: tuple[float, float, float]) -> Top
 def _state_topics(state: np.ndarray, home: tuple[float, float, float]) -> list[TopicSamples]:
     t = state["t_us"]
     w = wire_frames(state["pos"], state["vel"], state["euler"], state["rates"])
-    vel = w[:, W_VEL]
-    acc = _derivative(vel, t)
-    pos = w[:, W_POS]
+    acc = _derivative(w[:, W_VEL], t).astype(np.float32)
+    px4 = w.astype(np.float32)  # PX4's float fields: one cast of all, then read in place
+    pos, vel = px4[:, W_POS], px4[:, W_VEL]
     ref_t = int(t[0]) if len(t) else 0
     local = _fill(
         LOCAL_POSITION, t, xy_valid=True, z_valid=True, v_xy_valid=True, v_z_valid=True,
         x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0], vy=vel[:, 1], vz=vel[:, 2],
-        z_deriv=vel[:, 2], ax=acc[:, 0], ay=acc[:, 1], az=acc[:, 2], heading=w[:, W_EULER][:, 2],
+        z_deriv=vel[:, 2], ax=acc[:, 0], ay=acc[:, 1], az=acc[:, 2], heading=px4[:, W_EULER][:, 2],
         heading_good_for_control=True, xy_global=True, z_global=True, ref_timestamp=ref_t,
         ref_lat=home[0], ref_lon=home[1], ref_alt=home[2],
     )
-    rates = w[:, W_RATES]
     return [
         local,
         _global_position(state, home),
-        _fill(ATTITUDE, t, q=w[:, W_QUAT]),
-        _fill(ANGULAR_VELOCITY, t, xyz=rates, xyz_derivative=_derivative(rates, t)),
+        _fill(ATTITUDE, t, q=px4[:, W_QUAT]),
+        _fill(ANGULAR_VELOCITY, t, xyz=px4[:, W_RATES],
+              xyz_derivative=_derivative(w[:, W_RATES], t)),
         _fill(ARMS, t, sigma=state["sigma"]),
         _fill(ROTORS, t, omega=state["omega"]),
     ]
@@ -223,7 +231,7 @@ def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list[T
     w = wire_frames(ref["pos"], ref["vel"], np.column_stack([zeros[:, :2], ref["yaw"]]), zeros)
     acc = ref["acc"] @ ENU_TO_NED.T
     yawspeed = ref["yaw_rate"] * ENU_TO_NED[2, 2]
-    servos = np.full((n, 8), np.nan)
+    servos = np.full((n, 8), np.nan, np.float32)  # PX4's float (as every float field below)
     servos[:, :4] = servo_control(ref["sigma"])
     nav = nav_state(ref["mode"].astype(int), ref["sub_mode"].astype(int))
     arming = np.where(_armed(events, t), ARMING_STATE_ARMED, ARMING_STATE_DISARMED)
@@ -231,11 +239,12 @@ def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list[T
     changed[1:] = (np.diff(nav.astype(int)) != 0) | (np.diff(arming) != 0)
     tick = t // STATUS_INTERVAL_US
     changed[1:] |= np.diff(tick) != 0
-    pos, vel = w[:, W_POS], w[:, W_VEL]
+    px4 = w.astype(np.float32)
+    pos, vel = px4[:, W_POS], px4[:, W_VEL]
     return [
         _fill(
             LOCAL_POSITION_SETPOINT, t, x=pos[:, 0], y=pos[:, 1], z=pos[:, 2], vx=vel[:, 0],
-            vy=vel[:, 1], vz=vel[:, 2], acceleration=acc, yaw=w[:, W_EULER][:, 2],
+            vy=vel[:, 1], vz=vel[:, 2], acceleration=acc, yaw=px4[:, W_EULER][:, 2],
             yawspeed=yawspeed),
         _fill(SERVOS, t, control=servos),
         _fill(STATUS, t[changed], nav_state=nav[changed], arming_state=arming[changed],
@@ -249,12 +258,13 @@ def _control_topics(ctl: np.ndarray, omega_max: float) -> list[TopicSamples]:
     t = ctl["t_us"]
     zeros = np.zeros((len(t), 3))
     w = wire_frames(zeros, zeros, ctl["att_d"], zeros)
-    motors = np.full((len(t), 12), np.nan)  # NaN: no such motor
+    motors = np.full((len(t), 12), np.nan, np.float32)  # NaN: no such motor
     motors[:, :4] = ctl["omega_cmd"] / omega_max
-    euler = w[:, W_EULER]
+    px4 = w.astype(np.float32)
+    euler = px4[:, W_EULER]
     return [
         _fill(ATTITUDE_SETPOINT, t, roll_body=euler[:, 0], pitch_body=euler[:, 1],
-              yaw_body=euler[:, 2], q_d=w[:, W_QUAT]),
+              yaw_body=euler[:, 2], q_d=px4[:, W_QUAT]),
         _fill(MOTORS, t, control=motors),
         _fill(CONTROL, t, u=ctl["u"], ux=ctl["ux"], uy=ctl["uy"], omega_cmd=ctl["omega_cmd"],
               servo_voltage=ctl["servo_v"], saturation=ctl["saturation"]),

@@ -3,11 +3,13 @@ then format, info and parameter messages (the definitions), then subscriptions, 
 logged messages in time order. Every record is little-endian and packed, as the format says.
 
 ``write_ulog`` takes each topic as ``TopicSamples`` (its timestamps and a column per field) or
-as a numpy structured array of the topic's ``Topic.dtype``. Every topic's data messages are
-built in place in one buffer, each field by one vectorised assignment into a structured view
-whose dtype holds the message header too (``Topic.message_dtype``); all messages are merged by
-timestamp with one sort and one compiled gather, and written with one write: a log of a
-million samples costs milliseconds of Python, not a loop per sample.
+as a numpy structured array of the topic's ``Topic.dtype``. The messages are merged by
+timestamp first (a compiled merge of the topics' sorted times gives every message its offset
+in the file); then the data section is filled a chunk at a time in one buffer that stays in
+the cache, every field of every message copied straight to its place from its column (read
+where it is when it already has the field's type, a record array's field included), and each
+chunk written as it is filled: a log of a million samples is one pass over its bytes, not a
+loop per sample nor intermediate copies of the whole log.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ import struct
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import BinaryIO, NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.typed import List
+from numpy.lib.stride_tricks import as_strided
 
 MAGIC = b"ULog\x01\x12\x35"
 FILE_VERSION = 1
@@ -31,9 +35,7 @@ TYPES: dict[str, str] = {
     "float": "<f4", "double": "<f8", "bool": "?", "char": "S1",
 }
 _MAX_SIZE = 0xFFFF  # a message's size field is a uint16
-#: The message header's fields in ``Topic.message_dtype`` (no topic field starts with "_").
-_HEADER = (("_msg_size", "<u2"), ("_msg_type", "u1"), ("_msg_id", "<u2"))
-_FILL_ROWS = 4096  #: rows of data messages filled at a time (some 100-500 kB)
+_CHUNK_BYTES = 1 << 18  #: the data section is filled and written this much at a time
 
 
 @dataclass(frozen=True)
@@ -67,12 +69,6 @@ class Topic:
     def dtype(self) -> np.dtype:
         """The packed little-endian record of one sample."""
         return np.dtype(self._parts())
-
-    @property
-    def message_dtype(self) -> np.dtype:
-        """One data message of a sample: the message header (size, 'D', msg id), then the
-        record."""
-        return np.dtype([*_HEADER, *self._parts()])
 
     def format_text(self) -> str:
         """The body of its format message: ``name:type field;type[n] field;...``."""
@@ -156,41 +152,164 @@ def _samples(item: TopicData) -> TopicSamples:
                         {name: records[name] for name in (records.dtype.names or ())[1:]})
 
 
-def _fill_messages(messages: np.ndarray, msg_id: int, samples: TopicSamples) -> None:
-    """The data messages of one topic, written into ``messages`` (of its ``message_dtype``):
-    every byte once, one assignment (and cast) per field and block of ``_FILL_ROWS`` rows
-    (a block stays in the cache while its fields are written one after the other; a whole
-    topic at a time crossed all of it once per field: 1.3-1.5x the time)."""
-    body = samples.topic.dtype.itemsize
-    if 2 + body > _MAX_SIZE:
-        raise ValueError(f"a record of {body} bytes is too long for ULog")
-    columns: dict[str, object] = {"_msg_size": 2 + body, "_msg_type": ord("D"),
-                                  "_msg_id": msg_id, "timestamp": samples.t_us}
-    for name in (samples.topic.dtype.names or ())[1:]:
-        value = samples.columns.get(name)
-        # a field not given is zero bytes (0 as a char array would be the text "0")
-        columns[name] = np.zeros((), messages.dtype[name].base) if value is None else value
-    # a value per sample has one more dimension than the field (a scalar or an array field)
-    per_sample = {name: np.ndim(value) > messages.dtype[name].ndim
-                  for name, value in columns.items()}
-    for start in range(0, len(messages), _FILL_ROWS):
-        stop = start + _FILL_ROWS
-        block = messages[start:stop]
-        for name, value in columns.items():
-            block[name] = value[start:stop] if per_sample[name] else value  # type: ignore[index]
+class _Plan(NamedTuple):
+    """Where every data and logged message goes in the file's data section, and where its
+    bytes come from, for ``_fill``: ``offsets`` the message starts (per topic, in row order,
+    one topic after the other; a logged message is a topic of one row), ``rows`` each
+    topic's first entry in ``offsets`` (and the end), ``fields`` a row (source, step, size,
+    offset in the message) per field (the message header first), ``parts`` each topic's
+    first row of ``fields`` (and the end), ``sources`` the bytes of each field's first
+    sample, ``bounds`` the chunks the data is written in (whole messages each)."""
+
+    offsets: np.ndarray
+    rows: np.ndarray
+    fields: np.ndarray
+    parts: np.ndarray
+    sources: List
+    bounds: np.ndarray
+
+
+def _source(value: object, field: np.dtype, n: int) -> tuple[np.ndarray, int]:
+    """The bytes of a field's first sample, read-only, followed by the others ``step`` bytes
+    apart (0: one value for all): a view of the column where it already has the field's type
+    and byte layout (a record array's field), else the column cast as an assignment casts."""
+    column = np.asarray(value)
+    per_sample = column.ndim > field.ndim
+    if column.dtype != field.base:
+        column = column.astype(field.base)
+    column = np.broadcast_to(column, ((n,) if per_sample else ()) + field.shape)
+    if not per_sample or not n:
+        return np.frombuffer(np.ascontiguousarray(column).tobytes(), np.uint8), 0
+    inner = np.empty(field.shape, field.base).strides  # the field's own layout, C order
+    if column.strides[0] < 0 or column.strides[1:] != inner:
+        column = np.ascontiguousarray(column)
+    step = column.strides[0]
+    raw = column.reshape(n, -1).view(np.uint8)  # last axis contiguous: no copy
+    span = (n - 1) * step + field.itemsize
+    return as_strided(raw, shape=(span,), strides=(1,), writeable=False), step
+
+
+def _plan(topics: Sequence[TopicSamples], logs: Sequence[LogMessage]) -> _Plan:
+    """Every data message (topic ``i`` has msg id ``i``) and logged message in time order
+    (stable: equal times keep the order of the topics, then of the logs)."""
+    fields: list[tuple[int, int, int, int]] = []
+    parts, counts, sizes_of, times_of = [0], [], [], []
+    sources = List()
+
+    def add(raw: np.ndarray, step: int, size: int, at: int) -> None:
+        fields.append((len(sources), step, size, at))
+        sources.append(raw)
+
+    for msg_id, samples in enumerate(topics):
+        dtype, n = samples.topic.dtype, len(samples.t_us)
+        if 2 + dtype.itemsize > _MAX_SIZE:
+            raise ValueError(f"a record of {dtype.itemsize} bytes is too long for ULog")
+        columns = {"timestamp": samples.t_us, **samples.columns}
+        t_us = np.asarray(samples.t_us)
+        if n > 1 and not np.all(t_us[1:] >= t_us[:-1]):
+            # a topic's rows in time order (stable), so that its messages follow its rows
+            keep = np.argsort(t_us, kind="stable")
+            columns = {k: v[keep] if np.ndim(v) > dtype[k].ndim else v  # type: ignore[index]
+                       for k, v in columns.items()}
+            t_us = t_us[keep]
+        add(np.frombuffer(struct.pack("<HBH", 2 + dtype.itemsize, ord("D"), msg_id), np.uint8),
+            0, 5, 0)
+        for name in dtype.names or ():
+            value = columns.get(name)
+            # a field not given is zero bytes (0 as a char array would be the text "0")
+            raw, step = _source(np.zeros((), dtype[name].base) if value is None else value,
+                                dtype[name], n)
+            add(raw, step, dtype[name].itemsize, 5 + dtype.fields[name][1])
+        parts.append(len(fields))
+        counts.append(n)
+        sizes_of.append(5 + dtype.itemsize)
+        times_of.append(t_us.astype(np.uint64, copy=False))
+    # the logged messages, in time order (stable), are one group of the merge and each a
+    # topic of one message for the fill
+    logs = sorted(logs, key=lambda m: m.t_us)
+    log_sizes = []
+    for m in logs:
+        raw = np.frombuffer(_log_message(m), np.uint8)
+        add(raw, 0, raw.size, 0)
+        parts.append(len(fields))
+        log_sizes.append(raw.size)
+    times = np.concatenate([*times_of, np.array([m.t_us for m in logs], np.uint64)])
+    groups = np.cumsum([0, *counts, len(logs)])
+    offsets, bounds = _merge(times, groups, np.array([*sizes_of, -1], np.int64),
+                             np.array(log_sizes, np.int64), _CHUNK_BYTES)
+    return _Plan(offsets, np.cumsum([0, *counts, *([1] * len(logs))]),
+                 np.array(fields, np.int64).reshape(-1, 4), np.array(parts, np.int64), sources,
+                 bounds)
 
 
 @njit(cache=True, nogil=True)
-def _gather(out: np.ndarray, src: np.ndarray, src_offsets: np.ndarray, sizes: np.ndarray,
-            order: np.ndarray) -> None:
-    """The messages of ``src`` (at ``src_offsets``, ``sizes`` bytes) into ``out`` one after
-    the other in ``order``: ``out`` is written once front to back (scattering each topic's
-    messages over it instead crossed the whole file once per topic: 1.5-2x the time)."""
-    pos = 0
-    for j in order:
-        start, size = src_offsets[j], sizes[j]
-        out[pos : pos + size] = src[start : start + size]
-        pos += size
+def _merge(times: np.ndarray, groups: np.ndarray, sizes: np.ndarray, last_sizes: np.ndarray,
+           chunk: int) -> tuple[np.ndarray, np.ndarray]:
+    """The offset of each message in the data section, the messages of group ``g`` (a topic)
+    being ``times[groups[g]:groups[g + 1]]`` (sorted) of ``sizes[g]`` bytes each (the last
+    group's of ``last_sizes``), merged by time (equal times in the order of the groups, then
+    of the messages); and the offsets of the first messages at or after every ``chunk``
+    bytes, with the end. A merge of the sorted groups (a few steps per time of the log):
+    a third of the time of a stable sort of all the times."""
+    k = groups.size - 1
+    head = groups[:-1].copy()
+    offsets = np.empty(times.size, np.int64)
+    bounds = [0]
+    pos, cut = 0, chunk
+    while True:
+        t, found = np.uint64(0), False
+        for g in range(k):
+            if head[g] < groups[g + 1] and (not found or times[head[g]] < t):
+                t, found = times[head[g]], True
+        if not found:
+            break
+        for g in range(k):
+            h = head[g]
+            while h < groups[g + 1] and times[h] == t:
+                if pos >= cut:
+                    bounds.append(pos)
+                    cut = pos + chunk
+                offsets[h] = pos
+                pos += sizes[g] if sizes[g] >= 0 else last_sizes[h - groups[g]]
+                h += 1
+            head[g] = h
+    if pos > 0:
+        bounds.append(pos)
+    return offsets, np.array(bounds, np.int64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _copy(out: np.ndarray, at: np.uint64, src: np.ndarray, start: np.uint64, size: int) -> None:
+    for b in range(size):
+        out[at + np.uint64(b)] = src[start + np.uint64(b)]
+
+
+@njit(cache=True, nogil=True)
+def _fill(out: np.ndarray, start: int, offsets: np.ndarray, rows: np.ndarray,
+          fields: np.ndarray, parts: np.ndarray, sources: List) -> None:
+    """The messages that start in ``start .. start + out.size`` of the data section into
+    ``out``: topic by topic, field by field (``out`` stays in the cache while it is written
+    across). Unsigned indices: a signed one costs a test for negative indices on every byte
+    (3x the time); the common sizes are copied by loops of a known length."""
+    end = start + out.size
+    for i in range(rows.size - 1):
+        offs = offsets[rows[i]:rows[i + 1]]
+        r0, r1 = np.searchsorted(offs, start), np.searchsorted(offs, end)
+        for f in range(parts[i], parts[i + 1]):
+            src = sources[fields[f, 0]]
+            step, size, at = np.uint64(fields[f, 1]), fields[f, 2], fields[f, 3] - start
+            if size == 8:
+                for r in range(r0, r1):
+                    _copy(out, np.uint64(offs[r] + at), src, np.uint64(r) * step, 8)
+            elif size == 4:
+                for r in range(r0, r1):
+                    _copy(out, np.uint64(offs[r] + at), src, np.uint64(r) * step, 4)
+            elif size == 1:
+                for r in range(r0, r1):
+                    out[np.uint64(offs[r] + at)] = src[np.uint64(r) * step]
+            else:
+                for r in range(r0, r1):
+                    _copy(out, np.uint64(offs[r] + at), src, np.uint64(r) * step, size)
 
 
 def _log_message(m: LogMessage) -> bytes:
@@ -199,29 +318,18 @@ def _log_message(m: LogMessage) -> bytes:
     return _message(b"L", struct.pack("<BQ", ord("0") + m.level, m.t_us) + m.text.encode())
 
 
-def _data(topics: Sequence[TopicSamples], logs: Sequence[LogMessage]) -> np.ndarray:
-    """Every data and logged message, interleaved by timestamp (stable: equal times keep the
-    order of the topics, then of the logs)."""
-    sizes_of = [5 + s.topic.dtype.itemsize for s in topics]
-    counts = [len(s.t_us) for s in topics]
-    logged = [_log_message(m) for m in logs]
-    total = sum(n * size for n, size in zip(counts, sizes_of, strict=True))
-    src = np.empty(total + sum(map(len, logged)), np.uint8)
-    pos = 0
-    for msg_id, (samples, n, size) in enumerate(zip(topics, counts, sizes_of, strict=True)):
-        _fill_messages(src[pos:pos + n * size].view(samples.topic.message_dtype), msg_id, samples)
-        pos += n * size
-    for raw in logged:
-        src[pos:pos + len(raw)] = np.frombuffer(raw, np.uint8)
-        pos += len(raw)
-    times = np.concatenate([np.asarray(s.t_us, np.uint64) for s in topics]
-                           + [np.array([m.t_us for m in logs], np.uint64)])
-    sizes = np.concatenate([np.repeat(np.array(sizes_of, np.int64), counts),
-                            np.array([len(raw) for raw in logged], np.int64)])
-    order = np.argsort(times, kind="stable")
-    out = np.empty(src.size, np.uint8)
-    _gather(out, src, np.cumsum(sizes) - sizes, sizes, order)
-    return out
+def _write_data(f: BinaryIO, plan: _Plan) -> None:
+    """The data section chunk by chunk through one buffer (written whole each time)."""
+    bounds = plan.bounds
+    if bounds.size < 2:
+        return
+    buffer = np.empty(int(np.max(np.diff(bounds))), np.uint8)
+    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        chunk = buffer[:hi - lo]
+        _fill(chunk, lo, plan.offsets, plan.rows, plan.fields, plan.parts, plan.sources)
+        data = memoryview(chunk)
+        while data:  # a raw write may be partial
+            data = data[f.write(data):]
 
 
 def write_ulog(
@@ -249,13 +357,14 @@ def write_ulog(
         _message(b"A", struct.pack("<BH", 0, msg_id) + s.topic.name.encode())
         for msg_id, s in enumerate(samples)
     )
-    data = _data(samples, logs)
+    plan = _plan(samples, logs)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with open(tmp, "wb") as f:
-            f.write(head)
-            f.write(subscriptions)
-            f.write(data.data)
+        with open(tmp, "wb", buffering=0) as f:
+            data = memoryview(head + subscriptions)
+            while data:
+                data = data[f.write(data):]
+            _write_data(f, plan)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
