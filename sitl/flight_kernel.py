@@ -5,7 +5,8 @@ scenario's reference (``scenarios.reference_at``; for the SITL at --speed max, `
 the flight mode's trajectory segment), the running arm transition
 (``morphing.ramp_setpoints``), the controller's compiled tick (servo PIDs, model, controller,
 mixer: ``Controller.tick``), the plant's RK4 step (``plant.rk4_step``), the exact-state sensor,
-and the four 1 kHz records (``samples.fill_*``) into preallocated arrays. No equation is
+and the four 1 kHz records (``samples.fill_*``) into preallocated arrays, or (and) the flight's
+metric samples (``samples.MetricSampler``) into its flight-long ones. No equation is
 written here: only the order of the calls, which is the per-tick path's.
 
 It stops, leaving the tick to the per-tick path (Python), wherever something happens that
@@ -39,7 +40,17 @@ from autopilot.wire import RECORDS, SEQ_MODULUS
 from sitl.build import ScenarioGuidance, SimVehicle
 from sitl.loop import TICK_US
 from sitl.plant import STATUS_CRASHED, STATUS_DIVERGED, rk4_step
-from sitl.samples import SampleBuilder, fill_control, fill_estimate, fill_reference, fill_state
+from sitl.samples import (
+    MS_WIDTH,
+    MetricSampler,
+    SampleBuilder,
+    fill_control,
+    fill_estimate,
+    fill_metric_state,
+    fill_metric_tick,
+    fill_reference,
+    fill_state,
+)
 from sitl.scenarios import reference_at
 from sitl.sensors.paper import PERIODIC_GRID_US, PaperSensors
 
@@ -65,6 +76,7 @@ _SIGNATURE = types.int64(
     _A, _A, _A, types.float64[:, :, ::1], _A, _A, _I,
     types.boolean, types.int64[::1], types.int64[::1],
     _REC["state"], _REC["reference"], _REC["control"], _REC["estimate"],
+    types.boolean, _A, _REC["control"],
     types.float64[:, ::1], types.int64[::1],
 )
 
@@ -92,6 +104,7 @@ def fly_ticks(
     x, ref, af, block, servo, model, out, cmd, move, diag,
     s, plant_af, pp, terms, ext, ws, origin_us,
     record, seq0, ref_tail, rec_state, rec_ref, rec_ctl, rec_est,
+    sample, ms_kin, ms_ctl,
     snaps, snap_t,
 ):  # noqa: ANN001, ANN201 (typed by the signature)
     """Ticks from clock[CK_T] until ``stop_us`` or a STOP_*; see the module's doc. ``tick``
@@ -109,10 +122,13 @@ def fly_ticks(
     snaps, snap_t = unowned(snaps), unowned(snap_t)
     rec_state, rec_ref, rec_ctl, rec_est = (unowned(rec_state), unowned(rec_ref),
                                             unowned(rec_ctl), unowned(rec_est))
+    ms_kin, ms_ctl = unowned(ms_kin), unowned(ms_ctl)
     t, t_prev = clock[CK_T], clock[CK_T_PREV]
     n, k = clock[CK_ROWS], clock[CK_SNAPS]
     code = STOP_AT
     while t < stop_us:
+        if sample:  # the state the tick starts from (sitl.samples.MetricSampler.poll)
+            fill_metric_state(ms_kin, t // TICK_US, s)
         # The autopilot's step (autopilot.vehicle.Autopilot.step).
         reference_at(t * 1e-6, guide_kind, legs, circle, ref)
         if moving and ramp_setpoints(t, x, move, servo) != MOVE_ON:
@@ -145,6 +161,9 @@ def fly_ticks(
                          servo[SV_VOLTS:SV_LEN])
             fill_estimate(rec_est, n, t_prev, (seq0[3] + n) % SEQ_MODULUS, diag)
             n += 1
+        if sample:  # what the tick computed (MetricSampler.after_tick)
+            fill_metric_tick(ms_kin, ms_ctl, t_prev // TICK_US, t_prev, ref, out, diag,
+                             servo[SV_VOLTS:SV_LEN])
     clock[CK_T], clock[CK_T_PREV], clock[CK_ROWS], clock[CK_SNAPS] = t, t_prev, n, k
     return code
 
@@ -178,12 +197,17 @@ class CompiledFlight:
     """Flies a vehicle's loop on the compiled path, handing the ticks Python must handle to
     the per-tick path (``SimLoop.tick`` and its halves). ``rows(topic, records)`` receives
     the records of each compiled stretch (numpy arrays of the wire dtypes, fresh each time
-    unless ``reuse_rows``), numbered by ``builder``; without ``rows`` nothing is recorded."""
+    unless ``reuse_rows``), numbered by ``builder``; without ``rows`` nothing is recorded.
+    ``sampler``: the compiled ticks write their metric samples into its arrays (it rides on
+    the loop for the ticks Python flies)."""
 
     def __init__(self, vehicle: SimVehicle, builder: SampleBuilder | None = None,
                  rows: Callable[[str, np.ndarray], None] | None = None,
-                 guide: Callable[[], Guide] | None = None, reuse_rows: bool = False) -> None:
+                 guide: Callable[[], Guide] | None = None, reuse_rows: bool = False,
+                 sampler: MetricSampler | None = None) -> None:
         self.vehicle = vehicle
+        #: Where the compiled ticks write their metric samples (None: nowhere).
+        self.sampler = sampler
         self.builder, self.rows = builder, rows
         if (rows is None) != (builder is None):
             raise ValueError("rows and builder go together")
@@ -200,6 +224,7 @@ class CompiledFlight:
         self._seq0 = np.zeros(len(_TOPICS), dtype=np.int64)
         self._tail = np.zeros(3, dtype=np.int64)
         self._no_rows = tuple(np.zeros(1, RECORDS[t]) for t in _TOPICS)
+        self._no_samples = (np.zeros(MS_WIDTH), self._no_rows[2])
         self._capacity = 0
         #: Whether the records of a stretch are views of buffers the next one overwrites (for a
         #: caller that copies them at once: an array of these dtypes costs ~10 us to make,
@@ -280,6 +305,8 @@ class CompiledFlight:
         count = max((stop_us - t0) // TICK_US, 1)
         record = self.record and self.rows is not None
         recs = self._no_rows if not record else self._record_buffers(count)
+        sampler = self.sampler
+        samples = self._no_samples if sampler is None else (sampler.kin, sampler.control)
         if count > self._capacity:  # the periodic states of the longest stretch so far, reused
             self._capacity = count
             self._snaps = np.empty((count * TICK_US // PERIODIC_GRID_US + 1, plant.state.size))
@@ -303,7 +330,7 @@ class CompiledFlight:
                             ap.morphing.state is FoldState.MOVING, kind, legs, circle, *args,
                             ap.morphing.move, diag, *plant.kernel_arrays(),
                             plant.disturbance_origin_us, record, self._seq0, tail,
-                            *recs, snaps, snap_t)
+                            *recs, sampler is not None, *samples, snaps, snap_t)
         t, t_prev, n, k, status = clock.tolist()
         if t_prev >= 0:
             ap.ran_steps(t_prev)

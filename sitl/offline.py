@@ -27,7 +27,7 @@ from autopilot.wire import (
 from sitl.build import scenario_vehicle
 from sitl.config import SimConfig
 from sitl.loop import TICK_US
-from sitl.samples import SampleBuilder
+from sitl.samples import MetricSampler, MetricSamples, SampleBuilder
 from sitl.scenarios import Scenario
 
 #: Receives (topic, whole records); the data is the sink's to keep, read-only (bytes, or a
@@ -110,6 +110,8 @@ class OfflineResult:
     refused_folds: list[str] = field(default_factory=list)
     #: "compiled" (sitl.flight_kernel), or "per-tick" and why the compiled path was not taken.
     path: str = "per-tick"
+    #: The metric samples of every tick flown, if asked for (``run_offline(samples=True)``).
+    samples: MetricSamples | None = None
 
     @property
     def real_time_factor(self) -> float:
@@ -158,11 +160,14 @@ def run_offline(
     sink: Sink | None = None,
     progress: Callable[[float], None] | None = None,
     path: str = "auto",
+    samples: bool = False,
 ) -> OfflineResult:
     """Fly ``scenario`` with ``controller``; ``params`` override on-board parameters by name
     (ValueError naming a refused one); ``progress(fraction)`` is called every simulated second.
     ``path`` "auto" flies on the compiled path (``sitl.flight_kernel``) when the controller
-    and the world allow it, else per tick (the result's ``path`` says which and why)."""
+    and the world allow it, else per tick (the result's ``path`` says which and why).
+    ``samples``: the result holds the metric samples of every tick (``sitl.samples``), what
+    the report's metrics read, written as the flight goes (no stream needed for them)."""
     if path not in PATHS:
         raise ValueError(f"unknown path {path!r} (choose from {', '.join(PATHS)})")
     vehicle = scenario_vehicle(scenario, controller, config, params)
@@ -174,17 +179,21 @@ def run_offline(
     if recorder is not None:
         loop.attachments.append(recorder)
         sink("state", builder.state(0))  # the initial state, so every step has its pair
+    end_us = round(scenario.duration_s * 1e6)
+    sampler = MetricSampler(plant, autopilot, -(-end_us // TICK_US)) if samples else None
+    if sampler is not None:
+        loop.attachments.append(sampler)
     flight, how = None, "per-tick: asked for"
     if path == "auto":
         from sitl.flight_kernel import CompiledFlight
 
-        why = CompiledFlight.why_not(vehicle, (FoldSchedule, Recorder))
+        why = CompiledFlight.why_not(vehicle, (FoldSchedule, Recorder, MetricSampler))
         if why is None:
             flight, how = CompiledFlight(vehicle, recorder and builder,
-                                         recorder and recorder.rows), "compiled"
+                                         recorder and recorder.rows,
+                                         sampler=sampler), "compiled"
         else:
             how = f"per-tick: {why}"
-    end_us = round(scenario.duration_s * 1e6)
     t0 = time.perf_counter()
     while loop.t_us < end_us and not plant.crashed:
         t = loop.t_us
@@ -210,4 +219,5 @@ def run_offline(
         scenario=scenario.name, controller=autopilot.controller_name, ticks=loop.t_us // TICK_US,
         sim_s=loop.t_us * 1e-6, wall_s=wall, crashed=plant.crashed,
         crash_reason=plant.crash_reason, refused_folds=schedule.refused, path=how,
+        samples=sampler and sampler.samples(loop.t_us // TICK_US),
     )

@@ -27,6 +27,7 @@ from autopilot.io import EULER, POS, VEL
 from autopilot.onboard import OUT_OMEGA, OUT_SAT, OUT_U
 from autopilot.vehicle import Autopilot
 from autopilot.wire import RECORDS, SEQ_MODULUS
+from sitl.loop import TICK_US
 from sitl.plant import Plant
 
 RECORDS_OFFSETS = {t: {n: dt.fields[n][1] for n in dt.names} for t, dt in RECORDS.items()}
@@ -126,11 +127,13 @@ class MetricSamples:
     control: np.ndarray  #: (N,) control records (``RECORDS["control"]``)
 
     @classmethod
-    def of(cls, kin: np.ndarray, control: np.ndarray) -> MetricSamples:
-        """The samples held in ``kin`` (``MS_WIDTH`` floats a row, in blocks) and ``control``."""
-        rows = len(control)
-        return cls(*(_block(kin, rows, b) for b in (MS_POS, MS_EULER, MS_SIGMA, MS_REF_POS)),
-                   control)
+    def of(cls, kin: np.ndarray, control: np.ndarray, rows: int | None = None) -> MetricSamples:
+        """The first ``rows`` (default: all) samples held in ``kin`` (``MS_WIDTH`` floats a
+        row of ``control``, in blocks) and ``control``."""
+        capacity = len(control)
+        rows = capacity if rows is None else rows
+        return cls(*(_block(kin, capacity, b)[:rows]
+                     for b in (MS_POS, MS_EULER, MS_SIGMA, MS_REF_POS)), control[:rows])
 
     @property
     def t_us(self) -> np.ndarray:
@@ -149,6 +152,66 @@ def metric_samples(state: np.ndarray, reference: np.ndarray,
                                (ms.sigma, state, "sigma"), (ms.ref_pos, reference, "pos")):
         out[...] = records[name]
     return ms
+
+
+@njit(cache=True)
+def fill_metric_state(kin: np.ndarray, i: int, s: np.ndarray) -> None:
+    """Row ``i`` of the metric samples in ``kin`` (one row per control record beside it):
+    the plant's state ``s`` as the tick of row ``i`` starts."""
+    rows = kin.size // MS_WIDTH
+    if i >= rows:
+        return
+    for k in range(3):
+        kin[MS_POS[0] * rows + 3 * i + k] = s[k]
+        kin[MS_EULER[0] * rows + 3 * i + k] = s[6 + k]
+    for k in range(4):
+        kin[MS_SIGMA[0] * rows + 4 * i + k] = s[16 + k]
+
+
+@njit(cache=True)
+def fill_metric_tick(kin: np.ndarray, control: np.ndarray, i: int, t_us: int,
+                     ref: np.ndarray, out: np.ndarray, diag: np.ndarray,
+                     servo_v: np.ndarray) -> None:
+    """Row ``i`` of the metric samples: what the tick at ``t_us`` computed, its reference
+    position and its control record (``fill_control``, numbered by the row)."""
+    rows = control.shape[0]
+    if i >= rows:
+        return
+    for k in range(3):
+        kin[MS_REF_POS[0] * rows + 3 * i + k] = ref[k]
+    fill_control(control, i, t_us, i % SEQ_MODULUS, out, diag, servo_v)
+
+
+_UNFILLED = np.iinfo(np.uint64).max
+
+
+class MetricSampler:
+    """The metric samples of a flight of up to ``ticks`` ticks from t = 0, one row per tick
+    (row k: the tick at k ms), in flight-long arrays: an attachment of the loop for the ticks
+    it flies, and the arrays the compiled driver (``sitl.flight_kernel``) fills for its own."""
+
+    def __init__(self, plant: Plant, autopilot: Autopilot, ticks: int) -> None:
+        self.plant, self.autopilot = plant, autopilot
+        self.kin = np.empty(ticks * MS_WIDTH)
+        self.control = np.empty(ticks, RECORDS["control"])
+        self.control["t_us"] = _UNFILLED  # every row's is written with the row
+
+    def poll(self, t_us: int) -> None:
+        fill_metric_state(self.kin, t_us // TICK_US, self.plant.state)
+
+    def after_tick(self, t_us: int) -> None:
+        ap = self.autopilot
+        last = ap.last
+        fill_metric_tick(self.kin, self.control, last.t_us // TICK_US, last.t_us, last.ref,
+                         last.out, ap.controller.diag, last.servo_v)
+
+    def samples(self, ticks: int) -> MetricSamples:
+        """The samples of the first ``ticks`` ticks, each filled (a row left unfilled would
+        be a bug of the drivers: RuntimeError)."""
+        ms = MetricSamples.of(self.kin, self.control, ticks)
+        if not np.array_equal(ms.t_us, np.arange(ticks, dtype=np.uint64) * TICK_US):
+            raise RuntimeError("metric samples missing for some ticks")
+        return ms
 
 
 class _Record:
