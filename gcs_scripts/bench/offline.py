@@ -143,14 +143,17 @@ def realistic_world_rows(controller: str, calls: int, repeats: int,
 def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:
     """The 60 s square with ``controller`` on the compiled path beside the per-tick path:
     per tick and real-time factor with no records, with eq. (84) computed from the 1 kHz
-    streams held in memory, and ``morphquad sim square --no-figures`` end to end (its run
-    directory, ULog and report; process start-up and kernel loading excluded)."""
+    streams held in memory, with every metric of the report computed from the metric samples
+    the flight writes as it goes (no streams: a campaign's flight), and ``morphquad sim
+    square --no-figures`` end to end (its run directory, ULog and report; process start-up
+    and kernel loading excluded)."""
     import tempfile
     from pathlib import Path
 
     from autopilot.wire import RECORDS
+    from gcs_scripts.flights.memory import fly_samples
     from gcs_scripts.flights.sim import fly_to_directory
-    from gcs_scripts.report.metrics import compute_metrics
+    from gcs_scripts.report.metrics import compute_metrics, sample_metrics
     from gcs_scripts.runs.rundir import Run
     from sitl.config import SimConfig
     from sitl.offline import run_offline
@@ -165,6 +168,13 @@ def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:
                                           for t, parts in streams.items()}))
         return (time.perf_counter() - t0) / result.ticks * 1e6
 
+    def on_the_fly(path: str) -> float:
+        t0 = time.perf_counter()
+        result, manifest = fly_samples(SQUARE, SQUARE.name, controller, SimConfig(), {},
+                                       path)
+        sample_metrics(result.samples, manifest)
+        return (time.perf_counter() - t0) / result.ticks * 1e6
+
     def bare(path: str) -> float:
         result = run_offline(SQUARE, controller, path=path)
         return result.wall_s / result.ticks * 1e6
@@ -177,11 +187,15 @@ def compiled_rows(controller: str, runs: int, figures: Figures) -> list[Row]:
             return (time.perf_counter() - t0) / result.ticks * 1e6
 
     rows: list[Row] = []
-    for what, fly in (("no records", bare), ("eq. 84 from all 1 kHz streams", with_metrics)):
+    kinds = (("bare", "no records", bare), ("metrics", "eq. 84 from all 1 kHz streams",
+                                              with_metrics),
+             ("samples", "metrics on the fly (every report metric), streams skipped",
+              on_the_fly))
+    for kind, what, fly in kinds:
         for path in ("per-tick", "auto"):
             us = statistics.median(fly(path) for _ in range(runs))
             label = "compiled" if path == "auto" else path
-            key = f"{'bare' if fly is bare else 'metrics'}_{label.replace('-', '_')}"
+            key = f"{kind}_{label.replace('-', '_')}"
             figures[f"square_us_per_tick_{key}"] = us
             rows.append((f"square/{controller} 60 s, {label} path, {what}", f"{us:.2f} us/tick",
                          f"{1e3 / us:.0f}x real time, median of {runs}"))

@@ -1,7 +1,8 @@
 """One flight of a campaign: its inputs from the spec and its row, flown offline, one row out.
 
 A flight is ``sitl.offline.run_offline`` as ``morphquad sim`` flies it; its metrics are the
-report's (``gcs_scripts.report.metrics``), computed from the streams kept in memory. A flight
+report's (``gcs_scripts.report.metrics``), computed from the metric samples the flight writes
+as it goes (no stream is kept: ``campaign replay`` re-flies a row with all of them). A flight
 that crashes is a row that says when and why; one that raises is a row with the error.
 """
 
@@ -22,8 +23,8 @@ from gcs_scripts.campaign.spec import (
     parse_spec,
     world_field,
 )
-from gcs_scripts.flights.memory import fly_in_memory
-from gcs_scripts.report.metrics import METRIC_KEYS, compute_metrics
+from gcs_scripts.flights.memory import fly_samples
+from gcs_scripts.report.metrics import METRIC_KEYS, sample_metrics
 from sitl.config import SimConfig
 from sitl.scenarios import Scenario, WaypointScenario, scenario
 
@@ -119,14 +120,14 @@ def fly(spec: CampaignSpec, row: int) -> dict[str, Any]:
     inputs = flight_inputs(spec, row)
     try:
         config, params = flight_setup(spec, inputs)
-        flown, run = fly_in_memory(flown_scenario(inputs.scenario, spec.duration_s),
-                                   inputs.scenario, inputs.controller, config, params)
+        flown, manifest = fly_samples(flown_scenario(inputs.scenario, spec.duration_s),
+                                      inputs.scenario, inputs.controller, config, params)
         result = {"crashed": flown.crashed, "crash_reason": flown.crash_reason,
                   "crash_time_s": flown.sim_s if flown.crashed else None,
                   "refused_folds": "; ".join(flown.refused_folds), "sim_s": flown.sim_s}
         try:
-            metrics = compute_metrics(run)
-        except Exception:  # noqa: BLE001 - a flight crashed before its first joined sample
+            metrics = sample_metrics(flown.samples, manifest)
+        except Exception:  # noqa: BLE001 - a flight crashed before its first sample
             if not flown.crashed:
                 raise
             metrics = {}
