@@ -229,7 +229,8 @@ def _reference_topics(ref: np.ndarray, events: np.ndarray, sysid: int) -> list[T
     n = len(t)
     zeros = np.zeros((n, 3))
     w = wire_frames(ref["pos"], ref["vel"], np.column_stack([zeros[:, :2], ref["yaw"]]), zeros)
-    acc = ref["acc"] @ ENU_TO_NED.T
+    # not through BLAS: its threads spin beside the report (10-25 ms of CPU for 60 s)
+    acc = np.einsum("ij,kj->ik", ref["acc"], ENU_TO_NED)
     yawspeed = ref["yaw_rate"] * ENU_TO_NED[2, 2]
     servos = np.full((n, 8), np.nan, np.float32)  # PX4's float (as every float field below)
     servos[:, :4] = servo_control(ref["sigma"])

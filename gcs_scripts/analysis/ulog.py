@@ -17,9 +17,10 @@ from __future__ import annotations
 import os
 import struct
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -36,6 +37,7 @@ TYPES: dict[str, str] = {
 }
 _MAX_SIZE = 0xFFFF  # a message's size field is a uint16
 _CHUNK_BYTES = 1 << 18  #: the data section is filled and written this much at a time
+_WORKERS = min(2, os.cpu_count() or 1)  #: threads that fill and write the chunks
 
 
 @dataclass(frozen=True)
@@ -318,18 +320,37 @@ def _log_message(m: LogMessage) -> bytes:
     return _message(b"L", struct.pack("<BQ", ord("0") + m.level, m.t_us) + m.text.encode())
 
 
-def _write_data(f: BinaryIO, plan: _Plan) -> None:
-    """The data section chunk by chunk through one buffer (written whole each time)."""
-    bounds = plan.bounds
-    if bounds.size < 2:
+def _pwrite(fd: int, data: np.ndarray | bytes, at: int) -> None:
+    view = memoryview(data)
+    while view:  # a write may be partial
+        done = os.pwrite(fd, view, at)
+        view, at = view[done:], at + done
+
+
+def _write_data(fd: int, at: int, plan: _Plan) -> None:
+    """The data section at byte ``at`` of the file: its chunks filled and written in place by
+    ``_WORKERS`` threads, each through its own buffer (the fill and the write release the
+    GIL: on two cores the ULog takes half the time once the report beside it is done)."""
+    bounds = plan.bounds.tolist()
+    if len(bounds) < 2:
         return
-    buffer = np.empty(int(np.max(np.diff(bounds))), np.uint8)
-    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        chunk = buffer[:hi - lo]
-        _fill(chunk, lo, plan.offsets, plan.rows, plan.fields, plan.parts, plan.sources)
-        data = memoryview(chunk)
-        while data:  # a raw write may be partial
-            data = data[f.write(data):]
+    size = int(np.max(np.diff(plan.bounds)))
+    workers = min(_WORKERS, len(bounds) - 1)
+
+    def work(first: int) -> None:
+        buffer = np.empty(size, np.uint8)
+        for k in range(first, len(bounds) - 1, workers):  # the chunks in turn
+            chunk = buffer[:bounds[k + 1] - bounds[k]]
+            _fill(chunk, bounds[k], plan.offsets, plan.rows, plan.fields, plan.parts,
+                  plan.sources)
+            _pwrite(fd, chunk, at + bounds[k])
+
+    if workers == 1:
+        work(0)
+        return
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for done in [pool.submit(work, first) for first in range(workers)]:
+            done.result()
 
 
 def write_ulog(
@@ -361,10 +382,8 @@ def write_ulog(
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb", buffering=0) as f:
-            data = memoryview(head + subscriptions)
-            while data:
-                data = data[f.write(data):]
-            _write_data(f, plan)
+            _pwrite(f.fileno(), head + subscriptions, 0)
+            _write_data(f.fileno(), len(head) + len(subscriptions), plan)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
