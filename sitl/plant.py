@@ -201,7 +201,7 @@ def _row(ws: np.ndarray, at: int, k: int, x: float, y: float, z: float) -> float
     return ws[at + 3 * k] * x + ws[at + 3 * k + 1] * y + ws[at + 3 * k + 2] * z
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def derivatives(
     s: np.ndarray, cmd: np.ndarray, dist: np.ndarray, ext: np.ndarray, af: np.ndarray,
     pp: np.ndarray, ws: np.ndarray, ds: np.ndarray,
@@ -363,36 +363,33 @@ def rk4_step(
         for i in range(4):
             s[12 + i] = min(max(u[i], af[OMEGA_MIN]), af[OMEGA_MAX])
     x0, y0, yaw0 = s[0], s[1], s[8]
-    scratch = ws[0:_W_LEN]
-    k1 = ws[_W_LEN:_W_LEN + n]
-    k2 = ws[_W_LEN + n:_W_LEN + 2 * n]
-    k3 = ws[_W_LEN + 2 * n:_W_LEN + 3 * n]
-    k4 = ws[_W_LEN + 3 * n:_W_LEN + 4 * n]
+    # The four slopes at ws[_W_LEN + j n], then the stage's state and d(t): one call site of
+    # derivatives (inlined once, not four times; by offset, not through views).
     tmp = ws[_W_LEN + 4 * n:_W_LEN + 5 * n]
     dist = ws[_W_LEN + 5 * n:_W_LEN + 5 * n + 6]
-    disturbance_at(t, terms, dist)
-    derivatives(s, u, dist, ext, af, pp, scratch, k1)
-    disturbance_at(t + 0.5 * dt, terms, dist)
+    for j in range(4):
+        if j == 0:
+            tmp[:] = s
+            disturbance_at(t, terms, dist)
+        else:
+            h, prev = (dt if j == 3 else 0.5 * dt), _W_LEN + (j - 1) * n
+            for k in range(n):
+                tmp[k] = s[k] + h * ws[prev + k]
+            if j == 1:
+                disturbance_at(t + 0.5 * dt, terms, dist)
+            elif j == 3:
+                disturbance_at(t + dt, terms, dist)
+        derivatives(tmp, u, dist, ext, af, pp, ws, ws[_W_LEN + j * n:_W_LEN + (j + 1) * n])
+    k1, k2, k3, k4 = _W_LEN, _W_LEN + n, _W_LEN + 2 * n, _W_LEN + 3 * n
     for k in range(n):
-        tmp[k] = s[k] + 0.5 * dt * k1[k]
-    derivatives(tmp, u, dist, ext, af, pp, scratch, k2)
-    for k in range(n):
-        tmp[k] = s[k] + 0.5 * dt * k2[k]
-    derivatives(tmp, u, dist, ext, af, pp, scratch, k3)
-    disturbance_at(t + dt, terms, dist)
-    for k in range(n):
-        tmp[k] = s[k] + dt * k3[k]
-    derivatives(tmp, u, dist, ext, af, pp, scratch, k4)
-    for k in range(n):
-        s[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+        s[k] += dt / 6.0 * (ws[k1 + k] + 2.0 * ws[k2 + k] + 2.0 * ws[k3 + k] + ws[k4 + k])
 
     if _diverged(s):
         return STATUS_DIVERGED
     # Servo hard stops: an arm that reaches one stops dead.
     stopped = False
-    rates = scratch[_W_RATES:_W_RATES + 4]
     for i in range(4):
-        rates[i] = s[20 + i]
+        ws[_W_RATES + i] = s[20 + i]
         if s[16 + i] < SIGMA_MIN:
             s[16 + i] = SIGMA_MIN
             stopped = stopped or s[20 + i] < 0.0
@@ -403,12 +400,12 @@ def rk4_step(
             s[20 + i] = min(s[20 + i], 0.0)
     if stopped and pp[P_ARM_MOMENTUM] > 0.0:
         # The stop's impulse hands the momentum the arms lose to the body: J dOmega = dh.
-        _frame(s, 16, af, scratch, 0)
-        cog = scratch[_W_COG:_W_J]
-        impulse, h_after = scratch[_W_V1:_W_V2], scratch[_W_HD:_W_RATES]
+        _frame(s, 16, af, ws, 0)
+        cog, rates = ws[_W_COG:_W_J], ws[_W_RATES:_W_RATES + 4]
+        impulse, h_after = ws[_W_V1:_W_V2], ws[_W_HD:_W_RATES]
         arm_momentum(s[16:20], rates, rates, af, cog, impulse, h_after)
-        arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, scratch[_W_H:_W_HD])
-        dw = _solve3(scratch, _W_J, impulse[0] - h_after[0], impulse[1] - h_after[1],
+        arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, ws[_W_H:_W_HD])
+        dw = _solve3(ws, _W_J, impulse[0] - h_after[0], impulse[1] - h_after[1],
                      impulse[2] - h_after[2])
         s[9], s[10], s[11] = s[9] + dw[0], s[10] + dw[1], s[11] + dw[2]
     # Ground: no passing through; resting when the thrust cannot lift the vehicle.
@@ -420,7 +417,8 @@ def rk4_step(
     s[2] = 0.0
     if s[5] < 0.0:
         s[5] = 0.0
-    if k4[5] <= 0.0:  # the thrust cannot lift it: it rests, held by static friction
+    if ws[_W_LEN + 3 * n + 5] <= 0.0:  # k4's vz': the thrust cannot lift it: it rests,
+        # held by static friction
         s[0], s[1], s[8] = x0, y0, yaw0
         s[3] = s[4] = s[5] = 0.0
         s[6] = s[7] = 0.0
