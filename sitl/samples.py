@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -135,12 +136,45 @@ class MetricSamples:
         return cls(*(_block(kin, capacity, b)[:rows]
                      for b in (MS_POS, MS_EULER, MS_SIGMA, MS_REF_POS)), control[:rows])
 
+    @cached_property
+    def columns(self) -> dict[str, np.ndarray]:
+        """The control records' fields that the metrics read (``CONTROL_COLUMNS``), each a
+        contiguous array, taken out in one pass over the records."""
+        return control_columns(self.control)
+
     @property
     def t_us(self) -> np.ndarray:
-        return self.control["t_us"]
+        return self.columns["t_us"]
 
     def __len__(self) -> int:
         return len(self.control)
+
+
+#: The fields of the control records that the metrics read as arrays (``control_columns``).
+CONTROL_COLUMNS = ("t_us", "u", "att_d", "omega_cmd", "saturation")
+
+
+@njit(cache=True)
+def _control_columns(control: np.ndarray, t_us: np.ndarray, u: np.ndarray, att_d: np.ndarray,
+                     omega_cmd: np.ndarray, saturation: np.ndarray) -> None:
+    for i in range(control.shape[0]):
+        r = control[i]
+        t_us[i], saturation[i] = r.t_us, r.saturation
+        for k in range(4):
+            u[i, k], omega_cmd[i, k] = r.u[k], r.omega_cmd[k]
+        for k in range(3):
+            att_d[i, k] = r.att_d[k]
+
+
+def control_columns(control: np.ndarray) -> dict[str, np.ndarray]:
+    """``{name: np.ascontiguousarray(control[name])}`` for the ``CONTROL_COLUMNS``, the same
+    values in one pass over the records instead of one per field (records ~150 bytes apart:
+    each strided pass costs as much as the whole one)."""
+    dt = control.dtype
+    out = {name: np.empty(control.shape + dt.fields[name][0].shape, dt.fields[name][0].base)
+           for name in CONTROL_COLUMNS}
+    _control_columns(control, *out.values())
+    return out
 
 
 def metric_samples(state: np.ndarray, reference: np.ndarray,

@@ -158,7 +158,7 @@ def run_samples(run: Run) -> MetricSamples:
 def tracking_errors(ms: MetricSamples) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) state.pos − reference.pos and (N, 3) state.euler − control.att_d, yaw wrapped."""
     e_pos = ms.pos - ms.ref_pos
-    e_att = ms.euler - _column(ms.control, "att_d")
+    e_att = ms.euler - ms.columns["att_d"]
     e_att[:, 2] = wrap_pi(e_att[:, 2])
     return e_pos, e_att
 
@@ -171,12 +171,6 @@ def tracking(run: Run) -> Tracking:
                                                   joined["control"]))
     return Tracking(joined["t_us"] / 1e6, joined["state"], joined["reference"],
                     joined["control"], e_pos, e_att)
-
-
-def _column(records: np.ndarray, name: str) -> np.ndarray:
-    """A field of records as a contiguous array: one strided pass over the records (numpy's
-    arithmetic on a field of records ~150 bytes apart costs several times more)."""
-    return np.ascontiguousarray(records[name])
 
 
 def _controller(manifest: dict) -> type[Controller] | None:
@@ -212,11 +206,11 @@ def applied_controls(ms: MetricSamples, u: np.ndarray, manifest: dict) -> np.nda
     control records' U taken out) to rounding: only the flagged ticks are recomputed (a
     flight's geometry at every tick costs ~40 ms)."""
     applied = np.array(u, dtype=np.float64)
-    flagged = np.flatnonzero(ms.control["saturation"] != 0)
+    flagged = np.flatnonzero(ms.columns["saturation"] != 0)
     if flagged.size:
         applied[flagged] = controls_of_speeds(
             np.ascontiguousarray(ms.sigma[flagged], dtype=np.float64),
-            np.ascontiguousarray(ms.control["omega_cmd"][flagged], dtype=np.float64),
+            np.ascontiguousarray(ms.columns["omega_cmd"][flagged], dtype=np.float64),
             believed_airframe(manifest).packed())
     return applied
 
@@ -234,7 +228,7 @@ def sample_metrics(ms: MetricSamples, manifest: dict) -> dict[str, float | int]:
         raise ValueError("no metric samples (the flight made no tick)")
     t_s = ms.t_us / 1e6
     e_pos, e_att = tracking_errors(ms)
-    u, omega = _column(ms.control, "u"), _column(ms.control, "omega_cmd")
+    u, omega = ms.columns["u"], ms.columns["omega_cmd"]
     e_pos2, e_att2 = e_pos**2, e_att**2
     # Sums over the rows and the columns in numpy's order, faster (gcs_scripts.report.reductions).
     mse_pos_axes = column_means(e_pos2)
@@ -275,7 +269,7 @@ def sample_metrics(ms: MetricSamples, manifest: dict) -> dict[str, float | int]:
     out["hf_rms_rotor"] = float(rms[3:].mean())
     out.update({f"hf_share_{name}": float(v)
                 for name, v in zip(TORQUES, share[:3], strict=True)})
-    out["saturation_share"] = float(np.mean((ms.control["saturation"] & SATURATED) != 0))
+    out["saturation_share"] = float(np.mean((ms.columns["saturation"] & SATURATED) != 0))
     out["msi_applied"] = float(column_means(applied_controls(ms, u, manifest) ** 2).sum())
     return out
 
