@@ -55,14 +55,12 @@ def test_writer_layout_and_round_trip(tmp_path: Path) -> None:
     assert run.stream("event").size == 0
 
 
-def test_writer_keeps_what_it_wrote_for_the_run_it_returns(tmp_path: Path) -> None:
-    """keep_streams: ``run()`` is the directory as ``open_run`` reads it, with the streams
-    held in memory (a read-only memoryview of whole records is kept, not copied), and the
-    files hold the same bytes; a writable buffer is copied (the caller may reuse it)."""
+def test_writer_run_is_the_directory_it_wrote(tmp_path: Path) -> None:
+    """``run()`` is the closed directory as ``open_run`` reads it, its streams the bytes
+    written (a read-only memoryview kept until it is written, a writable buffer copied at
+    once: the caller may reuse it), mapped read-only from the files."""
     recs = records(300)
-    w = RunWriter(tmp_path / "run", {"kind": "sim"}, keep_streams=True)
-    with pytest.raises(ValueError, match="closed writer"):
-        w.run()
+    w = RunWriter(tmp_path / "run", {"kind": "sim"})
     state = recs["state"].copy()
     w.write("state", memoryview(state).toreadonly().cast("B"))  # the compiled path's rows
     reference = bytearray(recs["reference"].tobytes())
@@ -70,18 +68,16 @@ def test_writer_keeps_what_it_wrote_for_the_run_it_returns(tmp_path: Path) -> No
     reference[:] = bytes(len(reference))  # reused by the caller after write(): already copied
     w.write("control", recs["control"][:100])
     w.write("control", recs["control"][100:].tobytes())
+    with pytest.raises(ValueError, match="closed writer"):
+        w.run()
     w.close({"kind": "sim"})
     run, read = w.run(), open_run(tmp_path / "run", require=())
     assert run.manifest == read.manifest and run.schema == read.schema
     for topic in wire.TOPICS:
         assert run.stream(topic).tobytes() == read.stream(topic).tobytes()
-    assert run.stream("reference").tobytes() == recs["reference"].tobytes()
-    assert run.stream("control").tobytes() == recs["control"].tobytes()
-    assert np.shares_memory(run.stream("state"), state)
-    other = RunWriter(tmp_path / "other")  # without keep_streams nothing is kept
-    other.close({})
-    with pytest.raises(ValueError, match="keep_streams"):
-        other.run()
+    for topic in ("state", "reference", "control"):
+        assert run.stream(topic).tobytes() == recs[topic].tobytes()
+    assert not run.stream("state").flags.writeable
 
 
 def test_writer_refuses_bad_input(tmp_path: Path) -> None:

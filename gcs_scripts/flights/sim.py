@@ -124,7 +124,7 @@ def fly_to_directory(
         print(f"\r  {scen.name}/{controller}: {fraction:4.0%} of {scen.duration_s:.0f} s",
               end="", file=sys.stderr, flush=True)
 
-    with RunWriter(out, manifest, keep_streams=True) as writer:
+    with RunWriter(out, manifest) as writer:
         result = run_offline(scen, controller, config, params, writer.write,
                              show if progress else None)
         if progress:
@@ -136,7 +136,7 @@ def fly_to_directory(
             "path": result.path,
         }
         writer.close(manifest)
-    run = writer.run()  # the streams as flown, not read back; one Run for the ULog and report
+    run = writer.run()  # its streams mapped, not read back; one Run for the ULog and report
     if not ulog:
         return result, write_report(run, figures=figures)
     # The ULog is written beside the report: its heavy parts (numpy, the compiled frame

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import json
 import math
+import mmap
 import os
 import time
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ import numpy as np
 from autopilot import wire
 
 MANIFEST_NAME = "manifest.json"
+_IOV_MAX = 1024  #: buffers one writev takes (POSIX's least IOV_MAX)
 SCHEMA_NAME = "schema.json"
 STREAMS_DIR = "streams"
 #: The topics the report needs; ``open_run`` checks them at once so a bad directory fails early.
@@ -94,22 +96,23 @@ def check_schema(schema: Any, where: str | os.PathLike) -> dict[str, np.dtype]:
 class Run:
     """A validated run directory: its manifest, its schema, and its streams loaded on demand."""
 
-    def __init__(self, path: Path, manifest: dict, schema: dict, dtypes: dict[str, np.dtype]):
+    def __init__(self, path: Path, manifest: dict, schema: dict, dtypes: dict[str, np.dtype],
+                 streams: Mapping[str, np.ndarray] | None = None):
+        """``streams``: records of some topics already in memory, used instead of their
+        files."""
         self.path = path
         self.manifest = manifest
         self.schema = schema
         self.dtypes = dtypes
-        self._streams: dict[str, np.ndarray] = {}
+        self._streams: dict[str, np.ndarray] = dict(streams or {})
         self._joins: dict[tuple[str, ...], dict[str, np.ndarray]] = {}
 
     @classmethod
     def from_streams(cls, streams: dict[str, np.ndarray], manifest: dict | None = None) -> Run:
         """A run held in memory (no directory): its streams as arrays of their wire dtypes,
         e.g. an offline flight's records collected from its sink, read by the same report."""
-        run = cls(Path("<memory>"), dict(manifest or {}), {},
-                  {t: a.dtype for t, a in streams.items()})
-        run._streams.update(streams)
-        return run
+        return cls(Path("<memory>"), dict(manifest or {}), {},
+                   {t: a.dtype for t, a in streams.items()}, streams)
 
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r})"
@@ -152,7 +155,7 @@ class Run:
                 TruncatedStreamWarning,
                 stacklevel=2,
             )
-        records = np.fromfile(path, dtype=dt, count=count) if count else np.zeros(0, dt)
+        records = _mapped(path, dt, count) if count else np.zeros(0, dt)
         self._streams[topic] = records
         return records
 
@@ -241,6 +244,14 @@ class Run:
         return joined
 
 
+def _mapped(path: Path, dtype: np.dtype, count: int) -> np.ndarray:
+    """The first ``count`` records of a file, read-only, mapped from the page cache: no copy
+    (a flight's streams just written are read without copying their ~35 MB once more)."""
+    with open(path, "rb") as f:
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    return np.frombuffer(mapped, dtype=dtype, count=count)
+
+
 def _intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The values common to the sorted, repeat-free ``a`` and ``b``: over the span both
     cover, two streams of the same ticks hold the same times (compared, no sort), else
@@ -281,10 +292,9 @@ def run_in_memory(manifest: dict, records: dict[str, bytes], schema: dict | None
     never written), read by the same code as a directory; ``schema`` defaults to this
     morphquad's."""
     schema = wire.schema() if schema is None else schema
-    run = Run(Path("<memory>"), manifest, schema, check_schema(schema, "<memory>"))
-    for topic, data in records.items():
-        run._streams[topic] = np.frombuffer(data, dtype=run.dtypes[topic])
-    return run
+    dtypes = check_schema(schema, "<memory>")
+    return Run(Path("<memory>"), manifest, schema, dtypes,
+               {topic: np.frombuffer(data, dtype=dtypes[topic]) for topic, data in records.items()})
 
 
 # --- writer ------------------------------------------------------------------------------------
@@ -328,11 +338,15 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
 
 
 def _write_all(f: Any, chunks: list[bytes | memoryview]) -> None:
-    """``chunks`` to the unbuffered file ``f``: one chunk as it is, several joined first (one
-    write call for all of them, never one per record)."""
-    data = memoryview(chunks[0] if len(chunks) == 1 else b"".join(chunks))
-    while data:  # a raw write may be partial
-        data = data[f.write(data) :]
+    """``chunks`` to the unbuffered file ``f`` by one gathering write (never one per record,
+    nor a copy of them joined first)."""
+    views = [memoryview(c).cast("B") for c in chunks]
+    while views:
+        done = os.writev(f.fileno(), views[:_IOV_MAX])
+        while views and done >= len(views[0]):  # a write may be partial
+            done -= len(views.pop(0))
+        if views and done:
+            views[0] = views[0][done:]
 
 
 class RunWriter:
@@ -347,9 +361,9 @@ class RunWriter:
     ``manifest`` given at construction is written at once marked ``"complete": false`` so that
     even a run killed before ``close`` can be reported. ``schema`` is the layout of the records
     written (default: this morphquad's, ``autopilot.wire.schema()``; a capture gives the one
-    the vehicle serves); it goes into ``schema.json``. With ``keep_streams`` the writer also
-    keeps what it wrote, and ``run()`` reads the closed directory with those streams in
-    memory (an offline run's ULog and report, without reading the streams back).
+    the vehicle serves); it goes into ``schema.json``. ``run()`` opens the closed directory
+    (its streams mapped from the page cache the writes just filled: an offline run's ULog and
+    report read them without a copy).
     """
 
     def __init__(
@@ -360,7 +374,6 @@ class RunWriter:
         schema: dict | None = None,
         chunk_bytes: int = 1 << 20,
         flush_interval_s: float = 0.5,
-        keep_streams: bool = False,
     ) -> None:
         self.path = Path(path)
         if (self.path / MANIFEST_NAME).exists() or any(
@@ -381,8 +394,6 @@ class RunWriter:
         self._files = {t: open(stream_path(self.path, t), "ab", buffering=0) for t in self._dtype}
         self._pending: dict[str, list[bytes | memoryview]] = {t: [] for t in self._dtype}
         self._pending_bytes = 0
-        self._kept: dict[str, list[bytes | memoryview]] | None = (
-            {t: [] for t in self._dtype} if keep_streams else None)
         self.counts: dict[str, int] = dict.fromkeys(self._dtype, 0)
         self._chunk_bytes = chunk_bytes
         self._flush_interval_s = flush_interval_s
@@ -421,8 +432,6 @@ class RunWriter:
                 f"topic {topic!r}: {len(data)} bytes is not a whole number of {size}-byte records"
             )
         self._pending[topic].append(data)
-        if self._kept is not None:
-            self._kept[topic].append(data)
         self.counts[topic] += n
         self._pending_bytes += len(data)
         if self._pending_bytes >= self._chunk_bytes or (
@@ -460,15 +469,10 @@ class RunWriter:
         return self.path
 
     def run(self) -> Run:
-        """The closed run directory (``open_run``) with the streams this writer kept in
-        memory (``keep_streams``) instead of read back from its files."""
-        if not self.closed or self._kept is None:
-            raise ValueError(f"{self.path}: run() needs a closed writer made with keep_streams")
-        run = open_run(self.path, require=())
-        for topic, chunks in self._kept.items():
-            data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
-            run._streams[topic] = np.frombuffer(data, dtype=run.dtypes[topic])
-        return run
+        """The closed run directory, as ``open_run`` reads it."""
+        if not self.closed:
+            raise ValueError(f"{self.path}: run() needs a closed writer")
+        return open_run(self.path, require=())
 
     def abort(self) -> None:
         """Flush and close the streams without a final manifest (an interrupted run)."""
