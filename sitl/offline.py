@@ -27,7 +27,7 @@ from autopilot.wire import (
 from sitl.build import scenario_vehicle
 from sitl.config import SimConfig
 from sitl.loop import TICK_US
-from sitl.samples import MetricSampler, MetricSamples, SampleBuilder
+from sitl.samples import MetricSampler, MetricSamples, SampleBuilder, control_columns
 from sitl.scenarios import Scenario
 
 #: Receives (topic, whole records); the data is the sink's to keep, read-only (bytes, or a
@@ -139,6 +139,12 @@ def compile_kernels() -> float:
                 type(exc).__name__, exc)
     hover_feasible(vehicle.plant.state[16:20], vehicle.autopilot.airframe)
     vehicle.samples().state(0)
+    sampler = MetricSampler(vehicle.plant, vehicle.autopilot, 1)  # a flight's metric samples
+    sampler.poll(0)
+    sampler.after_tick(TICK_US)
+    records = sampler.control
+    for control in (records, np.frombuffer(records.tobytes(), records.dtype)):
+        control_columns(control)  # the records of a flight, and of a run read from bytes
     from sitl.flight_kernel import CompiledFlight
 
     for name in controller_names():  # the compiled path: its driver with each compiled tick
