@@ -60,7 +60,6 @@ from autopilot.controllers.base import (
     ROBUST_GAINS,
     Controller,
 )
-from autopilot.kernel_views import matrix
 from autopilot.onboard import begin, believed_inertia, finish, last_omega_r
 from autopilot.params import ParamSpec, ParamTable
 from autopilot.reference import REF_ATTITUDE, REF_PITCH, REF_ROLL, REF_THRUST
@@ -156,32 +155,32 @@ def _channel(
     r: float,
     dr: float,
     ddr: float,
-    gains: np.ndarray,
-    integral: np.ndarray,
-    diag: np.ndarray,
+    ctl: np.ndarray,
 ) -> float:
-    """upsilon1' + upsilon2 for channel k: the acceleration the channel asks for."""
-    kappa = gains[G_KAPPA, k]
+    """upsilon1' + upsilon2 for channel k: the acceleration the channel asks for; its gains,
+    integral and diagnostics in the controller's block ``ctl`` (C_* layout), read by offset
+    (six channels a tick, and a view costs two reference counts)."""
+    kappa = ctl[C_GAINS + 6 * G_KAPPA + k]
     rho1 = _wrap(q - r) if k == 5 else q - r
     ups1 = dr - kappa * rho1
     dups1 = ddr - kappa * (dq - dr)
     rho2 = dq - ups1
+    lam1, lam2 = ctl[C_GAINS + 6 * G_LAM1 + k], ctl[C_GAINS + 6 * G_LAM2 + k]
     if law == LAW_SUPER_TWISTING and disc == ST_DISC_IMPLICIT:
         # rho2' = upsilon2 (nominal), v = -lambda2 I: both sign terms at the step's end.
-        lam1, lam2 = gains[G_LAM1, k], gains[G_LAM2, k]
-        xi, root = implicit_sign(rho2, -lam2 * integral[k], dt, lam1, lam2)
-        integral[k] += xi * dt
-        ups2 = -lam1 * root * xi - lam2 * integral[k]
+        xi, root = implicit_sign(rho2, -lam2 * ctl[C_INT + k], dt, lam1, lam2)
+        ctl[C_INT + k] += xi * dt
+        ups2 = -lam1 * root * xi - lam2 * ctl[C_INT + k]
     elif law == LAW_SUPER_TWISTING:
         s = sign(rho2)
-        ups2 = -gains[G_LAM1, k] * math.sqrt(abs(rho2)) * s - gains[G_LAM2, k] * integral[k]
-        integral[k] += s * dt
+        ups2 = -lam1 * math.sqrt(abs(rho2)) * s - lam2 * ctl[C_INT + k]
+        ctl[C_INT + k] += s * dt
     else:
-        ups2 = -rho1 - gains[G_C, k] * rho2
+        ups2 = -rho1 - ctl[C_GAINS + 6 * G_C + k] * rho2
         if law == LAW_OBSERVER:
-            ups2 -= integral[k]
-    diag[D_CORR + k] = ups2
-    diag[D_INT + k] = integral[k]
+            ups2 -= ctl[C_INT + k]
+    ctl[C_DIAG + D_CORR + k] = ups2
+    ctl[C_DIAG + D_INT + k] = ctl[C_INT + k]
     return dups1 + ups2
 
 
@@ -219,17 +218,13 @@ def backstepping_step(
 
     ``ctl`` is the controller's block (C_* layout): gains, settings, filter, integrals and the
     diagnostics this step writes."""
-    gains = matrix(ctl[C_GAINS:C_SET], 4, 6)
-    settings = ctl[C_SET:C_FILT]
-    filt = ctl[C_FILT:C_INT]
-    integral = ctl[C_INT:C_DIAG]
-    diag = ctl[C_DIAG:C_LAW]
-    disc = settings[S_ST_DISC]
+    # The block is read and written by offset, not through views: a view costs two
+    # reference counts, and this runs every tick.
+    disc = ctl[C_SET + S_ST_DISC]
     if grounded:
         for k in (0, 1, 3, 4, 5):
-            integral[k] = 0.0
-        filt[4] = 0.0
-    acc = ctl[C_ACC:C_LEN]
+            ctl[C_INT + k] = 0.0
+        ctl[C_FILT + 4] = 0.0
     m, g = total_mass(af), af[GRAVITY]
     phi, theta, psi = x[6], x[7], x[8]
     cphi, cth = math.cos(phi), math.cos(theta)
@@ -242,40 +237,41 @@ def backstepping_step(
         u_max = 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2
         u1 = min(max(ref[REF_THRUST], 0.0), 1.0) * u_max
         ux = uy = 0.0
-        tilt = settings[S_TILT_MAX]
+        tilt = ctl[C_SET + S_TILT_MAX]
         phi_d = 0.0 if grounded else _clip(ref[REF_ROLL], tilt)
         theta_d = 0.0 if grounded else _clip(ref[REF_PITCH], tilt)
     else:
         # Translation (eqs. 18-21, 80-83).
-        ax = _channel(0, law, disc, dt, x[0], x[3], ref[0], ref[3], ref[6], gains, integral, diag)
-        ay = _channel(1, law, disc, dt, x[1], x[4], ref[1], ref[4], ref[7], gains, integral, diag)
-        az = _channel(2, law, disc, dt, x[2], x[5], ref[2], ref[5], ref[8], gains, integral, diag)
-        acc[0], acc[1], acc[2] = ax, ay, az
+        ax = _channel(0, law, disc, dt, x[0], x[3], ref[0], ref[3], ref[6], ctl)
+        ay = _channel(1, law, disc, dt, x[1], x[4], ref[1], ref[4], ref[7], ctl)
+        az = _channel(2, law, disc, dt, x[2], x[5], ref[2], ref[5], ref[8], ctl)
+        ctl[C_ACC], ctl[C_ACC + 1], ctl[C_ACC + 2] = ax, ay, az
         u1 = m * (g + af[K_DF_Z] / m * x[5] + az) / max(cphi * cth, 0.5)
         u1 = min(max(u1, 0.1 * m * g), 4.0 * af[B_THRUST] * af[OMEGA_MAX] ** 2)
         ux = 0.0 if grounded else m / u1 * (af[K_DF_X] / m * x[3] + ax)
         uy = 0.0 if grounded else m / u1 * (af[K_DF_Y] / m * x[4] + ay)
 
-        phi_d, theta_d = desired_tilt(ux, uy, psi_d, settings[S_SIN_TILT])
+        phi_d, theta_d = desired_tilt(ux, uy, psi_d, ctl[C_SET + S_SIN_TILT])
 
     # Command filter: phi_f'' = w^2 (phi_d - phi_f) - 2 zeta w phi_f'.
-    w, z = settings[S_FILT_W], settings[S_FILT_Z]
-    if filt[4] == 0.0:
-        filt[0], filt[1], filt[2], filt[3], filt[4] = phi_d, 0.0, theta_d, 0.0, 1.0
-    phi_f, dphi_f, th_f, dth_f = filt[0], filt[1], filt[2], filt[3]
+    w, z = ctl[C_SET + S_FILT_W], ctl[C_SET + S_FILT_Z]
+    f = C_FILT
+    if ctl[f + 4] == 0.0:
+        ctl[f], ctl[f + 1], ctl[f + 2], ctl[f + 3], ctl[f + 4] = phi_d, 0.0, theta_d, 0.0, 1.0
+    phi_f, dphi_f, th_f, dth_f = ctl[f], ctl[f + 1], ctl[f + 2], ctl[f + 3]
     # Its rate and acceleration are limited to what the airframe can follow: unlimited, a jump
     # of the desired tilt asks ~w^2 x 30 deg = 800 rad/s^2 of feed-forward, the mixer
     # saturates, and the square-root law cannot undo the filter's later braking demand.
     # The acceleration fed forward is the one the limited rate really makes, so that the three
     # reference signals stay consistent.
-    r_max, a_max = settings[S_RATE_MAX], settings[S_ACC_MAX]
+    r_max, a_max = ctl[C_SET + S_RATE_MAX], ctl[C_SET + S_ACC_MAX]
     ddphi_f = _clip(w * w * (phi_d - phi_f) - 2.0 * z * w * dphi_f, a_max)
     ddth_f = _clip(w * w * (theta_d - th_f) - 2.0 * z * w * dth_f, a_max)
-    filt[1] = _clip(dphi_f + dt * ddphi_f, r_max)  # semi-implicit Euler: stable, w dt << 1
-    filt[3] = _clip(dth_f + dt * ddth_f, r_max)
-    ddphi_f, ddth_f = (filt[1] - dphi_f) / dt, (filt[3] - dth_f) / dt
-    filt[0] = phi_f + dt * filt[1]
-    filt[2] = th_f + dt * filt[3]
+    ctl[f + 1] = _clip(dphi_f + dt * ddphi_f, r_max)  # semi-implicit Euler: stable, w dt << 1
+    ctl[f + 3] = _clip(dth_f + dt * ddth_f, r_max)
+    ddphi_f, ddth_f = (ctl[f + 1] - dphi_f) / dt, (ctl[f + 3] - dth_f) / dt
+    ctl[f] = phi_f + dt * ctl[f + 1]
+    ctl[f + 2] = th_f + dt * ctl[f + 3]
 
     # Rotation (eqs. 12 with the errata fixed, 78-79): U = J_kk (-f_k0 + upsilon1' + upsilon2).
     jxx, jyy, jzz, jr = J[0, 0], J[1, 1], J[2, 2], af[J_ROTOR]
@@ -284,18 +280,18 @@ def backstepping_step(
     f_theta = ((jzz - jxx) * dphi * dpsi + jr * omega_r * dphi
                - af[K_AF_Y] * dtheta * abs(dtheta)) / jyy
     f_psi = ((jxx - jyy) * dphi * dtheta - af[K_AF_Z] * dpsi * abs(dpsi)) / jzz
-    a_phi = _channel(3, law, disc, dt, phi, dphi, phi_f, dphi_f, ddphi_f, gains, integral, diag)
-    a_th = _channel(4, law, disc, dt, theta, dtheta, th_f, dth_f, ddth_f, gains, integral, diag)
-    a_psi = _channel(5, law, disc, dt, psi, dpsi, psi_d, ref[10], ref[11], gains, integral, diag)
-    acc[3], acc[4], acc[5] = a_phi, a_th, a_psi
+    a_phi = _channel(3, law, disc, dt, phi, dphi, phi_f, dphi_f, ddphi_f, ctl)
+    a_th = _channel(4, law, disc, dt, theta, dtheta, th_f, dth_f, ddth_f, ctl)
+    a_psi = _channel(5, law, disc, dt, psi, dpsi, psi_d, ref[10], ref[11], ctl)
+    ctl[C_ACC + 3], ctl[C_ACC + 4], ctl[C_ACC + 5] = a_phi, a_th, a_psi
     u[0] = u1
     u[1] = jxx * (-f_phi + a_phi)
     u[2] = jyy * (-f_theta + a_th)
     u[3] = jzz * (-f_psi + a_psi)
 
-    diag[D_UX], diag[D_UY] = ux, uy
-    diag[D_ATT], diag[D_ATT + 1], diag[D_ATT + 2] = phi_f, th_f, psi_d
-    diag[D_RAW], diag[D_RAW + 1] = phi_d, theta_d
+    ctl[C_DIAG + D_UX], ctl[C_DIAG + D_UY] = ux, uy
+    ctl[C_DIAG + D_ATT], ctl[C_DIAG + D_ATT + 1], ctl[C_DIAG + D_ATT + 2] = phi_f, th_f, psi_d
+    ctl[C_DIAG + D_RAW], ctl[C_DIAG + D_RAW + 1] = phi_d, theta_d
 
 
 @njit(cache=True)
