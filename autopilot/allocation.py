@@ -23,7 +23,9 @@ from autopilot.airframe import (
     OMEGA_MIN,
     Airframe,
     allocation_matrix,
+    arm_direction,
     mass_properties,
+    mass_properties_of,
     total_mass,
 )
 
@@ -197,18 +199,25 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, work: np.ndar
 
 @njit(cache=True)
 def refresh_model(
-    sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, cog: np.ndarray, J: np.ndarray,
-    r: np.ndarray, M: np.ndarray, Minv: np.ndarray, work: np.ndarray,
+    sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, arms: np.ndarray,
+    cog: np.ndarray, J: np.ndarray, r: np.ndarray, M: np.ndarray, Minv: np.ndarray,
+    work: np.ndarray,
 ) -> bool:
     """Re-evaluate CoG, inertia, allocation matrix and its inverse when the arm angles moved
-    since ``sigma_model`` (NaN forces it); True when they were re-evaluated. ``work``:
-    mixer_inverse's scratch."""
+    since ``sigma_model`` (NaN forces it); True when they were re-evaluated. ``arms``: the
+    arms' directions at ``sigma_model`` (8 floats, ``arm_direction``'s), kept for the arms
+    that hold still: a transition turns one or two of the four. ``work``: mixer_inverse's
+    scratch."""
     moved = False
     for i in range(4):
         if not abs(sigma[i] - sigma_model[i]) <= 1e-9:  # NaN compares False
             moved = True
     if moved:
-        mass_properties(sigma, af, cog, J, r)
+        for i in range(4):
+            if not sigma[i] == sigma_model[i]:  # 0.0 == -0.0: the same direction
+                arms[2 * i], arms[2 * i + 1] = arm_direction(sigma[i], i)
+        mass_properties_of(((arms[0], arms[1]), (arms[2], arms[3]), (arms[4], arms[5]),
+                            (arms[6], arms[7])), af, cog, J, r)
         allocation_matrix(r, af, M)
         mixer_inverse(M, af, Minv, work)
         sigma_model[:] = sigma

@@ -35,9 +35,10 @@ from autopilot.morphing import servo_pid
 GROUND_Z, GROUND_REF, GROUND_VZ = 0.002, 0.05, 0.3
 
 # The model block: arm angles it was evaluated at, CoG, J, rotor positions, M, M^-1, the
-# scratch of M^-1 (allocation.inverse_into).
+# scratch of M^-1 (allocation.inverse_into), the arms' directions at those angles.
 MD_SIGMA, MD_COG, MD_J, MD_R, MD_M, MD_MINV, MD_WORK = 0, 4, 7, 16, 28, 44, 60
-MD_LEN = MD_WORK + INVERSE_WORK
+MD_ARMS = MD_WORK + INVERSE_WORK
+MD_LEN = MD_ARMS + 8
 # The output block: U, rotor speed commands, saturation flags, grounded, and the numerical
 # fault of this tick (0: none, else 1 + the index of the first non-finite output).
 OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_FAULT, OUT_LEN = 0, 4, 8, 9, 10, 11
@@ -53,9 +54,9 @@ def begin(
     servo_pid(dt, x, servo)
     J = matrix(model[MD_J:MD_R], 3, 3)
     Minv = matrix(model[MD_MINV:MD_WORK], 4, 4)
-    refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_COG:MD_J], J,
-                  matrix(model[MD_R:MD_M], 4, 3), matrix(model[MD_M:MD_MINV], 4, 4), Minv,
-                  model[MD_WORK:MD_LEN])
+    refresh_model(x[16:20], af, model[MD_SIGMA:MD_COG], model[MD_ARMS:MD_LEN],
+                  model[MD_COG:MD_J], J, matrix(model[MD_R:MD_M], 4, 3),
+                  matrix(model[MD_M:MD_MINV], 4, 4), Minv, model[MD_WORK:MD_ARMS])
     grounded = (x[2] < GROUND_Z and ref[2] < GROUND_REF and ref[5] <= 0.0
                 and ref[2] <= x[2] + GROUND_REF and abs(x[5]) < GROUND_VZ)
     out[OUT_GROUNDED] = 1.0 if grounded else 0.0

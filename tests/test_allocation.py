@@ -156,13 +156,41 @@ def test_damped_inverse_is_used_for_an_ill_conditioned_sigma() -> None:
     # and the autopilot's model refresh uses it too
     cog, J, r, M2, Minv2 = (np.zeros(3), np.zeros((3, 3)), np.zeros((4, 3)), np.zeros((4, 4)),
                             np.zeros((4, 4)))
-    sigma_model, work = np.full(4, np.nan), np.zeros(INVERSE_WORK)
-    assert refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)
+    sigma_model, arms, work = np.full(4, np.nan), np.zeros(8), np.zeros(INVERSE_WORK)
+    assert refresh_model(sigma, PACKED, sigma_model, arms, cog, J, r, M2, Minv2, work)
     assert np.array_equal(Minv2, Minv)
-    assert not refresh_model(sigma, PACKED, sigma_model, cog, J, r, M2, Minv2, work)  # unchanged
+    assert not refresh_model(sigma, PACKED, sigma_model, arms, cog, J, r, M2, Minv2,
+                             work)  # unchanged
     ok, why = hover_feasible(sigma, AF, margin=1.0)
     assert not ok and "ill-conditioned" in why
     assert SAT_ILL_CONDITIONED  # the flag exists for telemetry
+
+
+def test_the_model_refresh_keeps_the_directions_of_arms_that_hold_still() -> None:
+    """refresh_model recomputes only the directions of the arms that moved: after any
+    sequence of one, two or four arms turning (and a -0.0 for a 0.0) its model has the bits
+    of one evaluated afresh at the same angles."""
+    def blocks() -> list[np.ndarray]:
+        return [np.full(4, np.nan), np.zeros(8), np.zeros(3), np.zeros((3, 3)),
+                np.zeros((4, 3)), np.zeros((4, 4)), np.zeros((4, 4)), np.zeros(INVERSE_WORK)]
+
+    kept = blocks()
+    sigma = np.array(CONFIG_BY_NAME["X"].sigma, dtype=np.float64)
+    rng = np.random.default_rng(7)
+    for step in range(30):
+        if step == 11:
+            sigma[1] = -0.0  # after a 0.0
+        else:
+            turned = rng.choice(4, size=(1, 2, 4)[step % 3], replace=False)
+            sigma[turned] += rng.normal(0.0, 0.1, size=len(turned))
+        if step == 10:
+            sigma[1] = 0.0
+        fresh = blocks()
+        assert refresh_model(sigma, PACKED, *fresh[:1], *fresh[1:])
+        moved = refresh_model(sigma, PACKED, *kept[:1], *kept[1:])
+        assert moved == (step != 11), step  # -0.0 is no move
+        for a, b in zip(kept[2:7], fresh[2:7], strict=True):
+            assert a.tobytes() == b.tobytes(), step
 
 
 def test_six_configurations_can_hover() -> None:
