@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -305,13 +307,20 @@ def _topics(run: rundir.Run) -> list[TopicSamples]:
     omega_max = float((m.get("sim_config") or {}).get("airframe", {}).get("omega_max")
                       or Airframe().omega_max)
     events = run.stream("event") if "event" in run.dtypes else np.zeros(0, wire.RECORDS["event"])
-    topics: list[TopicSamples] = []
+    groups: list[Callable[[], list[TopicSamples]]] = []
     if "state" in run.dtypes:
-        topics += _state_topics(run.stream("state"), home)  # type: ignore[arg-type]
+        state = run.stream("state")
+        groups.append(lambda: _state_topics(state, home))  # type: ignore[arg-type]
     if "reference" in run.dtypes:
-        topics += _reference_topics(run.stream("reference"), events, sysid)
+        ref = run.stream("reference")
+        groups.append(lambda: _reference_topics(ref, events, sysid))
     if "control" in run.dtypes:
-        topics += _control_topics(run.stream("control"), omega_max)
+        ctl = run.stream("control")
+        groups.append(lambda: _control_topics(ctl, omega_max))
+    # the three streams' topics side by side: their frame conversion and numpy work release
+    # the GIL, so the second core takes a share once the report beside the ULog is done
+    with ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
+        topics = [t for group in [pool.submit(g) for g in groups] for t in group.result()]
     if "estimate" in run.dtypes:
         est = run.stream("estimate")
         topics.append(_fill(ESTIMATE, est["t_us"], correction=est["correction"],
