@@ -22,12 +22,19 @@ from autopilot.wire import (
     EVENT_FOLD_FAILED,
     EVENT_NUMERICAL,
     NUMERICAL_PLANT,
+    RECORDS,
     TOPICS,
 )
 from sitl.build import scenario_vehicle
 from sitl.config import SimConfig
 from sitl.loop import TICK_US
-from sitl.samples import MetricSampler, MetricSamples, SampleBuilder, control_columns
+from sitl.samples import (
+    MetricSampler,
+    MetricSamples,
+    SampleBuilder,
+    control_columns,
+    metric_samples,
+)
 from sitl.scenarios import Scenario
 
 #: Receives (topic, whole records); the data is the sink's to keep, read-only (bytes, or a
@@ -142,9 +149,11 @@ def compile_kernels() -> float:
     sampler = MetricSampler(vehicle.plant, vehicle.autopilot, 1)  # a flight's metric samples
     sampler.poll(0)
     sampler.after_tick(TICK_US)
-    records = sampler.control
-    for control in (records, np.frombuffer(records.tobytes(), records.dtype)):
-        control_columns(control)  # the records of a flight, and of a run read from bytes
+    for writable in (True, False):  # the records of a flight, and of a run read from bytes
+        joined = [np.zeros(1, RECORDS[t]) for t in ("state", "reference", "control")]
+        if not writable:
+            joined = [np.frombuffer(r.tobytes(), r.dtype) for r in joined]
+        control_columns(metric_samples(*joined).control)
     from sitl.flight_kernel import CompiledFlight
 
     for name in controller_names():  # the compiled path: its driver with each compiled tick

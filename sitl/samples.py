@@ -177,14 +177,26 @@ def control_columns(control: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
+@njit(cache=True)
+def _kinematics(state: np.ndarray, reference: np.ndarray, pos: np.ndarray, euler: np.ndarray,
+                sigma: np.ndarray, ref_pos: np.ndarray) -> None:
+    for i in range(state.shape[0]):
+        r, q = state[i], reference[i]
+        for k in range(3):
+            pos[i, k], euler[i, k], ref_pos[i, k] = r.pos[k], r.euler[k], q.pos[k]
+        for k in range(4):
+            sigma[i, k] = r.sigma[k]
+
+
 def metric_samples(state: np.ndarray, reference: np.ndarray,
                    control: np.ndarray) -> MetricSamples:
     """The metric samples of joined state, reference and control records (row by row the
-    same ticks): one pass over each field, the control records kept as they are (no copy)."""
+    same ticks): one pass over the state and reference records, the control records kept as
+    they are (no copy)."""
+    if len(state) != len(reference) or len(state) != len(control):
+        raise ValueError("joined records of different lengths")
     ms = MetricSamples.of(np.empty(len(state) * MS_WIDTH), control)
-    for out, records, name in ((ms.pos, state, "pos"), (ms.euler, state, "euler"),
-                               (ms.sigma, state, "sigma"), (ms.ref_pos, reference, "pos")):
-        out[...] = records[name]
+    _kinematics(state, reference, ms.pos, ms.euler, ms.sigma, ms.ref_pos)
     return ms
 
 
