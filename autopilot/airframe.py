@@ -155,7 +155,7 @@ def mass_properties(
     mass_properties_of(arms, af, cog, J, r)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mass_properties_of(
     arms: tuple, af: np.ndarray, cog: np.ndarray, J: np.ndarray, r: np.ndarray
 ) -> None:

@@ -197,7 +197,7 @@ def mixer_inverse(M: np.ndarray, af: np.ndarray, Minv: np.ndarray, work: np.ndar
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def refresh_model(
     sigma: np.ndarray, af: np.ndarray, sigma_model: np.ndarray, arms: np.ndarray,
     cog: np.ndarray, J: np.ndarray, r: np.ndarray, M: np.ndarray, Minv: np.ndarray,
@@ -256,7 +256,7 @@ def _plus(a: tuple, b: tuple, s: float) -> tuple[float, float, float, float]:
     return a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2], a[3] + s * b[3]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def allocate(Minv: np.ndarray, U: np.ndarray, af: np.ndarray, omega: np.ndarray) -> int:
     """Rotor speeds ``omega`` for the demand ``U`` through the (pseudo-)inverse ``Minv``;
     returns the saturation flags."""

@@ -44,7 +44,7 @@ MD_LEN = MD_ARMS + 8
 OUT_U, OUT_OMEGA, OUT_SAT, OUT_GROUNDED, OUT_FAULT, OUT_LEN = 0, 4, 8, 9, 10, 11
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def begin(
     dt: float, armed: bool, x: np.ndarray, ref: np.ndarray, af: np.ndarray, servo: np.ndarray,
     model: np.ndarray, out: np.ndarray,
@@ -78,7 +78,7 @@ def last_omega_r(out: np.ndarray) -> float:
     return out[OUT_OMEGA] - out[OUT_OMEGA + 1] + out[OUT_OMEGA + 2] - out[OUT_OMEGA + 3]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def finish(
     armed: bool, af: np.ndarray, model: np.ndarray, out: np.ndarray, servo: np.ndarray,
     cmd: np.ndarray,
