@@ -24,6 +24,7 @@ Our own topics keep the records' float64. PX4 has no acceleration truth in our s
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable
@@ -119,13 +120,6 @@ EVENT_LEVELS = {wire.EVENT_CRASH: 2, wire.EVENT_FOLD_FAILED: 3, wire.EVENT_FAILS
 INFO_LEVEL = 6
 
 
-#: Any (n, 3) float64 samples, strided or not, writable or not: one compiled version for all
-#: (a record array's fields are read where they are, not copied first).
-_COLUMNS = types.Array(types.float64, 2, "A", readonly=True)
-
-
-@njit(types.float64[:, ::1](_COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS, _COLUMNS),
-      cache=True, nogil=True)  # nogil: the ULog may be written beside the report
 def _wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
                  enu_to_ned: np.ndarray, frd_to_flu: np.ndarray) -> np.ndarray:
     """``autopilot.frames.wire_snapshot`` of every sample: NED/FRD, quaternions."""
@@ -146,7 +140,18 @@ def wire_frames(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
     angles and body rates: the same conversion the MAVLink telemetry uses."""
     def c(a: np.ndarray) -> np.ndarray:
         return np.asarray(a, dtype=np.float64).reshape(-1, 3)
-    return _wire_frames(c(pos), c(vel), c(euler), c(rates), ENU_TO_NED, FRD_TO_FLU)
+    return _compiled_wire_frames()(c(pos), c(vel), c(euler), c(rates), ENU_TO_NED, FRD_TO_FLU)
+
+
+@functools.cache
+def _compiled_wire_frames() -> Callable[..., np.ndarray]:
+    """``_wire_frames`` compiled for any (n, 3) float64 samples, strided or not, writable or
+    not: one version for all (a record array's fields are read where they are, not copied
+    first), loaded on first use (a signature compiles at import: +0.25 s to every command that
+    imports this module). nogil: the ULog is written beside the report."""
+    columns = types.Array(types.float64, 2, "A", readonly=True)
+    signature = types.float64[:, ::1](*[columns] * 6)
+    return njit(signature, cache=True, nogil=True)(_wire_frames)
 
 
 def _fill(topic: Topic, t_us: np.ndarray, **columns: object) -> TopicSamples:
