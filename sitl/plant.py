@@ -343,7 +343,7 @@ def _diverged(s: np.ndarray) -> bool:
             or s[9] * s[9] + s[10] * s[10] + s[11] * s[11] > RATE_LIMIT * RATE_LIMIT)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rk4_step(
     t: float, dt: float, s: np.ndarray, cmd: np.ndarray, af: np.ndarray, pp: np.ndarray,
     terms: np.ndarray, ext: np.ndarray, ws: np.ndarray,
