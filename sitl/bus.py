@@ -332,9 +332,12 @@ class StateBus:
 
     @property
     def subscribed(self) -> bool:
-        """Whether a subscriber of the state topic (a capture) is connected right now."""
-        pub = self._publishers.get("state")
-        return pub is not None and pub.matching_status.matching
+        """Whether a subscriber of the state topic (a capture) is connected, as the bus itself
+        knows it (Zenoh's matching listener): once true, the next check of the loop (within
+        MATCH_CHECK_TICKS ticks) publishes. Asking the publisher's matching status instead could
+        say yes before the listener has told the bus, and a fast loop would then run its next
+        ticks unpublished."""
+        return self._matched.get("state", False)
 
     def wait_for_subscriber(self, timeout_s: float, settle_s: float = 0.2) -> bool:
         """Wait (before the loop starts) until a subscriber of the state topic is there, then
@@ -394,6 +397,7 @@ class StateBus:
         finally:
             self._publishers = {}
             self._matching_listeners = []
+            self._matched = {}
             self._queryable = None
             session.close()
 

@@ -281,7 +281,9 @@ def test_seq_counts_every_tick_so_a_late_subscriber_sees_the_hole_as_a_gap() -> 
         loop = sim.loop
         loop.run_until(10 * MATCH_CHECK_TICKS * 1000)  # nobody listens
         with open_session(client_of(port)) as tool:
-            got: dict[str, list[bytes]] = {"state": [], "timing": [], "control": []}
+            # state declared last: the vehicle takes declarations in order, so once it has
+            # matched state it has the other two
+            got: dict[str, list[bytes]] = {"timing": [], "control": [], "state": []}
             subs = [tool.declare_subscriber(wire.zenoh_key(1, t),
                                             lambda s, t=t: got[t].append(s.payload.to_bytes()))
                     for t in got]
