@@ -128,11 +128,11 @@ def _servo_volts(cmd: np.ndarray, pp: np.ndarray, i: int) -> float:
 # once it holds them, then the four angles) and the arms' directions at those angles.
 _F_COG, _F_J, _F_R, _F_OF, _F_ARMS, _F_LEN = 0, 3, 12, 24, 29, 37
 # Workspace of derivatives(): the frame, the frame J' is taken from (_W_J2) and its arm angles,
-# two 3-vectors, the arms' angular momentum and its rate, four arm rates.
+# a 3-vector (a servo stop's impulse), the arms' angular momentum and its rate, four arm rates.
 _W_COG, _W_J, _W_R, _W_J2 = _F_COG, _F_J, _F_R, _F_LEN
 _W_SIGMA2 = _W_J2 + _F_LEN
-_W_V1 = _W_SIGMA2 + 4
-_W_V2, _W_H, _W_HD, _W_RATES = _W_V1 + 3, _W_V1 + 6, _W_V1 + 9, _W_V1 + 12
+_W_IMPULSE = _W_SIGMA2 + 4
+_W_H, _W_HD, _W_RATES = _W_IMPULSE + 3, _W_IMPULSE + 6, _W_IMPULSE + 9
 _W_LEN = _W_RATES + 4
 
 
@@ -402,7 +402,7 @@ def rk4_step(
         # The stop's impulse hands the momentum the arms lose to the body: J dOmega = dh.
         _frame(s, 16, af, ws, 0)
         cog, rates = ws[_W_COG:_W_J], ws[_W_RATES:_W_RATES + 4]
-        impulse, h_after = ws[_W_V1:_W_V2], ws[_W_HD:_W_RATES]
+        impulse, h_after = ws[_W_IMPULSE:_W_H], ws[_W_HD:_W_RATES]
         arm_momentum(s[16:20], rates, rates, af, cog, impulse, h_after)
         arm_momentum(s[16:20], s[20:24], rates, af, cog, h_after, ws[_W_H:_W_HD])
         dw = _solve3(ws, _W_J, impulse[0] - h_after[0], impulse[1] - h_after[1],
